@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Pulse programs: frozen, validated descriptions of one measurement cycle.
+"""
+Pulse programs: frozen, validated descriptions of one measurement cycle.
 
 A depth-d program applies the Euler blocks U_k = Rz(alpha_k) Rx(beta_k) Rz(gamma_k),
 k = 0..d, interleaved with d free-evolution blocks W of duration ``tau_s``:
@@ -34,7 +35,8 @@ The plain JSON form (the wire format mirrored by the ``PulseProgram`` message) i
 
 Missing timing fields take the paper's defaults (t_init 2 us, t_read 300 ns, t_dead 0,
 no dose floor, t_p 50 ns); a missing ``mw_frequency_hz`` means resonant at the operating
-temperature; a missing ``shots`` means 1000.
+temperature (``0`` means the lab frame, theta = omega_q(T) tau, as in the paper's
+formulas); a missing ``shots`` means 1000.
 """
 
 from dataclasses import dataclass, field, fields, replace
@@ -98,7 +100,8 @@ def _integer(name: str, value: Any) -> int:
 
 @dataclass(frozen=True)
 class PulseProgram:
-    """One validated pulse program (see the module docstring for the conventions).
+    """
+    One validated pulse program (see the module docstring for the conventions).
 
     Construct with keyword arguments or :meth:`from_dict`; every field is validated and a
     malformed value raises :class:`~nv_core.errors.ProgramError` naming the field and the
@@ -153,8 +156,8 @@ class PulseProgram:
             freq = resonant_frequency_hz(temp)
         else:
             freq = _real('mw_frequency_hz', self.mw_frequency_hz)
-            if freq <= 0.0:
-                raise ProgramError(f'mw_frequency_hz: expected > 0 Hz, got {freq!r}')
+            if freq < 0.0:
+                raise ProgramError(f'mw_frequency_hz: expected >= 0 Hz, got {freq!r}')
         object.__setattr__(self, 'mw_frequency_hz', freq)
 
         shots = _integer('shots', self.shots)
@@ -321,7 +324,8 @@ _IDENTITY = (0.0, 0.0, 0.0)
 
 def cpmg(n_pi: int, total_time_s: float, phase_rad: float = 0.0,
          **timing: Any) -> PulseProgram:
-    """CPMG-n: pi/2_x - [t/2n - pi_y - t/2n]^n - pi/2 readout with phase, total free time t.
+    """
+    CPMG-n: pi/2_x - [t/2n - pi_y - t/2n]^n - pi/2 readout with phase, total free time t.
 
     Represented with d = 2n equal blocks of tau = t / (2n): the pi_y pulses sit after the odd
     blocks and the even interior blocks carry the identity (they cost no pulse time).
