@@ -1,0 +1,49 @@
+# A pulse program of the NV thermometry suite: one interrogation cycle (initialise, Euler blocks
+# separated by free evolution, read out, wait), repeated `shots` times.
+#
+# It mirrors the plain-dict form of nv_core.programs.PulseProgram.to_dict(). The Euler angles of
+# block k (k = 0 .. depth) are (alpha_rad[k], beta_rad[k], gamma_rad[k]); block k is
+# U_k = Rz(alpha_k) Rx(beta_k) Rz(gamma_k), U_0 is applied first, and a free evolution of tau_s
+# separates consecutive blocks. All three angle arrays have length depth + 1.
+
+# Protocol names (values of the `protocol` field).
+string PROTOCOL_RAMSEY="ramsey"
+string PROTOCOL_QSP="qsp"
+string PROTOCOL_SPIN_ECHO="spin_echo"
+string PROTOCOL_CPMG="cpmg"
+
+# stamp: when the program was issued (ROS time); frame_id: the sensor it is meant for.
+std_msgs/Header header
+# Label given by the issuing node (free text, e.g. "lock/qsp-d2"); may be empty.
+string program_id
+# Hex SHA-256 of the canonical JSON of the plain-dict form: two identical programs have the
+# same content_hash, so it identifies a program in a recording. Empty if not computed.
+string content_hash
+# One of the PROTOCOL_* constants above.
+string protocol
+# Number of free-evolution periods d (the sequence has d + 1 Euler blocks).
+uint32 depth
+# Duration of each free-evolution period tau, in seconds.
+float64 tau_s
+# Duration of one microwave pulse t_p, in seconds (enters the cycle time only).
+float64 t_p_s
+# First Euler angle alpha_k (z rotation applied last within block k), radians; length depth + 1.
+float64[] alpha_rad
+# Second Euler angle beta_k (x rotation), radians; length depth + 1.
+float64[] beta_rad
+# Third Euler angle gamma_k (z rotation applied first within block k), radians; length depth + 1.
+float64[] gamma_rad
+# Frequency of the microwave drive f_mw, in hertz (free evolution runs in its rotating frame).
+float64 mw_frequency_hz
+# Operating temperature the program was designed for, in kelvin.
+float64 operating_temperature_k
+# Optical initialisation time of one cycle, in seconds.
+float64 t_init_s
+# Optical readout time of one cycle, in seconds.
+float64 t_read_s
+# Dead time of one cycle (electronics, waiting), in seconds.
+float64 t_dead_s
+# Minimum cycle time imposed by the optical dose (dose floor), in seconds.
+float64 t_dose_s
+# Number of repetitions of the cycle (shots) requested.
+uint32 shots
