@@ -1,0 +1,137 @@
+# Copyright 2026 The NV Thermometry Suite Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The estimator node: photon counts in, temperature estimates and Fisher diagnostics out.
+
+In this version it receives count batches and checks the program embedded in each; the Bayesian
+filter comes with the estimator issue.
+
+Topics (relative to the node's namespace, default ``/nv``):
+
+- subscribes ``counts`` (``nv_msgs_py/msg/PhotonCounts``)
+- publishes ``estimate`` (``nv_msgs_py/msg/TemperatureEstimate``) (declared; filled later)
+- publishes ``temperature`` (``sensor_msgs/msg/Temperature``, degrees Celsius) (declared)
+- publishes ``fisher`` (``nv_msgs_py/msg/FisherDiagnostics``) (declared; filled later)
+- publishes ``/diagnostics`` (``diagnostic_msgs/msg/DiagnosticArray``), once per batch
+"""
+
+import argparse
+import sys
+from typing import List, Optional
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from nv_msgs_py.msg import FisherDiagnostics, PhotonCounts, TemperatureEstimate
+from nv_sequencer.conversions import program_from_msg
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.utilities import remove_ros_args
+from sensor_msgs.msg import Temperature
+
+#: Parameters: name -> (default, description, (low, high)).
+PARAMETERS = {
+    'prior_low_k': (295.0, 'Lower end of the uniform temperature prior [K].', (200.0, 400.0)),
+    'prior_high_k': (315.0, 'Upper end of the uniform temperature prior [K].', (200.0, 400.0)),
+    'credible_level': (0.95, 'Probability mass of the reported credible interval.',
+                       (0.5, 0.9999)),
+}
+
+
+def _descriptor(name: str) -> ParameterDescriptor:
+    _, description, (low, high) = PARAMETERS[name]
+    return ParameterDescriptor(
+        description=description,
+        floating_point_range=[FloatingPointRange(from_value=low, to_value=high, step=0.0)])
+
+
+class EstimatorNode(Node):
+    """Receives count batches (the temperature filter comes in a later version)."""
+
+    def __init__(self) -> None:
+        super().__init__('nv_estimator', namespace='nv')
+        for name, (default, _, _) in PARAMETERS.items():
+            self.declare_parameter(name, default, _descriptor(name))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._estimate_pub = self.create_publisher(TemperatureEstimate, 'estimate', 10)
+        self._temperature_pub = self.create_publisher(Temperature, 'temperature', 10)
+        self._fisher_pub = self.create_publisher(FisherDiagnostics, 'fisher', 10)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._counts_sub = self.create_subscription(PhotonCounts, 'counts', self._on_counts, 10)
+        self._batches = 0
+        self._shots = 0
+        self.get_logger().info(
+            f'estimator started: listening on {self._counts_sub.topic_name}, prior '
+            f'[{self.get_parameter("prior_low_k").value}, '
+            f'{self.get_parameter("prior_high_k").value}] K')
+
+    def _on_set_parameters(self, parameters: List[Parameter]) -> SetParametersResult:
+        values = {name: self.get_parameter(name).value for name in PARAMETERS}
+        values.update({p.name: p.value for p in parameters})
+        if values['prior_low_k'] >= values['prior_high_k']:
+            return SetParametersResult(successful=False,
+                                       reason='prior_low_k must be below prior_high_k')
+        return SetParametersResult(successful=True)
+
+    def _on_counts(self, msg: PhotonCounts) -> None:
+        try:
+            program_from_msg(msg.program)
+        except ValueError as error:
+            self.get_logger().warning(f'ignored batch {msg.batch_seq}: bad program: {error}')
+            return
+        self._batches += 1
+        self._shots += msg.shots
+        self.get_logger().info(f'batch {msg.batch_seq}: {msg.shots} shots')
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        array.status = [DiagnosticStatus(
+            level=DiagnosticStatus.OK, name=self.get_fully_qualified_name(),
+            message=f'{self._batches} batches, {self._shots} shots received',
+            hardware_id='nv_estimator')]
+        self._diagnostics_pub.publish(array)
+
+
+def _parse_args(argv: List[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog='estimator',
+        description='NV thermometry estimator node: <ns>/counts in, <ns>/estimate out.',
+        epilog='Parameters (set with --ros-args -p name:=value): ' + '; '.join(
+            f'{name} (default {default}): {text}'
+            for name, (default, text, _) in PARAMETERS.items()))
+    return parser.parse_args(argv)
+
+
+def main(args: Optional[List[str]] = None) -> None:
+    """Entry point of ``ros2 run nv_estimator estimator``."""
+    argv = sys.argv if args is None else args
+    _parse_args(remove_ros_args(argv)[1:])
+    rclpy.init(args=argv)
+    node = None
+    try:
+        node = EstimatorNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            # The context may be shut down already: log without /rosout.
+            rclpy.logging.get_logger('estimator').info('shutting down')
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

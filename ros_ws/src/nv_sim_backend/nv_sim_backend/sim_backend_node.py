@@ -1,0 +1,148 @@
+# Copyright 2026 The NV Thermometry Suite Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The simulated backend node: pulse program in, photon counts out.
+
+In this version it checks every received program (shape, then nv_core's validation) and answers
+on ``program_status``; the simulation of the counts comes with the backend issue.
+
+Topics (relative to the node's namespace, default ``/nv``):
+
+- subscribes ``program`` (``nv_msgs_py/msg/PulseProgram``)
+- publishes ``program_status`` (``nv_msgs_py/msg/ProgramStatus``), one per received program
+- publishes ``counts`` (``nv_msgs_py/msg/PhotonCounts``) (declared; filled by the backend issue)
+- publishes ``/diagnostics`` (``diagnostic_msgs/msg/DiagnosticArray``)
+"""
+
+import argparse
+import sys
+from typing import List, Optional
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from nv_msgs_py.msg import PhotonCounts, ProgramStatus
+from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
+from nv_sequencer.conversions import error_field, program_from_msg
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.utilities import remove_ros_args
+
+#: Parameters: name -> (default, description, (low, high)).
+PARAMETERS = {
+    'true_temperature_k': (305.0, 'Simulated true temperature of the sensor [K].',
+                           (200.0, 400.0)),
+    'seed': (0, 'Seed of the random generator of the simulated counts.', (0, 2 ** 31 - 1)),
+}
+
+
+def _descriptor(name: str) -> ParameterDescriptor:
+    default, description, (low, high) = PARAMETERS[name]
+    descriptor = ParameterDescriptor(description=description)
+    if isinstance(default, int):
+        descriptor.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
+    else:
+        descriptor.floating_point_range = [
+            FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+    return descriptor
+
+
+class SimBackendNode(Node):
+    """Receives pulse programs and judges them (counts are simulated in a later version)."""
+
+    def __init__(self) -> None:
+        super().__init__('nv_sim_backend', namespace='nv')
+        for name, (default, _, _) in PARAMETERS.items():
+            self.declare_parameter(name, default, _descriptor(name))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._status_pub = self.create_publisher(ProgramStatus, 'program_status', 10)
+        self._counts_pub = self.create_publisher(PhotonCounts, 'counts', 10)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._program_sub = self.create_subscription(PulseProgramMsg, 'program',
+                                                     self._on_program, 10)
+        self._accepted = 0
+        self._rejected = 0
+        self.get_logger().info(
+            f'sim_backend started: listening on {self._program_sub.topic_name}, true '
+            f'temperature {self.get_parameter("true_temperature_k").value} K')
+
+    def _on_set_parameters(self, parameters: List[Parameter]) -> SetParametersResult:
+        for parameter in parameters:
+            if parameter.name == 'seed':
+                return SetParametersResult(successful=False, reason='seed is read at start-up')
+        return SetParametersResult(successful=True)
+
+    def _on_program(self, msg: PulseProgramMsg) -> None:
+        status = ProgramStatus(program_id=msg.program_id, content_hash=msg.content_hash)
+        status.header.stamp = self.get_clock().now().to_msg()
+        status.header.frame_id = msg.header.frame_id
+        try:
+            program_from_msg(msg)
+        except ValueError as error:
+            status.accepted = False
+            status.field = error_field(error)
+            status.reason = str(error)
+            self._rejected += 1
+            self.get_logger().warning(f'rejected program {msg.program_id!r}: {error}')
+        else:
+            status.accepted = True
+            self._accepted += 1
+            self.get_logger().info(f'accepted program {msg.program_id!r}')
+        self._status_pub.publish(status)
+        self._publish_diagnostics()
+
+    def _publish_diagnostics(self) -> None:
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        array.status = [DiagnosticStatus(
+            level=DiagnosticStatus.OK, name=self.get_fully_qualified_name(),
+            message=f'{self._accepted} programs accepted, {self._rejected} rejected',
+            hardware_id='nv_sim_backend')]
+        self._diagnostics_pub.publish(array)
+
+
+def _parse_args(argv: List[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog='sim_backend',
+        description='NV thermometry simulated backend node: <ns>/program in, <ns>/counts out.',
+        epilog='Parameters (set with --ros-args -p name:=value): ' + '; '.join(
+            f'{name} (default {default}): {text}'
+            for name, (default, text, _) in PARAMETERS.items()))
+    return parser.parse_args(argv)
+
+
+def main(args: Optional[List[str]] = None) -> None:
+    """Entry point of ``ros2 run nv_sim_backend sim_backend``."""
+    argv = sys.argv if args is None else args
+    _parse_args(remove_ros_args(argv)[1:])
+    rclpy.init(args=argv)
+    node = None
+    try:
+        node = SimBackendNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            # The context may be shut down already: log without /rosout.
+            rclpy.logging.get_logger('sim_backend').info('shutting down')
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
