@@ -1,0 +1,132 @@
+# Copyright 2026 The NV Thermometry Suite Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The node executables as real processes: they start, declare their parameters, talk, and stop.
+
+Each node is started through the ament index (where ``ros2 run`` finds it), in a domain of its
+own test, and stopped with SIGINT or SIGTERM; a clean stop exits with code 0.
+"""
+
+import signal
+import subprocess
+
+from diagnostic_msgs.msg import DiagnosticArray
+from nv_core.programs import PulseProgram, ramsey
+from nv_msgs_py.msg import PhotonCounts, ProgramStatus
+from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
+from nv_sequencer.conversions import program_msg_to_dict, program_to_msg
+import pytest
+from rcl_interfaces.srv import GetParameters, ListParameters
+
+NODES = [
+    pytest.param('nv_sequencer', 'sequencer', '/nv/nv_sequencer',
+                 {'period_s', 'tau_s', 'phase_rad', 'operating_temperature_k', 'shots'},
+                 id='sequencer'),
+    pytest.param('nv_sim_backend', 'sim_backend', '/nv/nv_sim_backend',
+                 {'true_temperature_k', 'seed'}, id='sim_backend'),
+    pytest.param('nv_estimator', 'estimator', '/nv/nv_estimator',
+                 {'prior_low_k', 'prior_high_k', 'credible_level'}, id='estimator'),
+]
+
+
+@pytest.mark.parametrize('package, executable, node_name, parameters', NODES)
+def test_help(package, executable, node_name, parameters, ros_executable):
+    done = subprocess.run([str(ros_executable(package, executable)), '--help'],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith(f'usage: {executable}')
+    for name in parameters:
+        assert name in done.stdout
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+@pytest.mark.parametrize('package, executable, node_name, parameters', NODES)
+def test_starts_declares_parameters_and_stops(package, executable, node_name, parameters,
+                                              signum, ros_processes, ros_probe):
+    node = ros_processes.start(package, executable)
+    node.wait_for_log(f'{executable} started')
+    ros_probe.wait_for_node(node_name)
+    listed = ros_probe.call(ListParameters, f'{node_name}/list_parameters',
+                            ListParameters.Request())
+    assert parameters <= set(listed.result.names)
+    assert node.stop(signum) == 0, node.log()
+    assert 'shutting down' in node.log()
+    assert 'Traceback' not in node.log()
+
+
+def test_parameters_from_the_command_line(ros_processes, ros_probe):
+    ros_processes.start('nv_sequencer', 'sequencer', '-p', 'tau_s:=2.5e-6', '-p', 'shots:=77')
+    ros_probe.wait_for_node('/nv/nv_sequencer')
+    got = ros_probe.call(GetParameters, '/nv/nv_sequencer/get_parameters',
+                         GetParameters.Request(names=['tau_s', 'shots']))
+    assert [got.values[0].double_value, got.values[1].integer_value] == [2.5e-6, 77]
+
+
+def test_out_of_range_parameter_is_refused(ros_processes):
+    node = ros_processes.start('nv_sequencer', 'sequencer', '-p', 'period_s:=-1.0')
+    assert node.popen.wait(timeout=60) != 0
+    assert 'period_s' in node.log()
+
+
+def test_sequencer_programs_are_accepted_by_the_backend(ros_processes, ros_probe):
+    programs = ros_probe.subscribe(PulseProgramMsg, '/nv/program')
+    statuses = ros_probe.subscribe(ProgramStatus, '/nv/program_status')
+    ros_processes.start('nv_sim_backend', 'sim_backend')
+    ros_processes.start('nv_sequencer', 'sequencer', '-p', 'period_s:=0.2')
+    ros_probe.spin_until(lambda: len(statuses) >= 2 and len(programs) >= 2,
+                         what='two programs and their verdicts')
+    program = PulseProgram.from_dict(program_msg_to_dict(programs.messages[0]))
+    assert programs.messages[0].content_hash == program.content_hash()
+    assert programs.messages[0].header.frame_id == 'nv'
+    verdict = statuses.messages[0]
+    assert verdict.accepted, verdict.reason
+    assert verdict.content_hash == program.content_hash()
+    assert (verdict.field, verdict.reason) == ('', '')
+
+
+def test_backend_rejects_a_bad_program_with_the_field(ros_processes, ros_probe):
+    statuses = ros_probe.subscribe(ProgramStatus, '/nv/program_status')
+    publisher = ros_probe.publisher(PulseProgramMsg, '/nv/program')
+    backend = ros_processes.start('nv_sim_backend', 'sim_backend')
+    ros_probe.wait_for_subscribers(publisher)
+    bad = program_to_msg(ramsey(1e-6), program_id='bad/1')
+    bad.tau_s = -1e-6
+    verdict = ros_probe.publish_until_received(publisher, bad, statuses)[0]
+    assert not verdict.accepted
+    assert verdict.program_id == 'bad/1'
+    assert verdict.field == 'tau_s'
+    assert 'tau_s' in verdict.reason
+    assert backend.returncode is None
+
+
+def test_estimator_takes_a_batch(ros_processes, ros_probe):
+    diagnostics = ros_probe.subscribe(DiagnosticArray, '/diagnostics')
+    publisher = ros_probe.publisher(PhotonCounts, '/nv/counts')
+    ros_processes.start('nv_estimator', 'estimator')
+    ros_probe.wait_for_subscribers(publisher)
+    counts = PhotonCounts(batch_seq=0, shots=3, count_histogram=[2, 1], total_photons=1)
+    program_to_msg(ramsey(1e-6), msg=counts.program)
+    status = ros_probe.publish_until_received(publisher, counts, diagnostics)[0].status[0]
+    assert status.name == '/nv/nv_estimator'
+    assert 'batches' in status.message
+
+
+def test_namespace_remap(ros_processes, ros_probe):
+    programs = ros_probe.subscribe(PulseProgramMsg, '/sensor2/program')
+    ros_processes.start('nv_sequencer', 'sequencer', '-r', '__ns:=/sensor2',
+                        '-p', 'period_s:=0.1')
+    ros_probe.wait_for_messages(programs, what='a program on /sensor2/program')
+    assert programs.messages[0].header.frame_id == 'sensor2'
+    assert '/sensor2/nv_sequencer' in ros_probe.node_names()
