@@ -392,17 +392,17 @@ class TestProgramValidationErrors:
         with pytest.raises(ProgramError, match='euler_rad'):
             PulseProgram(**_kwargs(euler_rad=[[0.1, 0.2, 0.3], [0.4, 0.5], [0.7, 0.8, 0.9]]))
 
-    @pytest.mark.xfail(strict=True, reason='BUG: euler_rad accepts strings (np.array(..., '
-                       'dtype=float) parses them), unlike every scalar field')
-    def test_string_angles(self):
-        angles = [['0.1', '0.2', '0.3'], [0.4, 0.5, 0.6], [0.7, 0.8, 0.9]]
-        with pytest.raises(ProgramError, match='euler_rad'):
-            PulseProgram(**_kwargs(euler_rad=angles))
-
-    @pytest.mark.xfail(strict=True, reason='BUG: euler_rad accepts bools (coerced to 0.0/1.0 '
-                       'rad), unlike every scalar field')
-    def test_bool_angles(self):
-        angles = [[True, 0.2, 0.3], [0.4, 0.5, 0.6], [0.7, 0.8, 0.9]]
+    @pytest.mark.xfail(strict=True, reason='BUG: euler_rad accepts non-real entries: '
+                       'np.array(..., dtype=float) parses strings, turns bools into 0/1 rad and '
+                       'drops imaginary parts, unlike every scalar field')
+    @pytest.mark.filterwarnings('ignore:Casting complex values to real')
+    @pytest.mark.parametrize('angles', [
+        pytest.param([['0.1', '0.2', '0.3'], [0.4, 0.5, 0.6], [0.7, 0.8, 0.9]], id='str'),
+        pytest.param([[True, 0.2, 0.3], [0.4, 0.5, 0.6], [0.7, 0.8, 0.9]], id='bool'),
+        pytest.param(np.array([[0.1 + 0.5j, 0.2, 0.3], [0.4, 0.5, 0.6], [0.7, 0.8, 0.9]]),
+                     id='complex-array'),
+    ])
+    def test_non_real_angles(self, angles):
         with pytest.raises(ProgramError, match='euler_rad'):
             PulseProgram(**_kwargs(euler_rad=angles))
 

@@ -168,7 +168,7 @@ class TestDerivativeAgainstFiniteDifferences:
 
     # Step h = 2e-4 K. z depends on T through theta (scale 1 / (kappa t) >= 1 / (2 pi x 2.8
     # MHz/K x 6 us) ~ 1e-2 K) and smooth rates: the O(h^4) truncation is
-    # ~ (kappa t h)^4 / 30 <~ 1e-9 relative. Rounding: see FD_PROGRAMS. rtol 1e-7.
+    # ~ (kappa t h)^4 / 30 <~ 1e-8 relative. Rounding: see FD_PROGRAMS. rtol 1e-7.
     STEP_K = 2e-4
 
     @pytest.mark.parametrize('make, atol', FD_PROGRAMS)
