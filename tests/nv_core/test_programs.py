@@ -196,8 +196,6 @@ class TestWireForm:
         assert echo != as_cpmg
         assert echo.content_hash() != as_cpmg.content_hash()
 
-    @pytest.mark.xfail(strict=True, reason='BUG: equal programs (0.0 vs -0.0 angle) get '
-                       'different content_hash (to_json keeps the sign of zero)')
     def test_equal_programs_same_hash_signed_zero(self):
         a = ramsey(2 * US, 0.0)
         b = ramsey(2 * US, -0.0)
@@ -392,9 +390,6 @@ class TestProgramValidationErrors:
         with pytest.raises(ProgramError, match='euler_rad'):
             PulseProgram(**_kwargs(euler_rad=[[0.1, 0.2, 0.3], [0.4, 0.5], [0.7, 0.8, 0.9]]))
 
-    @pytest.mark.xfail(strict=True, reason='BUG: euler_rad accepts non-real entries: '
-                       'np.array(..., dtype=float) parses strings, turns bools into 0/1 rad and '
-                       'drops imaginary parts, unlike every scalar field')
     @pytest.mark.filterwarnings('ignore:Casting complex values to real')
     @pytest.mark.parametrize('angles', [
         pytest.param([['0.1', '0.2', '0.3'], [0.4, 0.5, 0.6], [0.7, 0.8, 0.9]], id='str'),

@@ -388,16 +388,13 @@ class TestBlockModel:
         np.testing.assert_allclose(z, res.z, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(dz, res.dz_dt_per_k, rtol=1e-12, atol=1e-12)
 
-    @pytest.mark.xfail(strict=True, reason='BUG: PulseProgram resolves a missing mw_frequency_hz '
-                       'with DEFAULT_PARAMETERS, BlockModel with its params: the default frames '
-                       'differ for a non-default sensor')
     def test_default_frame_matches_program_for_other_sensor(self):
-        # Both defaults claim "resonant at the operating temperature"; for a sensor with
-        # another B_ref the program is instead resonant for the default sensor.
+        # Both defaults mean "resonant at the operating temperature" of the sensor given:
+        # BlockModel through its params, the builder through params=.
         params = DEFAULT_PARAMETERS.replace(b_ref_t=0.28e-3)
         angles, tau = _model_inputs(46, 3, 0.6 * US)
         z, dz, _, _ = BlockModel(3, tau, T_TARGET, params).evaluate(angles, gradient=False)
-        res = response(qsp(angles, tau), T_TARGET, params)
+        res = response(qsp(angles, tau, params=params), T_TARGET, params)
         np.testing.assert_allclose([z, dz], [res.z, res.dz_dt_per_k], rtol=1e-12, atol=1e-12)
 
     def test_no_gradient(self):

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Fisher information, cycle times, information rates, sensitivities and gains.
+"""
+Fisher information, cycle times, information rates, sensitivities and gains.
 
 Per-shot quantities (paper Sec. Methods):
 
@@ -37,7 +38,7 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
-from scipy.special import gammaln
+from scipy.special import gammaln, xlogy
 
 from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
 from nv_core.programs import PulseProgram
@@ -68,17 +69,15 @@ def fisher_photon_poisson(z, dz_dt_per_k, params: NVParameters = DEFAULT_PARAMET
 
 
 def poisson_pmf(k, mean):
-    """Poisson probabilities P(k; mean), broadcasting, exact at mean = 0."""
+    """Poisson probabilities P(k; mean) = mean^k e^-mean / k!, broadcasting, exact at mean 0."""
     k = np.asarray(k, dtype=float)
     mean = np.asarray(mean, dtype=float)
-    with np.errstate(divide='ignore'):
-        log_mean = np.where(mean > 0.0, np.log(np.where(mean > 0.0, mean, 1.0)), -np.inf)
-    logp = np.where(k == 0, -mean, k * log_mean - mean - gammaln(k + 1.0))
-    return np.exp(logp)
+    return np.exp(xlogy(k, mean) - mean - gammaln(k + 1.0))
 
 
 def photon_cutoff(params: NVParameters = DEFAULT_PARAMETERS, tail: float = 1e-18) -> int:
-    """Smallest k_max beyond which the bright/dark Poisson probabilities are all below ``tail``.
+    """
+    Smallest k_max beyond which the bright/dark Poisson probabilities are all below ``tail``.
 
     For means below one the pmf decreases with k and bounds the remaining tail.
     """
@@ -90,7 +89,8 @@ def photon_cutoff(params: NVParameters = DEFAULT_PARAMETERS, tail: float = 1e-18
 
 
 def count_distribution(z, params: NVParameters = DEFAULT_PARAMETERS, k_max=None):
-    """Probabilities P(k | z) of k = 0..k_max photons in one shot (spin-projection mixture).
+    """
+    Probabilities P(k | z) of k = 0..k_max photons in one shot (spin-projection mixture).
 
     Returns an array of shape shape(z) + (k_max + 1,).
     """
@@ -102,7 +102,8 @@ def count_distribution(z, params: NVParameters = DEFAULT_PARAMETERS, k_max=None)
 
 
 def fisher_photon_exact(z, dz_dt_per_k, params: NVParameters = DEFAULT_PARAMETERS, k_max=None):
-    """Exact photon-counting Fisher information per shot of the spin-projection mixture.
+    """
+    Exact photon-counting Fisher information per shot of the spin-projection mixture.
 
     F = sum_k (dP(k)/dT)^2 / P(k), dP(k)/dT = (z'/2) (Pois(k; n0) - Pois(k; n1)).
     """
@@ -165,7 +166,8 @@ class FiguresOfMerit:
 def figures_of_merit(program: PulseProgram, temperature_k,
                      params: NVParameters = DEFAULT_PARAMETERS, *,
                      include_init_photons: bool = False) -> FiguresOfMerit:
-    """Evaluate every figure of merit of ``program`` at ``temperature_k`` (exact photon model).
+    """
+    Evaluate every figure of merit of ``program`` at ``temperature_k`` (exact photon model).
 
     The photon rate and photon sensitivity use the exact spin-projection mixture; the
     Poisson approximation is reported beside it.
@@ -199,7 +201,8 @@ def peak_gain(curve_qsp, curve_ramsey):
 
 def rate_gain(fisher_qsp, fisher_ramsey, times_s, depth: int, *, t_p_s: float = 50e-9,
               overhead_s: float = 2.3e-6, t_dose_s: float = 0.0, equal_time: bool = False):
-    """Fisher-rate gain of a depth-d sequence over Ramsey on a grid of interrogation times.
+    """
+    Fisher-rate gain of a depth-d sequence over Ramsey on a grid of interrogation times.
 
     ``fisher_qsp`` and ``fisher_ramsey`` are per-shot F_C^(z) on ``times_s``. Returns the
     global gain max_t F_QSP/t_cyc^(d) / max_t F_Ram/t_cyc^Ram (Eq. peak-gains), or the

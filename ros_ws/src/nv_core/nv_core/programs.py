@@ -35,8 +35,9 @@ The plain JSON form (the wire format mirrored by the ``PulseProgram`` message) i
 
 Missing timing fields take the paper's defaults (t_init 2 us, t_read 300 ns, t_dead 0,
 no dose floor, t_p 50 ns); a missing ``mw_frequency_hz`` means resonant at the operating
-temperature (``0`` means the lab frame, theta = omega_q(T) tau, as in the paper's
-formulas); a missing ``shots`` means 1000.
+temperature, for the sensor parameters given as ``params=`` to a builder or to
+:meth:`PulseProgram.from_dict` (the paper's by default); ``0`` means the lab frame
+(theta = omega_q(T) tau, as in the paper's formulas); a missing ``shots`` means 1000.
 """
 
 from dataclasses import dataclass, field, fields, replace
@@ -84,7 +85,16 @@ def _real(name: str, value: Any) -> float:
     value = float(value)
     if not math.isfinite(value):
         raise ProgramError(f'{name}: expected a finite number, got {value!r}')
-    return value
+    return value + 0.0      # normalise -0.0 so that equal programs hash equally
+
+
+def _all_real(obj: Any) -> bool:
+    # True if every leaf of a nested list/tuple/array is a real number (bools excluded).
+    if isinstance(obj, np.ndarray):
+        return obj.dtype.kind in 'iuf'
+    if isinstance(obj, (list, tuple)):
+        return all(_all_real(item) for item in obj)
+    return isinstance(obj, numbers.Real) and not isinstance(obj, (bool, np.bool_))
 
 
 def _integer(name: str, value: Any) -> int:
@@ -166,11 +176,16 @@ class PulseProgram:
         object.__setattr__(self, 'shots', shots)
 
         try:
-            angles = np.array(self.euler_rad, dtype=float)
+            raw = np.asarray(self.euler_rad)
         except (TypeError, ValueError) as exc:
             raise ProgramError(
                 f'euler_rad: expected a ({depth + 1}, 3) array of real angles, '
                 f'got {self.euler_rad!r}') from exc
+        if raw.dtype.kind not in 'iuf' or not _all_real(self.euler_rad):
+            raise ProgramError(
+                f'euler_rad: expected a ({depth + 1}, 3) array of real angles, got '
+                f'{self.euler_rad!r} (element type {raw.dtype})')
+        angles = raw.astype(float) + 0.0
         if angles.shape != (depth + 1, 3):
             raise ProgramError(f'euler_rad: expected shape ({depth + 1}, 3) for depth {depth}, '
                                f'got shape {angles.shape}')
@@ -241,8 +256,14 @@ class PulseProgram:
         }
 
     @classmethod
-    def from_dict(cls, data: Dict[str, Any]) -> 'PulseProgram':
-        """Validate and build from the plain dict form; unknown keys are rejected."""
+    def from_dict(cls, data: Dict[str, Any], *,
+                  params: NVParameters = DEFAULT_PARAMETERS) -> 'PulseProgram':
+        """
+        Validate and build from the plain dict form; unknown keys are rejected.
+
+        A missing ``mw_frequency_hz`` is resolved as resonant at the operating temperature
+        for the sensor ``params``.
+        """
         if not isinstance(data, dict):
             raise ProgramError(f'program: expected a JSON object, got {type(data).__name__}')
         unknown = sorted(set(data) - set(_KEYS))
@@ -259,6 +280,7 @@ class PulseProgram:
             except TypeError as exc:
                 raise ProgramError('euler_rad: expected a list of [alpha, beta, gamma] '
                                    f'rows, got {kwargs["euler_rad"]!r}') from exc
+        _resolve_frequency(kwargs, params)
         return cls(**kwargs)
 
     def to_json(self) -> str:
@@ -292,12 +314,25 @@ HALF_PI = 0.5 * math.pi
 _PI_X = (0.0, HALF_PI, 0.0)
 
 
+def _resolve_frequency(kwargs: Dict[str, Any], params: NVParameters) -> None:
+    # A missing drive frequency means resonant at the operating temperature of *this* sensor.
+    if kwargs.get('mw_frequency_hz') is None:
+        temp = _real('operating_temperature_k', kwargs.get('operating_temperature_k', 305.0))
+        if temp > 0.0:
+            kwargs['mw_frequency_hz'] = resonant_frequency_hz(temp, params)
+
+
 def _timing(kwargs: Dict[str, Any]) -> Dict[str, Any]:
     allowed = {'t_p_s', 'mw_frequency_hz', 'operating_temperature_k', 't_init_s', 't_read_s',
-               't_dead_s', 't_dose_s', 'shots'}
+               't_dead_s', 't_dose_s', 'shots', 'params'}
     unknown = sorted(set(kwargs) - allowed)
     if unknown:
         raise ProgramError(f'builder: unknown option(s) {unknown}; allowed {sorted(allowed)}')
+    kwargs = dict(kwargs)
+    params = kwargs.pop('params', DEFAULT_PARAMETERS)
+    if not isinstance(params, NVParameters):
+        raise ProgramError(f'params: expected NVParameters, got {type(params).__name__}')
+    _resolve_frequency(kwargs, params)
     return kwargs
 
 
