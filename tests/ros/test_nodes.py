@@ -76,8 +76,10 @@ def test_parameters_from_the_command_line(ros_processes, ros_probe):
 
 def test_out_of_range_parameter_is_refused(ros_processes):
     node = ros_processes.start('nv_sequencer', 'sequencer', '-p', 'period_s:=-1.0')
-    assert node.popen.wait(timeout=60) != 0
+    assert node.popen.wait(timeout=60) == 2
+    assert 'invalid parameter' in node.log()
     assert 'period_s' in node.log()
+    assert 'Traceback' not in node.log()
 
 
 def test_sequencer_programs_are_accepted_by_the_backend(ros_processes, ros_probe):
@@ -129,4 +131,5 @@ def test_namespace_remap(ros_processes, ros_probe):
                         '-p', 'period_s:=0.1')
     ros_probe.wait_for_messages(programs, what='a program on /sensor2/program')
     assert programs.messages[0].header.frame_id == 'sensor2'
-    assert '/sensor2/nv_sequencer' in ros_probe.node_names()
+    ros_probe.wait_for_node('/sensor2/nv_sequencer')
+    assert '/nv/nv_sequencer' not in ros_probe.node_names()

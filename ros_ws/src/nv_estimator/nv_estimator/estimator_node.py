@@ -28,6 +28,7 @@ Topics (relative to the node's namespace, default ``/nv``):
 """
 
 import argparse
+import signal
 import sys
 from typing import List, Optional
 
@@ -36,11 +37,18 @@ from nv_msgs_py.msg import FisherDiagnostics, PhotonCounts, TemperatureEstimate
 from nv_sequencer.conversions import program_from_msg
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import Temperature
+
+#: Name of the executable (console script).
+PROGRAM = 'estimator'
+#: Longest wait of the executor [s]: how soon a SIGINT or SIGTERM is acted upon.
+SPIN_PERIOD_S = 0.1
 
 #: Parameters: name -> (default, description, (low, high)).
 PARAMETERS = {
@@ -106,7 +114,7 @@ class EstimatorNode(Node):
 
 def _parse_args(argv: List[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
-        prog='estimator',
+        prog=PROGRAM,
         description='NV thermometry estimator node: <ns>/counts in, <ns>/estimate out.',
         epilog='Parameters (set with --ros-args -p name:=value): ' + '; '.join(
             f'{name} (default {default}): {text}'
@@ -114,24 +122,42 @@ def _parse_args(argv: List[str]) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
-def main(args: Optional[List[str]] = None) -> None:
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt(f'signal {signum}')
+
+
+def main(args: Optional[List[str]] = None) -> int:
     """Entry point of ``ros2 run nv_estimator estimator``."""
     argv = sys.argv if args is None else args
     _parse_args(remove_ros_args(argv)[1:])
-    rclpy.init(args=argv)
+    # SIGINT and SIGTERM both raise KeyboardInterrupt in the main thread (rclpy's own handlers
+    # shut the context down from another thread, which races with the executor), and the
+    # executor waits at most SPIN_PERIOD_S so that the exception is raised promptly.
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _interrupt)
     node = None
+    exit_code = 0
     try:
         node = EstimatorNode()
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_PERIOD_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except InvalidParameterValueException as error:
+        rclpy.logging.get_logger(PROGRAM).fatal(f'invalid parameter: {error}')
+        exit_code = 2
     finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         if node is not None:
-            # The context may be shut down already: log without /rosout.
-            rclpy.logging.get_logger('estimator').info('shutting down')
+            node.get_logger().info('shutting down')
             node.destroy_node()
         rclpy.try_shutdown()
+    return exit_code
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())
