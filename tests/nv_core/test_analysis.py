@@ -158,9 +158,9 @@ class TestRefocusing:
         # form beats a dense scan of phi.
         prog = qsp([[0.3, 1.1, -0.4], [0.2, 0.9, 0.5], [0.0, 1.2, 0.0]], 1.5e-6)
         got = analysis.optimize_readout_phase(prog)
-        phis = np.linspace(-math.pi, math.pi, 20001)
-        scan = [abs(float(response(analysis._with_phase(prog, p), T0).dz_dt_per_k))
-                for p in phis[::50]]
+        scan = [abs(float(response(qsp([[0.3, 1.1, -0.4], [0.2, 0.9, 0.5], [0.0, 1.2, p]],
+                                       1.5e-6), T0).dz_dt_per_k))
+                for p in np.linspace(-math.pi, math.pi, 401)]
         assert got.chi_per_k >= max(scan) - 1e-12
         np.testing.assert_allclose(got.chi_per_k, analysis.chi_of(got.program), rtol=1e-12)
 
@@ -416,8 +416,30 @@ class TestAnalysisErrors:
             analysis.pole_blocks(ramsey_optimum(T2STAR), at='pulse')
 
     def test_zero_nominal_response(self):
-        # All-identity blocks of a zero-rate-derivative sensor: the spin stays at the pole
-        # and only z_eq(T) would move it; with frozen T1 (beta = 0 and T far from any
-        # dependence is not available), use the echo at frozen rates via the retention core.
+        # No physical program has chi_T exactly 0 (T1(T) always moves z), so the guard shared
+        # by every retention is tested directly.
         with pytest.raises(AnalysisError, match='chi_T = 0'):
             analysis._retention(1.0, 0.0)
+
+
+class TestBugsElsewhere:
+    """Bugs found in other nv_core modules while writing the analysis (xfail, strict)."""
+
+    P2 = DEFAULT_PARAMETERS.replace(b_ref_t=0.30e-3)    # a sensor with another bias field
+
+    @pytest.mark.xfail(strict=True, reason='control.ControlResult.program() builds the drive '
+                       'resonant for DEFAULT_PARAMETERS, not for the params optimised with')
+    def test_control_result_program_is_resonant_for_its_params(self):
+        res = optimize_qsp(2, 1.5 * T2STAR, params=self.P2, restarts=2,
+                           rng=np.random.default_rng(0))
+        chi = abs(float(response(res.program(), T0, self.P2).dz_dt_per_k))
+        np.testing.assert_allclose(chi, res.chi_per_k, rtol=1e-9)
+
+    @pytest.mark.xfail(strict=True, reason='control.optimize_ramsey builds its Ramsey programs '
+                       'without params=, so phase_rad is optimal for a drive resonant for '
+                       'DEFAULT_PARAMETERS')
+    def test_optimize_ramsey_phase_is_optimal_for_its_params(self):
+        opt = optimize_ramsey(T2STAR, params=self.P2)
+        prog = ramsey(T2STAR, float(opt.phase_rad), params=self.P2)
+        chi = abs(float(response(prog, T0, self.P2).dz_dt_per_k))
+        np.testing.assert_allclose(chi, opt.chi_per_k, rtol=1e-9)
