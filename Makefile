@@ -56,14 +56,12 @@ lint: build
 demo: build
 	source scripts/env.sh && python scripts/supervisor.py --duration $(DEMO_SECONDS)
 
-# Re-pin requirements/constraints.txt from a fresh resolution of requirements/dev.txt.
+# Re-pin requirements/constraints.txt from a fresh resolution of requirements/dev.txt
+# (in a scratch venv; review the diff before committing it).
 constraints:
 	rm -rf /tmp/nv-constraints-venv && $(PYTHON) -m venv /tmp/nv-constraints-venv
 	/tmp/nv-constraints-venv/bin/pip install -q -r requirements/dev.txt
-	{ sed -n '1,3p' requirements/constraints.txt; \
-	  /tmp/nv-constraints-venv/bin/pip freeze --exclude pip | grep -v '^-e' | sort -f; } \
-	  > requirements/constraints.txt.new
-	mv requirements/constraints.txt.new requirements/constraints.txt
+	/tmp/nv-constraints-venv/bin/python scripts/freeze_constraints.py > requirements/constraints.txt
 
 clean:
 	rm -rf ros_ws/build ros_ws/install ros_ws/log $(VENV)

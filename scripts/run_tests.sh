@@ -27,7 +27,9 @@ cd "$root"
 args=("$@")
 has_path=0
 for arg in "${args[@]}"; do
-  case "$arg" in tests*|ros_ws*) has_path=1 ;; esac
+  # A test path (file, directory, or file::test) replaces the default selection.
+  case "$arg" in -*) continue ;; esac
+  if [ -e "${arg%%::*}" ]; then has_path=1; fi
 done
 if [ "$has_path" = 0 ]; then
   args+=(tests ros_ws/src/*/test)

@@ -49,7 +49,7 @@ def executable_path(package: str, executable: str) -> Path:
 
 
 def default_params_file() -> Path:
-    """The suite's parameter file, as installed by nv_sequencer."""
+    """Return the suite's parameter file, as installed by nv_sequencer."""
     from ament_index_python.packages import get_package_share_directory
 
     return Path(get_package_share_directory('nv_sequencer')) / 'config' / 'nv_suite.yaml'

@@ -97,12 +97,19 @@ def _ros_test_environment():
     clean_shared_memory()
 
 
-def clean_shared_memory() -> None:
-    """Remove the Fast DDS shared-memory segments and ports that no live process uses."""
+def clean_shared_memory() -> str:
+    """
+    Remove the Fast DDS shared-memory segments and ports that no live process uses.
+
+    A process killed with SIGKILL leaves its segments in /dev/shm; ``fastdds shm clean``
+    (shipped with the Fast DDS wheel) removes those of dead processes only. Returns its report.
+    """
     fastdds = Path(sys.executable).parent / 'fastdds'
-    if fastdds.exists():
-        subprocess.run([str(fastdds), 'shm', 'clean'], stdout=subprocess.DEVNULL,
-                       stderr=subprocess.DEVNULL, timeout=60, check=False)
+    if not fastdds.exists():
+        return ''
+    done = subprocess.run([str(fastdds), 'shm', 'clean'], capture_output=True, text=True,
+                          timeout=60, check=False)
+    return done.stdout
 
 
 class DomainLease:
@@ -206,6 +213,7 @@ class NodeProcess:
         """Send ``sig``, wait up to ``grace`` seconds, then SIGKILL; return the exit code."""
         if self.popen.poll() is None:
             self.popen.send_signal(sig)
+            self.killed = self.killed or sig == signal.SIGKILL
             try:
                 self.popen.wait(timeout=grace)
             except subprocess.TimeoutExpired:
@@ -406,4 +414,11 @@ def ros_probe(ros_probe_factory, ros_domain) -> Probe:
 
 @pytest.fixture
 def ros_executable():
+    """``executable_path(package, executable)``: where ``ros2 run`` finds an executable."""
     return executable_path
+
+
+@pytest.fixture
+def ros_clean_shared_memory():
+    """``clean_shared_memory()``: run ``fastdds shm clean``, return its report."""
+    return clean_shared_memory

@@ -13,8 +13,9 @@
 # limitations under the License.
 
 """
-The interfaces of nv_msgs_py: installed where ROS tools look, documented, and usable across
-processes (each custom type is published by this process, relayed by another, received back).
+The interfaces of nv_msgs_py: installed where ROS tools look, documented, usable.
+
+Each custom type is also published by this process, relayed by another, and received back.
 """
 
 import math

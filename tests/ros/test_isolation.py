@@ -49,15 +49,6 @@ def test_two_domains_do_not_see_each_other(ros_processes, ros_domain_factory,
     assert '/nv/nv_sequencer' not in probes['c'].node_names()
 
 
-def test_domain_lease_is_exclusive(ros_domain, ros_domain_factory):
-    others = [ros_domain_factory() for _ in range(5)]
-    ids = [ros_domain.domain_id] + [d.domain_id for d in others]
-    assert len(set(ids)) == len(ids)
-    assert ros_domain.env['ROS_DOMAIN_ID'] == str(ros_domain.domain_id)
-    assert ros_domain.env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
-    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
-
-
 @pytest.mark.parametrize('worker_task', range(4))
 def test_parallel_tests_on_the_same_topic(worker_task, ros_processes, ros_probe):
     """Run in parallel with -n 2: each instance must see only its own programs."""

@@ -26,8 +26,8 @@ from nv_core.programs import PulseProgram, qsp, ramsey
 from nv_msgs_py.msg import PhotonCounts
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 from nv_sequencer.conversions import (ConversionError, error_field, program_dict_to_msg,
-                                      program_from_msg, program_msg_to_dict, program_to_msg,
-                                      PROGRAM_KEYS)
+                                      program_from_msg, PROGRAM_KEYS, program_msg_to_dict,
+                                      program_to_msg)
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 

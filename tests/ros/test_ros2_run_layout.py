@@ -37,7 +37,7 @@ DOCUMENTED = sorted(set(re.findall(r'^ros2 run (\w+) (\w+)', README, re.MULTILIN
 
 
 def _console_scripts(package):
-    """Executables declared in the package's setup.py (console_scripts)."""
+    """Return the executables declared in the package's setup.py (console_scripts)."""
     tree = ast.parse((ROOT / 'ros_ws' / 'src' / package / 'setup.py').read_text())
     scripts = []
     for node in ast.walk(tree):
