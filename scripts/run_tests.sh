@@ -41,7 +41,8 @@ if [ "$jobs" != 0 ]; then
 fi
 
 # --import-mode=importlib: every package has its own test/test_flake8.py and so on.
-python -m pytest --import-mode=importlib -p no:cacheprovider -ra --timeout=900 \
+# -p pytester: tests/ros/test_harness.py runs an inner pytest with the harness.
+python -m pytest --import-mode=importlib -p no:cacheprovider -p pytester -ra --timeout=900 \
   "${xdist[@]}" "${args[@]}"
 rc=$?
 if [ "$rc" = 5 ]; then

@@ -65,3 +65,22 @@ def test_shared_memory_of_a_killed_node_is_cleaned(ros_processes, ros_clean_shar
     if not (Path(sys.executable).parent / 'fastdds').exists():
         pytest.skip('fastdds tool not installed')
     assert _zombies_cleaned(ros_clean_shared_memory()) == 0
+
+
+FAILING_TEST = """
+def test_fails_with_a_running_node(ros_processes):
+    node = ros_processes.start('nv_sequencer', 'sequencer', '-p', 'period_s:=0.1')
+    node.wait_for_log('published program')
+    assert False, 'deliberate failure'
+"""
+
+
+def test_logs_of_the_nodes_are_attached_to_a_failure(pytester):
+    pytester.makeconftest(Path(__file__).with_name('conftest.py').read_text(encoding='utf-8'))
+    pytester.makepyfile(test_deliberate=FAILING_TEST)
+    result = pytester.runpytest_subprocess('-p', 'no:cacheprovider', '-p', 'no:xdist')
+    result.assert_outcomes(failed=1)
+    output = result.stdout.str()
+    assert 'log of nv_sequencer/sequencer' in output
+    assert 'sequencer started' in output
+    assert 'deliberate failure' in output
