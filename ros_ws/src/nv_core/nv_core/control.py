@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Optimal control: decoherence-aware Euler angles, the Ramsey phase, global rate optima.
+"""
+Optimal control: decoherence-aware Euler angles, the Ramsey phase, global rate optima.
 
 At fixed depth d and interrogation time t = d tau the 3(d+1) Euler angles
 phi = (alpha_0, beta_0, gamma_0, ..., alpha_d, beta_d, gamma_d) are chosen to maximise one
@@ -35,18 +36,19 @@ dz/dT(phi) = a sin(phi) + b cos(phi), the optimum is |dz/dT| = hypot(a, b).
 """
 
 from dataclasses import asdict, dataclass, field
+import importlib.resources
 import json
 import math
+import numbers
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
-import scipy.optimize
-
-from nv_core.errors import OptionError, TableError
+from nv_core.errors import OptionError, ParameterError, TableError
 from nv_core.information import cycle_time_s, fisher_binary
 from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
 from nv_core.programs import PulseProgram, qsp, ramsey
-from nv_core.response import BlockModel, response
+from nv_core.response import BlockModel, euler_stack, response
+import scipy.optimize
 
 OBJECTIVES = ('fisher', 'chi', 'photon_rate')
 _SAT = 1e-12
@@ -59,7 +61,8 @@ def wrap_angles(angles: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ControlResult:
-    """Outcome of one optimisation at fixed (d, t).
+    """
+    Outcome of one optimisation at fixed (d, t).
 
     ``angles_rad`` is the best (d+1, 3) angle array; ``value`` its objective; ``restart_values``
     the objective reached by every restart (sorted, best first).
@@ -75,6 +78,8 @@ class ControlResult:
     dz_dt_per_k: float
     restart_values: np.ndarray
     n_evaluations: int
+    #: Sensor parameters the angles were optimised for.
+    params: NVParameters = field(default=DEFAULT_PARAMETERS, repr=False)
 
     @property
     def chi_per_k(self) -> float:
@@ -92,8 +97,14 @@ class ControlResult:
         return self.interrogation_time_s / self.depth
 
     def program(self, **timing: Any) -> PulseProgram:
-        """The optimum as a QSP pulse program (resonant at ``temperature_k`` by default)."""
+        """
+        Return the optimum as a QSP pulse program.
+
+        By default the drive is resonant at ``temperature_k`` for the sensor ``params`` the
+        angles were optimised for (the frame of the optimisation); ``timing`` overrides.
+        """
         timing.setdefault('operating_temperature_k', self.temperature_k)
+        timing.setdefault('params', self.params)
         return qsp(self.angles_rad.tolist(), self.tau_s, **timing)
 
 
@@ -141,6 +152,44 @@ class _Objective:
         z, dz, _, _ = self.model.evaluate(x, gradient=False)
         return -self.value_of(z, dz)
 
+    def values_batch(self, x: np.ndarray) -> np.ndarray:
+        """Negative objective of a population, ``x`` of shape (3(d+1), S) (scipy's layout)."""
+        x = np.asarray(x, dtype=float)
+        n_sets = x.shape[1]
+        self.n_evaluations += n_sets
+        z, dz = _batch_response(self.model, x.T)
+        if self.objective == 'fisher':
+            return -dz * dz / np.maximum(1.0 - z * z, _SAT)
+        if self.objective == 'chi':
+            return -dz * dz
+        nbar0 = self.params.mean_photons
+        c = self.params.contrast
+        return -(nbar0 * c * dz) ** 2 / (nbar0 * (1.0 + c * z)) / self.cycle_time
+
+
+def _batch_response(model: BlockModel, angle_sets: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    Evaluate z and dz/dT of many angle sets at once (batched forward pass of BlockModel).
+
+    ``angle_sets`` has shape (S, 3(d+1)); returns two arrays of shape (S,). The state of each
+    set is the 7-vector v = (r, dr/dT, 1) of :class:`BlockModel`; every block costs two
+    batched products instead of one small product per set.
+    """
+    n = model.depth + 1
+    n_sets = angle_sets.shape[0]
+    rot, _ = euler_stack(angle_sets.reshape(n_sets * n, 3))
+    rot = rot.reshape(n_sets, n, 3, 3)
+    e_t = model.free_matrix.T
+    v = np.zeros((n_sets, 7))
+    v[:, 2] = 1.0
+    v[:, 6] = 1.0
+    for k in range(n):
+        if k:
+            v = v @ e_t
+        pair = v[:, :6].reshape(n_sets, 2, 3)
+        v[:, :6] = np.einsum('sij,scj->sci', rot[:, k], pair).reshape(n_sets, 6)
+    return v[:, 2], v[:, 5]
+
 
 _LBFGS_OPTIONS = {'maxiter': 5000, 'ftol': 1e-15, 'gtol': 1e-10, 'maxcor': 20}
 
@@ -155,22 +204,31 @@ def optimize_qsp(depth: int, interrogation_time_s: float, *,
                  initial: Optional[Sequence[np.ndarray]] = None,
                  t_p_s: float = 50e-9, overhead_s: float = 2.3e-6,
                  options: Optional[Dict[str, Any]] = None) -> ControlResult:
-    """Maximise an objective over the Euler angles of a depth-d sequence at fixed t = d tau.
+    """
+    Maximise an objective over the Euler angles of a depth-d sequence at fixed t = d tau.
 
     Parameters
     ----------
     depth, interrogation_time_s
         Depth d >= 1 and nominal interrogation time t [s]; tau = t / d.
     temperature_k
-        Operating temperature (default ``params.t_target_k``); the drive is resonant there.
+        Operating temperature (default ``params.t_target_k``); the drive is resonant there,
+        for the sensor ``params``.
+    params
+        Sensor parameters (default: the paper's).
     objective
         One of ``'fisher'``, ``'chi'``, ``'photon_rate'``.
     restarts
-        Number of uniformly random starts (seeded by ``rng``; default seed 0).
+        Number of uniformly random starts. Ignored by ``method='de'``, whose population
+        replaces them.
+    rng
+        Generator of the random starts and of the DE seed (default
+        ``numpy.random.default_rng(0)``).
     bounds
         ``'periodic'`` (unbounded, wrapped) or ``'box'`` ([-pi, pi] as in the paper).
     method
-        ``'lbfgsb'`` or ``'de'`` (differential evolution + L-BFGS-B polish).
+        ``'lbfgsb'`` or ``'de'`` (differential evolution over the box [-pi, pi], population
+        evaluated in vectorised batches, then L-BFGS-B polishing with ``bounds``).
     gradient
         ``'analytic'`` (adjoint) or ``'numeric'`` (scipy finite differences; for benchmarks).
     initial
@@ -179,6 +237,7 @@ def optimize_qsp(depth: int, interrogation_time_s: float, *,
         Cycle timing used by the ``'photon_rate'`` objective.
     options
         Overrides of the L-BFGS-B options (unknown keys are rejected).
+
     """
     if objective not in OBJECTIVES:
         raise OptionError(f'objective must be one of {list(OBJECTIVES)}, got {objective!r}')
@@ -200,6 +259,9 @@ def optimize_qsp(depth: int, interrogation_time_s: float, *,
         raise OptionError(f'depth must be >= 1, got {depth}')
     if not interrogation_time_s > 0.0:
         raise OptionError(f'interrogation_time_s must be > 0, got {interrogation_time_s!r}')
+    if (isinstance(restarts, bool) or not isinstance(restarts, numbers.Integral)
+            or restarts < 0):
+        raise OptionError(f'restarts must be an integer >= 0, got {restarts!r}')
     if rng is None:
         rng = np.random.default_rng(0)
     temp = params.t_target_k if temperature_k is None else float(temperature_k)
@@ -219,17 +281,24 @@ def optimize_qsp(depth: int, interrogation_time_s: float, *,
         return scipy.optimize.minimize(fun.value_only, x0, jac=None, method='L-BFGS-B',
                                        bounds=lb_bounds, options=opts)
 
-    starts = [np.asarray(s, dtype=float).reshape(-1) for s in (initial or [])]
-    starts += [rng.uniform(-math.pi, math.pi, n) for _ in range(int(restarts))]
-    if not starts:
-        raise OptionError('restarts must be >= 1 when no initial point is given')
+    extra = [np.asarray(s, dtype=float).reshape(-1) for s in (initial or [])]
+    for i, x0 in enumerate(extra):
+        if x0.shape != (n,) or not np.all(np.isfinite(x0)):
+            raise OptionError(f'initial[{i}] must hold {n} finite angles for depth {depth}, '
+                              f'got shape {x0.shape}')
     values = []
     best_x, best_f = None, math.inf
     if method == 'de':
+        # The population replaces the random restarts; evaluated in batches (vectorized).
         seed = int(rng.integers(2 ** 31))
         de = scipy.optimize.differential_evolution(
-            fun.value_only, box, seed=seed, polish=False, tol=1e-10, maxiter=3000)
-        starts = [de.x] + starts[:len(initial or [])]
+            fun.values_batch, box, seed=seed, polish=False, tol=1e-10, maxiter=3000,
+            vectorized=True, updating='deferred')
+        starts = [de.x] + extra
+    else:
+        starts = extra + [rng.uniform(-math.pi, math.pi, n) for _ in range(int(restarts))]
+        if not starts:
+            raise OptionError('restarts must be >= 1 when no initial point is given')
     for x0 in starts:
         res = local(x0)
         values.append(-float(res.fun))
@@ -241,7 +310,7 @@ def optimize_qsp(depth: int, interrogation_time_s: float, *,
                          temperature_k=temp, objective=objective, angles_rad=angles,
                          value=-best_f, z=float(z), dz_dt_per_k=float(dz),
                          restart_values=np.sort(np.array(values))[::-1],
-                         n_evaluations=fun.n_evaluations)
+                         n_evaluations=fun.n_evaluations, params=params)
 
 
 # --------------------------------------------------------------------------- Ramsey
@@ -268,7 +337,8 @@ class RamseyOptimum:
 def optimize_ramsey(interrogation_time_s, *, temperature_k: Optional[float] = None,
                     params: NVParameters = DEFAULT_PARAMETERS,
                     mw_frequency_hz: Optional[float] = None) -> RamseyOptimum:
-    """Ramsey with the readout phase maximising chi_T, in closed form, at each time t.
+    """
+    Ramsey with the readout phase maximising chi_T, in closed form, at each time t.
 
     With U_1 = Rx(pi/2) Rz(phi) the measured z is the y component after Rz(phi), so
     z(phi) = x sin(phi) + y cos(phi) and dz/dT(phi) = x' sin(phi) + y' cos(phi); the maximum
@@ -279,7 +349,7 @@ def optimize_ramsey(interrogation_time_s, *, temperature_k: Optional[float] = No
     phases = np.empty_like(times)
     zs = np.empty_like(times)
     dzs = np.empty_like(times)
-    kwargs = {'operating_temperature_k': temp}
+    kwargs = {'operating_temperature_k': temp, 'params': params}
     if mw_frequency_hz is not None:
         kwargs['mw_frequency_hz'] = mw_frequency_hz
     for i, t in enumerate(times):
@@ -292,8 +362,9 @@ def optimize_ramsey(interrogation_time_s, *, temperature_k: Optional[float] = No
         zs[i] = x * math.sin(phi) + y * math.cos(phi)
         dzs[i] = a * math.sin(phi) + b * math.cos(phi)
     shape = np.shape(interrogation_time_s)
-    return RamseyOptimum(interrogation_time_s=times.reshape(shape), phase_rad=phases.reshape(shape),
-                         z=zs.reshape(shape), dz_dt_per_k=dzs.reshape(shape))
+    return RamseyOptimum(interrogation_time_s=times.reshape(shape),
+                         phase_rad=phases.reshape(shape), z=zs.reshape(shape),
+                         dz_dt_per_k=dzs.reshape(shape))
 
 
 # ------------------------------------------------------------------ grids and rates
@@ -304,7 +375,8 @@ PAPER_GRID_T_OVER_T2STAR = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 
 def optimize_grid(depth: int, times_s: Sequence[float], *, restarts: int = 16,
                   rng: Optional[np.random.Generator] = None, warm_start: bool = True,
                   progress=None, **kwargs: Any) -> List[ControlResult]:
-    """Optimise a depth-d sequence at each interrogation time of a grid.
+    """
+    Optimise a depth-d sequence at each interrogation time of a grid.
 
     With ``warm_start`` the optimum of the previous grid point (angles unchanged, tau rescaled)
     is tried first, beside the random restarts. ``progress`` is called once per point.
@@ -339,17 +411,36 @@ def global_rate_optimum(depth: Optional[int], *, overhead_s: float = 2.3e-6,
                         t_bounds_s: Tuple[float, float] = (0.05e-6, 12e-6),
                         restarts: int = 8, rng: Optional[np.random.Generator] = None,
                         xatol_s: float = 1e-10) -> RateOptimum:
-    """Maximise F_C^(z)(t) / t_cyc(t) continuously over t (``depth=None``: Ramsey).
+    """
+    Maximise F_C^(z)(t) / t_cyc(t) continuously over t (``depth=None``: Ramsey).
 
-    The angles are re-optimised at every trial t (warm-started from the best so far, with
-    ``restarts`` random starts on the first evaluations), inside a bounded Brent search
-    seeded by a coarse scan of ``t_bounds_s``.
+    A coarse geometric scan of ``t_bounds_s`` (16 points) brackets the optimum; at every scan
+    point the angles are optimised from ``restarts`` seeded random starts plus the optimum of
+    the previous scan point. A bounded Brent search then refines t inside the bracket; there
+    each trial t is warm-started from the optimum of the nearest t already evaluated (no
+    random restarts: the landscape moves smoothly with t).
+
+    Parameters
+    ----------
+    depth
+        QSP depth d, or ``None`` for phase-optimised Ramsey (closed-form phase).
+    overhead_s, t_p_s, t_dose_s
+        Cycle timing of Eq. tcyc-dose; n_p = d + 1 pulses for QSP, 2 for Ramsey.
+    t_bounds_s
+        Search interval of the interrogation time t [s].
+    restarts, rng
+        Random starts per scan point and their generator (default seed 0).
+    params
+        Sensor parameters (default: the paper's).
+    xatol_s
+        Absolute tolerance of the Brent search on t [s].
+
     """
     if rng is None:
         rng = np.random.default_rng(0)
     n_p = 2 if depth is None else depth + 1
     cache: Dict[float, Tuple[float, Optional[np.ndarray]]] = {}
-    best: Dict[str, Any] = {'angles': None}
+    phase = {'scan': True}
 
     def fisher_at(t: float) -> Tuple[float, Optional[np.ndarray]]:
         if t in cache:
@@ -358,11 +449,14 @@ def global_rate_optimum(depth: Optional[int], *, overhead_s: float = 2.3e-6,
             val = float(optimize_ramsey(t, params=params).fisher)
             ang = None
         else:
-            init = [best['angles']] if best['angles'] is not None else None
-            res = optimize_qsp(depth, t, params=params, restarts=restarts, rng=rng,
-                               initial=init)
+            init = None
+            if cache:
+                nearest = min(cache, key=lambda u: abs(u - t))
+                init = [cache[nearest][1]]
+            res = optimize_qsp(depth, t, params=params,
+                               restarts=restarts if phase['scan'] or not init else 0,
+                               rng=rng, initial=init)
             val, ang = res.value, res.angles_rad
-            best['angles'] = ang
         cache[t] = (val, ang)
         return cache[t]
 
@@ -374,6 +468,7 @@ def global_rate_optimum(depth: Optional[int], *, overhead_s: float = 2.3e-6,
     lo, hi = t_bounds_s
     scan = np.geomspace(lo, hi, 16)
     vals = [neg_rate(float(t)) for t in scan]
+    phase['scan'] = False
     i = int(np.argmin(vals))
     a, b = scan[max(i - 1, 0)], scan[min(i + 1, len(scan) - 1)]
     res = scipy.optimize.minimize_scalar(neg_rate, bounds=(a, b), method='bounded',
@@ -400,13 +495,14 @@ class AngleEntry:
     temperature_k: float = 305.0
 
     def program(self, **timing: Any) -> PulseProgram:
-        """The entry as a QSP pulse program."""
+        """Return the entry as a QSP pulse program."""
         timing.setdefault('operating_temperature_k', self.temperature_k)
         return qsp([list(r) for r in self.angles_rad], self.tau_s, **timing)
 
 
 class AngleTable:
-    """A set of optimal-angle entries that can be saved to / loaded from JSON.
+    """
+    A set of optimal-angle entries that can be saved to / loaded from JSON.
 
     The JSON form is ``{"format": "nv_core.angle_table/1", "parameters": {...},
     "entries": [{"depth": ..., "t_over_t2star": ..., "tau_s": ..., "angles_rad": [[...]],
@@ -450,42 +546,123 @@ class AngleTable:
 
     @classmethod
     def from_dict(cls, data: Dict[str, Any]) -> 'AngleTable':
-        """Validate and build from the JSON form."""
-        if not isinstance(data, dict) or data.get('format') != cls.FORMAT:
-            raise TableError(f'angle table: expected format {cls.FORMAT!r}')
-        params = NVParameters.from_dict(data.get('parameters', {}))
-        entries = []
-        for i, raw in enumerate(data.get('entries', [])):
-            try:
-                ang = np.asarray(raw['angles_rad'], dtype=float)
-                depth = int(raw['depth'])
-                if ang.shape != (depth + 1, 3) or not np.all(np.isfinite(ang)):
-                    raise TableError(f'entry {i}: angles_rad must be a finite '
-                                     f'({depth + 1}, 3) array, got shape {ang.shape}')
-                entries.append(AngleEntry(
-                    depth=depth, t_over_t2star=float(raw['t_over_t2star']),
-                    tau_s=float(raw['tau_s']),
-                    angles_rad=tuple(tuple(float(a) for a in row) for row in ang),
-                    chi_per_k=float(raw['chi_per_k']), fisher=float(raw['fisher']),
-                    objective=str(raw.get('objective', 'fisher')),
-                    temperature_k=float(raw.get('temperature_k', 305.0))))
-            except (KeyError, TypeError, ValueError) as exc:
-                if isinstance(exc, TableError):
-                    raise
-                raise TableError(f'entry {i}: malformed ({exc!r})') from exc
-        return cls(entries, params)
+        """
+        Validate and build from the JSON form.
+
+        Raises :class:`~nv_core.errors.TableError` naming what is wrong: not an object, wrong
+        ``format``, unknown top-level or entry keys, bad ``parameters``, ``entries`` not a
+        list, an entry that is not an object or misses a field, a depth that is not an
+        integer >= 1, non-positive t/T2*, tau or temperature, angles that are not a finite
+        (d+1, 3) array, a non-finite or negative chi/F, an unknown objective.
+        """
+        if not isinstance(data, dict):
+            raise TableError(f'angle table: expected a JSON object, got {type(data).__name__}')
+        if data.get('format') != cls.FORMAT:
+            raise TableError(f'angle table: expected format {cls.FORMAT!r}, '
+                             f'got {data.get("format")!r}')
+        unknown = sorted(set(data) - {'format', 'parameters', 'entries'})
+        if unknown:
+            raise TableError(f'angle table: unknown key(s) {unknown}')
+        try:
+            params = NVParameters.from_dict(data.get('parameters', {}))
+        except (ParameterError, TypeError) as exc:
+            raise TableError(f'angle table: bad parameters ({exc})') from exc
+        raw_entries = data.get('entries', [])
+        if not isinstance(raw_entries, list):
+            raise TableError(f'angle table: entries must be a list, '
+                             f'got {type(raw_entries).__name__}')
+        return cls([_entry_from_dict(i, raw) for i, raw in enumerate(raw_entries)], params)
 
     def save(self, path) -> None:
-        """Write the table as JSON."""
+        """Write the table as JSON to a path or a writable text stream."""
+        if hasattr(path, 'write'):
+            json.dump(self.to_dict(), path, indent=1)
+            return
         with open(path, 'w', encoding='utf-8') as fh:
             json.dump(self.to_dict(), fh, indent=1)
 
     @classmethod
     def load(cls, path) -> 'AngleTable':
-        """Read a table written by :meth:`save`."""
+        """Read a table written by :meth:`save` from a path or a readable text stream."""
+        if hasattr(path, 'read'):
+            return cls.from_json(path.read(), source='stream')
         with open(path, encoding='utf-8') as fh:
-            try:
-                data = json.load(fh)
-            except json.JSONDecodeError as exc:
-                raise TableError(f'angle table {path}: invalid JSON ({exc})') from exc
+            return cls.from_json(fh.read(), source=str(path))
+
+    @classmethod
+    def from_json(cls, text: str, *, source: str = 'text') -> 'AngleTable':
+        """Parse and validate the JSON text form."""
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise TableError(f'angle table {source}: invalid JSON ({exc})') from exc
         return cls.from_dict(data)
+
+
+_ENTRY_KEYS = ('depth', 't_over_t2star', 'tau_s', 'angles_rad', 'chi_per_k', 'fisher',
+               'objective', 'temperature_k')
+
+
+def _entry_from_dict(i: int, raw: Any) -> AngleEntry:
+    if not isinstance(raw, dict):
+        raise TableError(f'entry {i}: expected an object, got {type(raw).__name__}')
+    unknown = sorted(set(raw) - set(_ENTRY_KEYS))
+    if unknown:
+        raise TableError(f'entry {i}: unknown key(s) {unknown}; expected {list(_ENTRY_KEYS)}')
+    missing = [k for k in _ENTRY_KEYS[:6] if k not in raw]
+    if missing:
+        raise TableError(f'entry {i}: missing field(s) {missing}')
+
+    def number(key: str, positive: bool) -> float:
+        value = raw[key]
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise TableError(f'entry {i}: {key} must be a number, got {value!r}')
+        value = float(value)
+        if not math.isfinite(value) or (value <= 0.0 if positive else value < 0.0):
+            raise TableError(f'entry {i}: {key} must be finite and '
+                             f'{"> 0" if positive else ">= 0"}, got {value!r}')
+        return value
+
+    depth = raw['depth']
+    if isinstance(depth, bool) or not isinstance(depth, numbers.Integral) or depth < 1:
+        raise TableError(f'entry {i}: depth must be an integer >= 1, got {depth!r}')
+    depth = int(depth)
+    try:
+        ang = np.asarray(raw['angles_rad'], dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise TableError(f'entry {i}: angles_rad must be a finite ({depth + 1}, 3) array '
+                         f'({exc})') from exc
+    if ang.shape != (depth + 1, 3) or not np.all(np.isfinite(ang)):
+        raise TableError(f'entry {i}: angles_rad must be a finite ({depth + 1}, 3) array, '
+                         f'got shape {ang.shape}')
+    objective = raw.get('objective', 'fisher')
+    if objective not in OBJECTIVES:
+        raise TableError(f'entry {i}: objective must be one of {list(OBJECTIVES)}, '
+                         f'got {objective!r}')
+    if 'temperature_k' in raw:
+        temperature = number('temperature_k', True)
+    else:
+        temperature = 305.0
+    return AngleEntry(depth=depth, t_over_t2star=number('t_over_t2star', True),
+                      tau_s=number('tau_s', True),
+                      angles_rad=tuple(tuple(float(a) for a in row) for row in ang),
+                      chi_per_k=number('chi_per_k', False), fisher=number('fisher', False),
+                      objective=objective, temperature_k=temperature)
+
+
+#: Resource name of the shipped angle table (inside the ``nv_core`` package).
+DEFAULT_ANGLE_TABLE_RESOURCE = 'data/angle_table.json'
+
+
+def load_default_angle_table() -> AngleTable:
+    """
+    Load the shipped table of optimal angles (``nv_core/data/angle_table.json``).
+
+    It holds the F_C^(z)-optimal angles at T_target = 305.0 K of the default parameters for
+    d in {1, 2, 3, 5, 7, 10, 15, 20} at every t/T2* of :data:`PAPER_GRID_T_OVER_T2STAR`,
+    produced by ``nv-core-paper angles``. Loaded with :mod:`importlib.resources`, so it works
+    from an installed package, a wheel or a source tree.
+    """
+    resource = importlib.resources.files('nv_core').joinpath(DEFAULT_ANGLE_TABLE_RESOURCE)
+    return AngleTable.from_json(resource.read_text(encoding='utf-8'),
+                                source=f'nv_core/{DEFAULT_ANGLE_TABLE_RESOURCE}')
