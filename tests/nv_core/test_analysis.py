@@ -422,22 +422,17 @@ class TestAnalysisErrors:
             analysis._retention(1.0, 0.0)
 
 
-class TestBugsElsewhere:
-    """Bugs found in other nv_core modules while writing the analysis (xfail, strict)."""
+class TestParamsAwarePrograms:
+    """Regressions: programs built by control are resonant for the parameters optimised with."""
 
     P2 = DEFAULT_PARAMETERS.replace(b_ref_t=0.30e-3)    # a sensor with another bias field
 
-    @pytest.mark.xfail(strict=True, reason='control.ControlResult.program() builds the drive '
-                       'resonant for DEFAULT_PARAMETERS, not for the params optimised with')
     def test_control_result_program_is_resonant_for_its_params(self):
         res = optimize_qsp(2, 1.5 * T2STAR, params=self.P2, restarts=2,
                            rng=np.random.default_rng(0))
         chi = abs(float(response(res.program(), T0, self.P2).dz_dt_per_k))
         np.testing.assert_allclose(chi, res.chi_per_k, rtol=1e-9)
 
-    @pytest.mark.xfail(strict=True, reason='control.optimize_ramsey builds its Ramsey programs '
-                       'without params=, so phase_rad is optimal for a drive resonant for '
-                       'DEFAULT_PARAMETERS')
     def test_optimize_ramsey_phase_is_optimal_for_its_params(self):
         opt = optimize_ramsey(T2STAR, params=self.P2)
         prog = ramsey(T2STAR, float(opt.phase_rad), params=self.P2)

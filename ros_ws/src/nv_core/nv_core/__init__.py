@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""nv_core: ROS-free physics and mathematics of closed-loop NV thermometry.
+"""
+nv_core: ROS-free physics and mathematics of closed-loop NV thermometry.
 
 Modules, one idea each: :mod:`~nv_core.parameters` (sensor parameters),
 :mod:`~nv_core.transduction` (r(T), B0, omega_q, kappa), :mod:`~nv_core.decoherence`

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Open-system model of the NV qubit: the paper's section "Decoherence Model".
+"""
+Open-system model of the NV qubit: the paper's section "Decoherence Model".
 
 Qubit basis {|0> = m_s 0, |1> = m_s -1}, sigma_z = diag(+1, -1), so z = <sigma_z> = +1 is the
 bright state. The m_s = -1 level lies omega_q(T) above m_s = 0, hence the lowering operator
@@ -35,10 +36,9 @@ z relaxes as z_eq + (z - z_eq) mu with mu = exp(-tau / T1) and z_eq = 1 / (2 n_t
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
-
 from nv_core.parameters import DEFAULT_PARAMETERS, HBAR_J_S, K_B_J_PER_K, NVParameters
 from nv_core.transduction import qubit_frequency_rad_s, qubit_frequency_slope_rad_s_per_k
+import scipy.linalg
 
 #: Pauli matrices in the basis (|0>, |1>).
 SIGMA_X = np.array([[0, 1], [1, 0]], dtype=complex)
@@ -65,7 +65,8 @@ def base_relaxation_rate(params: NVParameters = DEFAULT_PARAMETERS) -> float:
 
 @dataclass(frozen=True)
 class Rates:
-    """Decoherence rates at an array of temperatures, with their analytic T-derivatives.
+    """
+    Decoherence rates at an array of temperatures, with their analytic T-derivatives.
 
     Attributes are arrays broadcast to the shape of the temperatures.
     ``transverse`` is 1/T2 (the total transverse decay rate), ``longitudinal`` is 1/T1,
@@ -132,7 +133,7 @@ def t2_s(temperature_k, params: NVParameters = DEFAULT_PARAMETERS):
 
 
 def collapse_operators(temperature_k: float, params: NVParameters = DEFAULT_PARAMETERS):
-    """The Lindblad operators [L_down, L_up, L_phi] (2x2 complex) at one temperature."""
+    """Return the Lindblad operators [L_down, L_up, L_phi] (2x2 complex) at one temperature."""
     r = rates(float(temperature_k), params)
     ops = [np.sqrt(float(r.gamma_down)) * SIGMA_MINUS, np.sqrt(float(r.gamma_up)) * SIGMA_PLUS]
     if float(r.gamma_phi) > 0.0:
@@ -152,10 +153,11 @@ def _spost(a):
 
 def liouvillian(temperature_k: float, detuning_rad_s: float,
                 params: NVParameters = DEFAULT_PARAMETERS) -> np.ndarray:
-    """4x4 Liouvillian L with d vec(rho)/dt = L vec(rho) (column-stacking vec).
+    r"""
+    Return the 4x4 Liouvillian L with d vec(rho)/dt = L vec(rho) (column-stacking vec).
 
-    .. math:: \\dot\\rho = -i[H, \\rho] + \\sum_k L_k \\rho L_k^\\dagger
-              - \\tfrac12\\{L_k^\\dagger L_k, \\rho\\},\\quad H = \\tfrac{\\Delta}{2}\\sigma_z.
+    .. math:: \dot\rho = -i[H, \rho] + \sum_k L_k \rho L_k^\dagger
+              - \tfrac12\{L_k^\dagger L_k, \rho\},\quad H = \tfrac{\Delta}{2}\sigma_z.
     """
     h = 0.5 * float(detuning_rad_s) * SIGMA_Z
     sup = -1j * (_spre(h) - _spost(h))
@@ -176,7 +178,8 @@ _PAULIS = (IDENTITY_2, SIGMA_X, SIGMA_Y, SIGMA_Z)
 
 
 def superoperator_to_bloch(superop: np.ndarray) -> np.ndarray:
-    """Convert a 4x4 superoperator into the real 4x4 affine map on (1, x, y, z).
+    """
+    Convert a 4x4 superoperator into the real 4x4 affine map on (1, x, y, z).
 
     Column j is the image of rho_j = P_j / 2 (P_0 = I, P_1..3 = Pauli), expressed as
     components Tr(P_i rho'), so row 0 is the trace (1 for a trace-preserving map).

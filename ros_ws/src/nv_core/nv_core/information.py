@@ -38,11 +38,10 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
-from scipy.special import gammaln, xlogy
-
 from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
 from nv_core.programs import PulseProgram
 from nv_core.response import response
+from scipy.special import gammaln, xlogy
 
 #: Guard on 1 - z^2 so that a saturated fringe gives a finite (huge) information.
 _SATURATION_FLOOR = 1e-300
@@ -136,7 +135,7 @@ def sensitivity_k_per_sqrt_hz(fisher_per_shot, cycle_time):
 def photons_per_cycle(z, params: NVParameters = DEFAULT_PARAMETERS, *,
                       include_init: bool = False, t_init_s: float = 2e-6,
                       t_read_s: float = 300e-9):
-    """Detected photons per cycle n̄_cyc: readout photons, plus n̄_read t_init/t_read if asked."""
+    """Return the detected photons per cycle n̄_cyc (readout; plus n̄_read t_init/t_read)."""
     nread = mean_photons(z, params)
     if include_init:
         return nread * (1.0 + t_init_s / t_read_s)

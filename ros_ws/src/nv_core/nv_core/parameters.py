@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Physical parameters of the hydrogel nanodiamond NV sensor (SI units).
+"""
+Physical parameters of the hydrogel nanodiamond NV sensor (SI units).
 
 The defaults are those of the paper's Model section and of its table
 "Physical scales and reference values" (``tab:units``):
@@ -42,7 +43,8 @@ K_B_J_PER_K = 1.380649e-23
 
 @dataclass(frozen=True)
 class NVParameters:
-    """Frozen, validated set of sensor parameters in SI units.
+    """
+    Frozen, validated set of sensor parameters in SI units.
 
     Every field is checked in the constructor; an unphysical value raises
     :class:`~nv_core.errors.ParameterError` naming the field and the expected range.

@@ -212,7 +212,7 @@ class PulseProgram:
 
     @property
     def n_pulses(self) -> int:
-        """Number of microwave pulses charged t_p each in the cycle time."""
+        """Return the number of microwave pulses charged t_p each in the cycle time."""
         if self.protocol == 'ramsey':
             return 2
         if self.protocol == 'spin_echo':
@@ -223,7 +223,7 @@ class PulseProgram:
 
     @property
     def overhead_s(self) -> float:
-        """Fixed per-shot overhead t_ovh = t_init + t_read + t_dead [s] (Eq. tovh)."""
+        """Return the fixed per-shot overhead t_ovh = t_init + t_read + t_dead [s] (Eq. tovh)."""
         return self.t_init_s + self.t_read_s + self.t_dead_s
 
     @property
@@ -301,7 +301,7 @@ class PulseProgram:
         return hashlib.sha256(self.to_json().encode('utf-8')).hexdigest()
 
     def replace(self, **changes: Any) -> 'PulseProgram':
-        """Validated copy with some fields changed."""
+        """Return a validated copy with some fields changed."""
         names = {f.name for f in fields(self) if f.init}
         unknown = sorted(set(changes) - names)
         if unknown:

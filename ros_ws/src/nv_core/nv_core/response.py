@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Response of the NV qubit to temperature: z(T) = <sigma_z> and the analytic dz/dT.
+"""
+Response of the NV qubit to temperature: z(T) = <sigma_z> and the analytic dz/dT.
 
 For a program (see :mod:`nv_core.programs`) the Bloch vector r = (x, y, z) starts at the
 bright pole (0, 0, 1) and is propagated exactly: each Euler block rotates it by
@@ -133,7 +134,8 @@ def _rotate(state: np.ndarray, rot: np.ndarray) -> np.ndarray:
 def bloch_trajectory(program: PulseProgram, temperature_k,
                      params: NVParameters = DEFAULT_PARAMETERS, *,
                      frozen_rates_k: Optional[float] = None) -> np.ndarray:
-    """Bloch vectors and their T-derivatives after U_0 and after every block k = 1..d.
+    """
+    Bloch vectors and their T-derivatives after U_0 and after every block k = 1..d.
 
     Returns an array of shape (d + 1, 3, 2) + shape(temperature_k): index [k, i, 0] is
     component i (x, y, z) after block k (free evolution followed by U_k), [k, i, 1] its
@@ -157,7 +159,8 @@ def bloch_trajectory(program: PulseProgram, temperature_k,
 def response(program: PulseProgram, temperature_k,
              params: NVParameters = DEFAULT_PARAMETERS, *,
              frozen_rates_k: Optional[float] = None) -> Response:
-    """Evaluate z(T) and the analytic dz/dT of ``program`` at one or many temperatures.
+    """
+    Evaluate z(T) and the analytic dz/dT of ``program`` at one or many temperatures.
 
     Parameters
     ----------
@@ -170,6 +173,7 @@ def response(program: PulseProgram, temperature_k,
     frozen_rates_k
         If given, the decoherence rates are held at their values at this temperature
         (the paper's phase/rate decomposition); only the accumulated phase depends on T.
+
     """
     temps = np.asarray(temperature_k, dtype=float)
     flat = temps.reshape(-1)
@@ -180,11 +184,13 @@ def response(program: PulseProgram, temperature_k,
     state = _rotate(state, euler_matrix(*angles[0]))
     for k in range(1, program.depth + 1):
         state = _rotate(_apply_free(state, fb), euler_matrix(*angles[k]))
-    return Response(z=state[2, 0].reshape(temps.shape), dz_dt_per_k=state[2, 1].reshape(temps.shape))
+    return Response(z=state[2, 0].reshape(temps.shape),
+                    dz_dt_per_k=state[2, 1].reshape(temps.shape))
 
 
 class BlockModel:
-    """z, dz/dT and their gradients over the Euler angles, at one temperature.
+    """
+    z, dz/dT and their gradients over the Euler angles, at one temperature.
 
     The state is the 7-vector v = (r, dr/dT, 1). A free block is the fixed 7x7 matrix E of
     (tau, T, f_mw); an Euler block is blockdiag(R, R, 1). One forward pass stores v before
@@ -201,6 +207,7 @@ class BlockModel:
         Sensor parameters.
     mw_frequency_hz
         Drive frequency; default resonant at ``temperature_k``.
+
     """
 
     def __init__(self, depth: int, tau_s: float, temperature_k: float,
@@ -229,7 +236,8 @@ class BlockModel:
         self.free_matrix = e
 
     def evaluate(self, angles: np.ndarray, gradient: bool = True):
-        """Return (z, dz/dT, dz/dphi, d(dz/dT)/dphi) for flat or (d+1, 3) angles.
+        """
+        Return (z, dz/dT, dz/dphi, d(dz/dT)/dphi) for flat or (d+1, 3) angles.
 
         The gradients are flat arrays of length 3(d+1) in the order
         (alpha_0, beta_0, gamma_0, ..., alpha_d, beta_d, gamma_d); they are ``None`` when
@@ -272,7 +280,8 @@ class BlockModel:
 
 
 def euler_stack(angles: np.ndarray, derivatives: bool = False):
-    """SO(3) matrices of a stack of Euler blocks, optionally with their angle derivatives.
+    """
+    SO(3) matrices of a stack of Euler blocks, optionally with their angle derivatives.
 
     ``angles`` has shape (n, 3) = (alpha, beta, gamma) per block. Returns ``rot`` of shape
     (n, 3, 3) and, if requested, ``d_rot`` of shape (n, 3, 3, 3) with

@@ -12,16 +12,17 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Temperature -> qubit-frequency transduction chain of the hydrogel sensor.
+r"""
+Temperature -> qubit-frequency transduction chain of the hydrogel sensor.
 
 The hydrogel radius follows the sigmoidal volume phase transition (paper Eq. hydrogel)
 
-.. math:: r(T) = r_\\mathrm{low} + \\frac{r_\\mathrm{high} - r_\\mathrm{low}}{1 + e^{k(T - T_c)}},
+.. math:: r(T) = r_\mathrm{low} + \frac{r_\mathrm{high} - r_\mathrm{low}}{1 + e^{k(T - T_c)}},
 
-the nanomagnet's dipolar field at the NV is :math:`B_0(r) = B_\\mathrm{ref}(r_\\mathrm{ref}/r)^3`
+the nanomagnet's dipolar field at the NV is :math:`B_0(r) = B_\mathrm{ref}(r_\mathrm{ref}/r)^3`
 (Eq. dipole) and the qubit gap of {m_s = 0, m_s = -1} is
-:math:`\\omega_q(T) = D - \\gamma_e B_0(r(T))` [rad/s]. The transduction slope is
-:math:`\\kappa(T) = |d\\omega_q/dT|` (Eq. kappa). All functions accept scalars or arrays
+:math:`\omega_q(T) = D - \gamma_e B_0(r(T))` [rad/s]. The transduction slope is
+:math:`\kappa(T) = |d\omega_q/dT|` (Eq. kappa). All functions accept scalars or arrays
 of temperatures [K] and broadcast.
 """
 
@@ -67,7 +68,8 @@ def qubit_frequency_rad_s(temperature_k, params: NVParameters = DEFAULT_PARAMETE
 
 def qubit_frequency_slope_rad_s_per_k(temperature_k,
                                       params: NVParameters = DEFAULT_PARAMETERS):
-    """Signed slope d omega_q / dT [rad/(s K)], analytic.
+    """
+    Signed slope d omega_q / dT [rad/(s K)], analytic.
 
     dB0/dT = -3 B0 / r * dr/dT, so d omega_q/dT = 3 gamma_e B0 / r * dr/dT (< 0).
     """
