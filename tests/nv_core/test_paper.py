@@ -162,6 +162,49 @@ class TestSummary:
         assert 'optimising [' in proc.stderr and '1/1' in proc.stderr
 
 
+class TestContinuous:
+    """`summary --continuous`: the continuous optimum over t beside the grid values."""
+
+    def test_continuous_columns(self, tmp_path_factory):
+        rows, _ = _cli_json(tmp_path_factory, 'cont', 'summary', '--depths', '2', '--continuous')
+        ram, d2 = rows[0], _row(rows, 2)
+        assert ram['g_rate_2p3us_continuous'] == 1.0
+        # Sec. Ramsey Benchmark: the Ramsey rate optimum lies below T2* (0.75 on the grid)
+        assert 0.7 < ram['t_rate_opt_2p3us_continuous_over_t2star'] < 0.9
+        assert ram['t_rate_opt_2p3us_over_t2star'] == 0.75
+        for name in ('2p3us', '100us'):
+            np.testing.assert_allclose(d2[f'g_rate_{name}_continuous'], d2[f'g_rate_{name}'],
+                                       atol=0.01)
+
+
+#: Table robustness: protocol/depth -> (T2*-10%, T2*+10%, ampl 1%, bandwidth [MHz]).
+PAPER_ROBUSTNESS = {1: (0.895, 1.095, 1.000, 0.167), 3: (0.896, 1.096, 1.000, 0.154),
+                    5: (0.897, 1.095, 0.999, 0.151), 10: (0.900, 1.093, 0.999, 0.152)}
+
+
+@pytest.fixture(scope='module')
+def robustness(tmp_path_factory):
+    pytest.importorskip('nv_core.analysis')
+    rows, _ = _cli_json(tmp_path_factory, 'rob', 'robustness', '--sets', '1')
+    return rows
+
+
+class TestRobustness:
+    """Table robustness through nv_core.analysis.robustness_row (one angle set per row)."""
+
+    @pytest.mark.parametrize('depth', [pytest.param(d, id=f'd={d}') for d in PAPER_ROBUSTNESS])
+    def test_row(self, robustness, depth):
+        minus, plus, ampl1, bandwidth = PAPER_ROBUSTNESS[depth]
+        r = next(r for r in robustness if r['depth'] == depth)
+        assert r['protocol'] == ('ramsey' if depth == 1 else 'qsp')
+        np.testing.assert_allclose(r['t2star_minus_10'], minus, atol=0.002)
+        np.testing.assert_allclose(r['t2star_plus_10'], plus, atol=0.002)
+        np.testing.assert_allclose(r['amplitude_1pct'], ampl1, atol=0.002)
+        # "amplitude errors of +-5 % cost at most 3 % of the response"
+        assert r['amplitude_5pct'] >= 0.97
+        np.testing.assert_allclose(r['bandwidth_mhz'], bandwidth, atol=0.005)
+
+
 class TestOverhead:
     """The overhead table and the rate table (t_p = 0 and 50 ns) for d = 3, 5."""
 

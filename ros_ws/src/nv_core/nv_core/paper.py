@@ -579,25 +579,26 @@ def plot_main_result(rows: Sequence[Dict[str, Any]], path: str) -> None:
     except ImportError as exc:
         raise NVCoreError('the figure needs matplotlib: pip install matplotlib '
                           '(or the nv_core[plot] extra)') from exc
-    fig, ax = plt.subplots(figsize=(7.0, 4.4), dpi=150)
+    fig, ax = plt.subplots(figsize=(8.2, 4.4), dpi=150)
+    pts = [(r['t_over_t2star'], r['chi_per_k']) for r in rows if r['protocol'] == 'ramsey']
+    t, c = zip(*pts)
+    ax.plot(t, c, 's-', ms=6.0, lw=1.0, color='tab:red', zorder=2,
+            label='Ramsey (optimal phase)')
     depths = sorted({r['depth'] for r in rows if r['protocol'] == 'qsp'})
     cmap = plt.get_cmap('viridis')
     for i, d in enumerate(depths):
         pts = [(r['t_over_t2star'], r['chi_per_k']) for r in rows
                if r['protocol'] == 'qsp' and r['depth'] == d]
-        t, c = zip(*pts)
-        ax.plot(t, c, 'o-', ms=3.5, lw=1.0, color=cmap(i / max(1, len(depths) - 1) * 0.9),
-                label=f'QSP d = {d}')
-    pts = [(r['t_over_t2star'], r['chi_per_k']) for r in rows if r['protocol'] == 'ramsey']
-    t, c = zip(*pts)
-    ax.plot(t, c, 's-', ms=4.0, lw=1.0, color='tab:red', label='Ramsey (optimal phase)')
+        tq, cq = zip(*pts)
+        ax.plot(tq, cq, 'o-', ms=3.0, lw=1.0, zorder=3,
+                color=cmap(i / max(1, len(depths) - 1) * 0.9), label=f'QSP d = {d}')
     ax.set_xlabel(r'$t / T_2^*$')
     ax.set_ylabel(r'$\chi_T = |\partial_T \langle\sigma_z\rangle|$  [K$^{-1}$]')
-    ax.set_title(r'Thermal spin susceptibility at $T$ = 305.0 K')
+    ax.set_title(r'Fig. main_result: thermal spin susceptibility at $T$ = 305.0 K')
     ax.set_xlim(0.0, max(t) + 0.1)
     ax.set_ylim(0.0, None)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, ncol=2, loc='upper right')
+    ax.legend(fontsize=8, loc='upper left', bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -722,7 +723,7 @@ def print_overhead(rows: Sequence[Dict[str, Any]], out: TextIO) -> None:
 
 # ------------------------------------------------------------------------------- CLI
 def _common(parser: argparse.ArgumentParser, *, depths: Optional[str], grid: Optional[str],
-            tables: bool = True) -> None:
+            tables: bool = True, study: bool = True) -> None:
     if depths is not None:
         parser.add_argument('--depths', default=depths,
                             help=f'comma list of depths (default {depths})')
@@ -730,13 +731,15 @@ def _common(parser: argparse.ArgumentParser, *, depths: Optional[str], grid: Opt
         parser.add_argument('--grid', default=grid,
                             help="t/T2* grid: 'paper' (default for tables), 'start:stop:step' "
                                  f'or a comma list (default {grid})')
-    parser.add_argument('--restarts', type=int, default=16,
-                        help='random restarts per grid point (default 16)')
+    if study:
+        parser.add_argument('--restarts', type=int, default=16,
+                            help='random restarts per grid point (default 16)')
     parser.add_argument('--seed', type=int, default=0, help='base seed (default 0)')
     parser.add_argument('--jobs', type=int, default=default_jobs(),
                         help='worker processes (default min(2, CPUs))')
-    parser.add_argument('--bounds', choices=('periodic', 'box'), default='periodic',
-                        help='angle bounds of the optimiser (default periodic)')
+    if study:
+        parser.add_argument('--bounds', choices=('periodic', 'box'), default='periodic',
+                            help='angle bounds of the optimiser (default periodic)')
     parser.add_argument('--progress', action='store_true', default=None,
                         help='force the progress bar on stderr (default: only on a TTY)')
     if tables:
@@ -765,7 +768,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument('--sets', type=int, default=4,
                    help='equally optimal angle sets per QSP row (ranges; default 4)')
     s = sub.add_parser('reliability', help='optimizer-reliability table (box and periodic)')
-    _common(s, depths=None, grid=None)
+    _common(s, depths=None, grid=None, study=False)
     s.add_argument('--cases', default='3:2.0:100,5:2.5:100,10:3.0:200',
                    help="comma list of depth:t/T2*:restarts (default the paper's)")
     s.add_argument('--bounds-modes', default='box,periodic',
