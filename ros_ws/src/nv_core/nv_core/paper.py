@@ -913,8 +913,13 @@ def _cmd_all(args, out: TextIO) -> None:
 
     fig_grid = parse_grid(FIGURE_GRID)
     paper_grid = control.PAPER_GRID_T_OVER_T2STAR
-    step('optimise', lambda: study.qsp(FIGURE_DEPTHS, fig_grid) and study.qsp(
-        SUMMARY_DEPTHS, paper_grid))
+
+    def optimise() -> None:
+        # Fig. main_result's grid contains the paper grid: its points are reused (same seeds).
+        study.qsp(FIGURE_DEPTHS, fig_grid)
+        study.qsp(SUMMARY_DEPTHS, paper_grid)
+
+    step('optimise', optimise)
     rows = step('summary', lambda: summary_table(study, continuous=args.continuous))
     out.write(format_table(rows, _SUMMARY_COLUMNS + (
         _CONTINUOUS_COLUMNS if args.continuous else ())) + '\n\n')
