@@ -336,8 +336,11 @@ class TestTrajectory:
         traj = bloch_trajectory(prog, TEMPS)
         assert traj.shape == (prog.depth + 1, 3, 2, TEMPS.size)
         res = response(prog, TEMPS)
-        np.testing.assert_allclose(traj[-1, 2, 0], res.z, rtol=1e-15, atol=1e-16)
-        np.testing.assert_allclose(traj[-1, 2, 1], res.dz_dt_per_k, rtol=1e-15, atol=1e-16)
+        # For a few temperatures response() multiplies 7x7 affine matrices, bloch_trajectory
+        # applies the Bloch equations elementwise: the same arithmetic in another order, so
+        # they agree to rounding, ~depth x eps relative (20 x 1.1e-16 ~ 2e-15).
+        np.testing.assert_allclose(traj[-1, 2, 0], res.z, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(traj[-1, 2, 1], res.dz_dt_per_k, rtol=1e-13, atol=1e-15)
 
     def test_first_entry_is_prepared_state(self):
         prog = _random_qsp(3, seed=32, tau_s=0.5 * US)

@@ -34,10 +34,11 @@ z relaxes as z_eq + (z - z_eq) mu with mu = exp(-tau / T1) and z_eq = 1 / (2 n_t
 """
 
 from dataclasses import dataclass
+import functools
 
 import numpy as np
 from nv_core.parameters import DEFAULT_PARAMETERS, HBAR_J_S, K_B_J_PER_K, NVParameters
-from nv_core.transduction import qubit_frequency_rad_s, qubit_frequency_slope_rad_s_per_k
+from nv_core.transduction import qubit_frequency_and_slope, qubit_frequency_rad_s
 import scipy.linalg
 
 #: Pauli matrices in the basis (|0>, |1>).
@@ -57,6 +58,7 @@ def thermal_occupation(omega_rad_s, temperature_k):
     return 1.0 / np.expm1(x)
 
 
+@functools.lru_cache(maxsize=64)
 def base_relaxation_rate(params: NVParameters = DEFAULT_PARAMETERS) -> float:
     """Gamma_0 [1/s] such that T1 = t1_base_s at T_ref: Gamma_0 (2 n_th + 1) = 1 / T1_base."""
     n_ref = thermal_occupation(qubit_frequency_rad_s(params.t_ref_k, params), params.t_ref_k)
@@ -70,7 +72,8 @@ class Rates:
 
     Attributes are arrays broadcast to the shape of the temperatures.
     ``transverse`` is 1/T2 (the total transverse decay rate), ``longitudinal`` is 1/T1,
-    ``z_eq`` the thermal equilibrium of <sigma_z>; ``d_*`` are d/dT [per K].
+    ``z_eq`` the thermal equilibrium of <sigma_z>; ``d_*`` are d/dT [per K]; ``omega_rad_s``
+    and ``d_omega_rad_s_per_k`` are the qubit gap omega_q(T) and its slope, for reuse.
     """
 
     gamma_down: np.ndarray
@@ -83,13 +86,14 @@ class Rates:
     d_longitudinal: np.ndarray
     d_transverse: np.ndarray
     d_z_eq: np.ndarray
+    omega_rad_s: np.ndarray
+    d_omega_rad_s_per_k: np.ndarray
 
 
 def rates(temperature_k, params: NVParameters = DEFAULT_PARAMETERS) -> Rates:
     """Evaluate every rate of the Lindblad model, and its temperature derivative."""
     t = np.asarray(temperature_k, dtype=float)
-    omega = qubit_frequency_rad_s(t, params)
-    d_omega = qubit_frequency_slope_rad_s_per_k(t, params)
+    omega, d_omega = qubit_frequency_and_slope(t, params)
     n = thermal_occupation(omega, t)
     # x = hbar omega / (k_B T); dn/dx = -n (n + 1).
     dx_dt = HBAR_J_S / K_B_J_PER_K * (d_omega / t - omega / t ** 2)
@@ -119,7 +123,8 @@ def rates(temperature_k, params: NVParameters = DEFAULT_PARAMETERS) -> Rates:
     d_z_eq = -2.0 * dn_dt / (2.0 * n + 1.0) ** 2
     return Rates(gamma_down=gamma_down, gamma_up=gamma_up, gamma_phi=gamma_phi,
                  longitudinal=longitudinal, transverse=transverse, z_eq=z_eq, n_th=n,
-                 d_longitudinal=d_longitudinal, d_transverse=d_transverse, d_z_eq=d_z_eq)
+                 d_longitudinal=d_longitudinal, d_transverse=d_transverse, d_z_eq=d_z_eq,
+                 omega_rad_s=omega, d_omega_rad_s_per_k=d_omega)
 
 
 def t1_s(temperature_k, params: NVParameters = DEFAULT_PARAMETERS):

@@ -38,7 +38,7 @@ import numpy as np
 from nv_core.decoherence import rates
 from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters, TWO_PI
 from nv_core.programs import PulseProgram
-from nv_core.transduction import qubit_frequency_rad_s, qubit_frequency_slope_rad_s_per_k
+from nv_core.transduction import qubit_frequency_rad_s
 
 _GZ = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
 _GX = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -90,10 +90,10 @@ class _FreeBlock:
 
 def _free_block(tau_s: float, temperature_k: np.ndarray, mw_frequency_hz: float,
                 params: NVParameters, frozen_rates_k: Optional[float] = None) -> _FreeBlock:
-    theta = (qubit_frequency_rad_s(temperature_k, params) - TWO_PI * mw_frequency_hz) * tau_s
-    d_theta = qubit_frequency_slope_rad_s_per_k(temperature_k, params) * tau_s
+    r = rates(temperature_k, params)
+    theta = (r.omega_rad_s - TWO_PI * mw_frequency_hz) * tau_s
+    d_theta = r.d_omega_rad_s_per_k * tau_s
     if frozen_rates_k is None:
-        r = rates(temperature_k, params)
         d_transverse, d_longitudinal, d_z_eq = r.d_transverse, r.d_longitudinal, r.d_z_eq
     else:
         r = rates(np.full_like(temperature_k, frozen_rates_k), params)
@@ -105,6 +105,53 @@ def _free_block(tau_s: float, temperature_k: np.ndarray, mw_frequency_hz: float,
                       mu=mu, d_mu=-tau_s * d_longitudinal * mu,
                       z_eq=np.broadcast_to(r.z_eq, theta.shape),
                       d_z_eq=np.broadcast_to(d_z_eq, theta.shape))
+
+
+def _free_matrices(fb: _FreeBlock) -> np.ndarray:
+    """
+    Affine 7x7 matrices E of a free block, one per temperature: shape (N, 7, 7).
+
+    They act on v = (x, y, z, dx/dT, dy/dT, dz/dT, 1) exactly as :func:`_apply_free` acts on
+    the state (the same equations written as a matrix).
+    """
+    n = fb.cos.shape[0]
+    c, s, dth = fb.cos, fb.sin, fb.d_theta
+    lam, dlam, mu, dmu = fb.lam, fb.d_lam, fb.mu, fb.d_mu
+    e = np.zeros((n, 7, 7))
+    e[:, 0, 0] = lam * c
+    e[:, 0, 1] = -lam * s
+    e[:, 1, 0] = lam * s
+    e[:, 1, 1] = lam * c
+    e[:, 2, 2] = mu
+    e[:, 2, 6] = fb.z_eq * (1.0 - mu)
+    e[:, 3, 0] = dlam * c - lam * dth * s
+    e[:, 3, 1] = -dlam * s - lam * dth * c
+    e[:, 4, 0] = dlam * s + lam * dth * c
+    e[:, 4, 1] = dlam * c - lam * dth * s
+    e[:, 3, 3] = lam * c
+    e[:, 3, 4] = -lam * s
+    e[:, 4, 3] = lam * s
+    e[:, 4, 4] = lam * c
+    e[:, 5, 2] = dmu
+    e[:, 5, 5] = mu
+    e[:, 5, 6] = fb.d_z_eq * (1.0 - mu) - dmu * fb.z_eq
+    e[:, 6, 6] = 1.0
+    return e
+
+
+def _pulse_matrices(angles: np.ndarray) -> np.ndarray:
+    # blockdiag(R_k, R_k, 1) for every Euler block: shape (d + 1, 7, 7).
+    rot, _ = euler_stack(angles)
+    pulses = np.zeros((rot.shape[0], 7, 7))
+    pulses[:, :3, :3] = rot
+    pulses[:, 3:6, 3:6] = rot
+    pulses[:, 6, 6] = 1.0
+    return pulses
+
+
+#: Below this number of temperatures :func:`response` propagates 7x7 matrices (fewer numpy
+#: calls); above it, the elementwise Bloch equations (less memory traffic).
+_MATRIX_PATH_MAX_N = 16
 
 
 def _apply_free(state: np.ndarray, fb: _FreeBlock) -> np.ndarray:
@@ -178,14 +225,25 @@ def response(program: PulseProgram, temperature_k,
     temps = np.asarray(temperature_k, dtype=float)
     flat = temps.reshape(-1)
     fb = _free_block(program.tau_s, flat, program.mw_frequency_hz, params, frozen_rates_k)
-    state = np.zeros((3, 2, flat.size))
-    state[2, 0] = 1.0
-    angles = program.angles
-    state = _rotate(state, euler_matrix(*angles[0]))
-    for k in range(1, program.depth + 1):
-        state = _rotate(_apply_free(state, fb), euler_matrix(*angles[k]))
-    return Response(z=state[2, 0].reshape(temps.shape),
-                    dz_dt_per_k=state[2, 1].reshape(temps.shape))
+    if flat.size <= _MATRIX_PATH_MAX_N:
+        pulses = _pulse_matrices(program.angles)
+        free_t = np.swapaxes(_free_matrices(fb), 1, 2)
+        v = np.zeros((flat.size, 1, 7))
+        v[:, 0, 2] = 1.0
+        v[:, 0, 6] = 1.0
+        v = v @ pulses[0].T
+        for k in range(1, program.depth + 1):
+            v = (v @ free_t) @ pulses[k].T
+        z, dz = v[:, 0, 2], v[:, 0, 5]
+    else:
+        rots, _ = euler_stack(program.angles)
+        state = np.zeros((3, 2, flat.size))
+        state[2, 0] = 1.0
+        state = _rotate(state, rots[0])
+        for k in range(1, program.depth + 1):
+            state = _rotate(_apply_free(state, fb), rots[k])
+        z, dz = state[2, 0], state[2, 1]
+    return Response(z=z.reshape(temps.shape), dz_dt_per_k=dz.reshape(temps.shape))
 
 
 class BlockModel:
@@ -220,19 +278,7 @@ class BlockModel:
         self.temperature_k = float(temperature_k)
         self.params = params
         fb = _free_block(self.tau_s, np.array([self.temperature_k]), mw_frequency_hz, params)
-        # Build E from the action of _apply_free on basis vectors (it is affine).
-        e = np.zeros((7, 7))
-        zero = np.zeros((3, 2, 1))
-        offset = _apply_free(zero, fb)[:, :, 0]
-        for j in range(6):
-            basis = np.zeros((3, 2, 1))
-            basis[j % 3, j // 3, 0] = 1.0
-            col = _apply_free(basis, fb)[:, :, 0] - offset
-            e[:3, j] = col[:, 0]
-            e[3:6, j] = col[:, 1]
-        e[:3, 6] = offset[:, 0]
-        e[3:6, 6] = offset[:, 1]
-        e[6, 6] = 1.0
+        e = _free_matrices(fb)[0]
         self.free_matrix = e
 
     def evaluate(self, angles: np.ndarray, gradient: bool = True):

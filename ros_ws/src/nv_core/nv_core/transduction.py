@@ -82,3 +82,12 @@ def qubit_frequency_slope_rad_s_per_k(temperature_k,
 def kappa_rad_s_per_k(temperature_k, params: NVParameters = DEFAULT_PARAMETERS):
     """Transduction slope kappa(T) = |d omega_q / dT| [rad/(s K)]."""
     return np.abs(qubit_frequency_slope_rad_s_per_k(temperature_k, params))
+
+
+def qubit_frequency_and_slope(temperature_k, params: NVParameters = DEFAULT_PARAMETERS):
+    """Return (omega_q(T) [rad/s], d omega_q/dT [rad/(s K)]) in one pass over the sigmoid."""
+    s, ds_dx = _sigmoid_terms(temperature_k, params)
+    span = params.r_high_m - params.r_low_m
+    r = params.r_low_m + span * s
+    gamma_b0 = params.gamma_e_rad_s_per_t * params.b_ref_t * (params.r_ref_m / r) ** 3
+    return params.zfs_rad_s - gamma_b0, 3.0 * gamma_b0 / r * span * params.k_per_k * ds_dx
