@@ -26,8 +26,6 @@ Topics (relative to the node's namespace, default ``/nv``):
 - publishes ``/diagnostics`` (``diagnostic_msgs/msg/DiagnosticArray``)
 """
 
-import argparse
-import signal
 import sys
 from typing import List, Optional
 
@@ -35,20 +33,15 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nv_msgs_py.msg import PhotonCounts, ProgramStatus
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 from nv_sequencer.conversions import error_field, program_from_msg
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
-import rclpy
-from rclpy.exceptions import InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from nv_sequencer.node_runtime import declare_parameters, health, run_node
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
-from rclpy.utilities import remove_ros_args
 
 #: Name of the executable (console script).
 PROGRAM = 'sim_backend'
-#: Longest wait of the executor [s]: how soon a SIGINT or SIGTERM is acted upon.
-SPIN_PERIOD_S = 0.1
+#: What the executable does (its ``--help``).
+DESCRIPTION = 'NV thermometry simulated backend node: <ns>/program in, <ns>/counts out.'
 
 #: Parameters: name -> (default, description, (low, high)).
 PARAMETERS = {
@@ -58,24 +51,12 @@ PARAMETERS = {
 }
 
 
-def _descriptor(name: str) -> ParameterDescriptor:
-    default, description, (low, high) = PARAMETERS[name]
-    descriptor = ParameterDescriptor(description=description)
-    if isinstance(default, int):
-        descriptor.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
-    else:
-        descriptor.floating_point_range = [
-            FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-    return descriptor
-
-
 class SimBackendNode(Node):
     """Receives pulse programs and judges them (counts are simulated in a later version)."""
 
     def __init__(self) -> None:
         super().__init__('nv_sim_backend', namespace='nv')
-        for name, (default, _, _) in PARAMETERS.items():
-            self.declare_parameter(name, default, _descriptor(name))
+        declare_parameters(self, PARAMETERS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._status_pub = self.create_publisher(ProgramStatus, 'program_status', 10)
         self._counts_pub = self.create_publisher(PhotonCounts, 'counts', 10)
@@ -114,60 +95,15 @@ class SimBackendNode(Node):
         self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [DiagnosticStatus(
-            level=DiagnosticStatus.OK, name=self.get_fully_qualified_name(),
-            message=f'{self._accepted} programs accepted, {self._rejected} rejected',
-            hardware_id='nv_sim_backend')]
-        self._diagnostics_pub.publish(array)
-
-
-def _parse_args(argv: List[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(
-        prog=PROGRAM,
-        description='NV thermometry simulated backend node: <ns>/program in, <ns>/counts out.',
-        epilog='Parameters (set with --ros-args -p name:=value): ' + '; '.join(
-            f'{name} (default {default}): {text}'
-            for name, (default, text, _) in PARAMETERS.items()))
-    return parser.parse_args(argv)
-
-
-def _interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt(f'signal {signum}')
+        self._diagnostics_pub.publish(health(
+            self, DiagnosticStatus.OK,
+            f'{self._accepted} programs accepted, {self._rejected} rejected', 'nv_sim_backend'))
 
 
 def main(args: Optional[List[str]] = None) -> int:
     """Entry point of ``ros2 run nv_sim_backend sim_backend``."""
-    argv = sys.argv if args is None else args
-    _parse_args(remove_ros_args(argv)[1:])
-    # SIGINT and SIGTERM both raise KeyboardInterrupt in the main thread (rclpy's own handlers
-    # shut the context down from another thread, which races with the executor), and the
-    # executor waits at most SPIN_PERIOD_S so that the exception is raised promptly.
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, _interrupt)
-    node = None
-    exit_code = 0
-    try:
-        node = SimBackendNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=SPIN_PERIOD_S)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except InvalidParameterValueException as error:
-        rclpy.logging.get_logger(PROGRAM).fatal(f'invalid parameter: {error}')
-        exit_code = 2
-    finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        if node is not None:
-            node.get_logger().info('shutting down')
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return exit_code
+    return run_node(SimBackendNode, program=PROGRAM, description=DESCRIPTION,
+                    parameters=PARAMETERS, args=args)
 
 
 if __name__ == '__main__':
