@@ -403,3 +403,52 @@ class TestOptionErrors:
     def test_cli_bad_cases(self):
         proc = run_cli('reliability', '--cases', '3:2.0')
         assert proc.returncode == 2 and 'cases' in proc.stderr
+
+
+class TestMechanism:
+    """The paper's physics checks, each at the paper's precision (`mechanism` subcommand)."""
+
+    @pytest.fixture(scope='class')
+    def rows(self):
+        study = paper.Study(restarts=6, seed=0, jobs=1)
+        return {r['quantity']: r for r in paper.mechanism_table(study)}
+
+    @pytest.mark.parametrize('quantity, tol', [
+        pytest.param('d=2 t=1.5T2*: numerical optimum chi', 1e-3, id='d2-numeric'),
+        pytest.param('d=2 t=1.5T2*: closed form chi (T2*)', 5e-4, id='d2-closed'),
+        pytest.param('Ramsey t=T2*: chi', 5e-3, id='ramsey'),
+        pytest.param('spin echo t=T2*: chi', 5e-5, id='echo'),
+        pytest.param('Ramsey / spin echo', 50.0, id='echo-ratio'),
+        pytest.param('d=10 t=1T2*: t_eff', 0.01, id='teff-1'),
+        pytest.param('d=10 t=3T2*: t_eff', 0.01, id='teff-3'),
+        pytest.param('d=10 t=5T2*: t_eff', 0.01, id='teff-5'),
+        pytest.param('d=10 t=10T2*: t_eff', 0.01, id='teff-10'),
+        pytest.param('Ramsey t=T2*: F / free-evolution bound', 1e-4, id='bound'),
+        pytest.param('Ramsey t=T2*/2: (F/t) / (kappa^2 / 2 gamma)', 1e-3, id='one-over-e'),
+    ])
+    def test_against_the_paper(self, rows, quantity, tol):
+        row = rows[quantity]
+        assert abs(row['value'] - row['paper']) <= tol, row
+
+    @pytest.mark.parametrize('t_over', [1, 3, 5, 10])
+    def test_states_near_the_pole(self, rows, t_over):
+        row = rows[f'd=10 t={t_over}T2*: states near the pole (of 11)']
+        assert row['value'] == row['paper']
+
+    def test_closed_form_with_t2_of_t_matches_the_optimum(self, rows):
+        # DESIGN.md: with T2(305 K) in Eq. d2-closed the gap to the numerical optimum is ~4e-5.
+        closed = rows['d=2 t=1.5T2*: closed form chi (T2(305 K))']['value']
+        numeric = rows['d=2 t=1.5T2*: numerical optimum chi']['value']
+        assert abs(closed / numeric - 1.0) < 4e-5
+
+    def test_refocusing_removes_the_signal(self, rows):
+        echo = rows['spin echo t=T2*: chi']['value']
+        for n_pi in (2, 4, 8):
+            np.testing.assert_allclose(rows[f'CPMG-{n_pi} t=T2*: chi']['value'], echo,
+                                       rtol=1e-9)
+        assert rows['spin echo, rates frozen: chi']['value'] < 1e-15
+
+    def test_cli_prints_the_table(self):
+        proc = run_cli('mechanism', '--restarts', '2', '--json', '-')
+        assert proc.returncode == 0, proc.stderr
+        assert 'states near the pole' in proc.stdout

@@ -767,6 +767,8 @@ def build_parser() -> argparse.ArgumentParser:
     _common(s, depths=None, grid=None)
     s.add_argument('--sets', type=int, default=4,
                    help='equally optimal angle sets per QSP row (ranges; default 4)')
+    s = sub.add_parser('mechanism', help='closed form, echo/CPMG, t_eff, precision bounds')
+    _common(s, depths=None, grid=None)
     s = sub.add_parser('reliability', help='optimizer-reliability table (box and periodic)')
     _common(s, depths=None, grid=None, study=False)
     s.add_argument('--cases', default='3:2.0:100,5:2.5:100,10:3.0:200',
@@ -834,6 +836,77 @@ def _cmd_overhead(args, out: TextIO) -> List[Dict[str, Any]]:
     study.qsp(sorted(set(d_ovh) | set(d_rate)), grid)
     rows = overhead_table(study, d_ovh, grid) + rates_table(study, d_rate, grid)
     print_overhead(rows, out)
+    return rows
+
+
+#: t/T2* of the paper's t_eff table (d = 10).
+MECHANISM_TIMES = (1.0, 3.0, 5.0, 10.0)
+
+
+def mechanism_table(study: Study) -> List[Dict[str, Any]]:
+    """
+    Return the paper's physics checks as rows ``{quantity, value, unit, paper}``.
+
+    The depth-two closed form (Eq. d2-closed) against the numerical d = 2 optimum at
+    t = 1.5 T2*; spin echo and CPMG-2/4/8 against Ramsey at t = T2*, and the echo with the
+    decoherence rates frozen (exactly zero: Sec. Mechanism); the effective sensing time and
+    the blocks held near the pole of the optimised d = 10 sequences (t_eff table); Ramsey
+    against the free-evolution bound and the best F/t against kappa^2 / (2 gamma)
+    (Sec. Relation to precision bounds).
+    """
+    from nv_core import analysis
+
+    params = study.params
+    t2s = params.t2_star_s
+    rows: List[Dict[str, Any]] = []
+
+    def add(quantity: str, value: float, unit: str, paper: Optional[float]) -> None:
+        rows.append({'quantity': quantity, 'value': float(value), 'unit': unit,
+                     'paper': paper})
+
+    d2 = study.qsp([2], [1.5])[2][0]
+    add('d=2 t=1.5T2*: numerical optimum chi', d2.chi_per_k, '1/K', 11.101)
+    add('d=2 t=1.5T2*: closed form chi (T2*)',
+        analysis.d2_closed_form_chi(1.5 * t2s, params), '1/K', 11.106)
+    add('d=2 t=1.5T2*: closed form chi (T2(305 K))',
+        analysis.d2_closed_form_chi(1.5 * t2s, params, temperature_k=params.t_target_k),
+        '1/K', None)
+    chi_ram = analysis.ramsey_chi(t2s, params)
+    chi_echo = analysis.spin_echo_chi(t2s, params)
+    add('Ramsey t=T2*: chi', chi_ram, '1/K', 10.27)
+    add('spin echo t=T2*: chi', chi_echo, '1/K', 2.2e-3)
+    add('Ramsey / spin echo', chi_ram / chi_echo, '', 4.7e3)
+    for n_pi in (2, 4, 8):
+        add(f'CPMG-{n_pi} t=T2*: chi', analysis.cpmg_chi(n_pi, t2s, params), '1/K', None)
+    add('spin echo, rates frozen: chi',
+        analysis.spin_echo_chi(t2s, params, frozen_rates_k=params.t_target_k), '1/K', 0.0)
+    paper_teff = {1.0: 1.58, 3.0: 2.32, 5.0: 2.55, 10.0: 2.92}
+    paper_pole = {1.0: 3, 3.0: 6, 5.0: 6, 10.0: 6}
+    for res in study.qsp([10], MECHANISM_TIMES)[10]:
+        t_over = res.interrogation_time_s / t2s
+        prog = res.program()
+        add(f'd=10 t={t_over:g}T2*: t_eff',
+            analysis.effective_sensing_time_s(prog, params) * 1e6, 'us', paper_teff[t_over])
+        near, total = analysis.pole_blocks(prog, params, at='free_evolution')
+        add(f'd=10 t={t_over:g}T2*: states near the pole (of {total})', near, '',
+            paper_pole[t_over])
+    ramsey_peak = control.optimize_ramsey(t2s, params=params)
+    add('Ramsey t=T2*: F / free-evolution bound',
+        float(ramsey_peak.fisher) / float(analysis.free_evolution_bound(t2s, params)), '',
+        1.0 - 0.0009)
+    half = control.optimize_ramsey(0.5 * t2s, params=params)     # F/t peaks at T2*/2
+    add('Ramsey t=T2*/2: (F/t) / (kappa^2 / 2 gamma)',
+        float(half.fisher) / float(half.interrogation_time_s)
+        / analysis.dephasing_rate_scale(params), '', 0.368)
+    return rows
+
+
+def _cmd_mechanism(args, out: TextIO) -> List[Dict[str, Any]]:
+    rows = mechanism_table(_study(args))
+    out.write("The paper's physics checks (closed form, refocusing, t_eff, precision bounds)\n")
+    cols = (('quantity', 'quantity', ''), ('value', 'value', '.6g'), ('unit', 'unit', ''),
+            ('paper', 'paper', ''))
+    out.write(format_table(rows, cols) + '\n')
     return rows
 
 
@@ -948,6 +1021,9 @@ def _cmd_all(args, out: TextIO) -> None:
     out.write('\n' + format_table(rows, _RELIABILITY_COLUMNS) + '\n')
     write_json(path('reliability.json'), rows)
     write_csv(path('reliability.csv'), rows)
+    rows = step('mechanism', lambda: mechanism_table(study))
+    write_json(path('mechanism.json'), rows)
+    write_csv(path('mechanism.csv'), rows)
     try:
         rows = step('robustness', lambda: robustness_table(study))
         write_json(path('robustness.json'), rows)
@@ -960,7 +1036,8 @@ def _cmd_all(args, out: TextIO) -> None:
 
 
 _COMMANDS = {'summary': _cmd_summary, 'overhead': _cmd_overhead,
-             'robustness': _cmd_robustness, 'reliability': _cmd_reliability,
+             'robustness': _cmd_robustness, 'mechanism': _cmd_mechanism,
+             'reliability': _cmd_reliability,
              'figure': _cmd_figure, 'evaluate': _cmd_evaluate, 'angles': _cmd_angles,
              'all': _cmd_all}
 
