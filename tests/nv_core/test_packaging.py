@@ -51,7 +51,7 @@ def test_installed_package_imports_every_module_without_ros(installed):
     code = ('import sys\n'
             f'import importlib\nfor m in {MODULES!r}:\n'
             "    importlib.import_module('nv_core.' + m)\n"
-            "import nv_core\nprint(nv_core.__file__)\n"
+            'import nv_core\nprint(nv_core.__file__)\n'
             "print(sorted(k for k in sys.modules if k.split('.')[0] in "
             "('rclpy', 'rosidl_runtime_py', 'nv_msgs_py')))\n")
     proc = _run(code, installed)
@@ -65,7 +65,7 @@ def test_installed_package_ships_the_angle_table(installed):
     code = ('from nv_core.control import load_default_angle_table\n'
             't = load_default_angle_table()\n'
             'e = t.lookup(10, 3.0)\n'
-            "print(len(t.entries), e.depth, round(e.chi_per_k, 2))\n")
+            'print(len(t.entries), e.depth, round(e.chi_per_k, 2))\n')
     proc = _run(code, installed)
     assert proc.returncode == 0, proc.stderr
     count, depth, chi = proc.stdout.split()
