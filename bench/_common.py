@@ -43,14 +43,14 @@ def best_of(func, repeats=5, number=1):
 
 
 def timed(func):
-    """(result, wall time [s]) of one call."""
+    """Call ``func`` once; return (its result, the wall time [s])."""
     t0 = time.perf_counter()
     out = func()
     return out, time.perf_counter() - t0
 
 
 def machine():
-    """A few lines describing the machine (lscpu | head, nproc, load, versions)."""
+    """Describe the machine in a few lines (lscpu | head, nproc, load, versions)."""
     lines = []
     try:
         out = subprocess.run(['lscpu'], capture_output=True, text=True, check=False).stdout

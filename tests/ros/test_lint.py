@@ -15,8 +15,8 @@
 """
 Lint of the project's own files outside the packages.
 
-tests/ros, tests/conftest.py and scripts/ meet the same rules as the packages: the ROS 2 flake8
-and pep257 settings and the copyright header (also in the shell scripts and the Makefile).
+tests/, bench/ and scripts/ meet the same rules as the packages: the ROS 2 flake8 and pep257
+settings and the copyright header (also in the shell scripts and the Makefile).
 """
 
 from pathlib import Path
@@ -26,7 +26,7 @@ from ament_pep257.main import main as pep257_main
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-PATHS = [ROOT / 'tests' / 'ros', ROOT / 'tests' / 'conftest.py', ROOT / 'scripts']
+PATHS = [ROOT / 'tests', ROOT / 'bench', ROOT / 'scripts']
 HEADER = Path(__file__).read_text(encoding='utf-8').split('\n\n', 1)[0]
 
 
