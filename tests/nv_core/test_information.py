@@ -18,10 +18,13 @@ Tests of nv_core.information against analytic answers and the paper's numbers.
 Paper numbers quoted to 2-4 digits are compared within half a unit of their last digit.
 """
 
+import ast
+import inspect
 import math
 
 import numpy as np
 from nv_core import information as info
+from nv_core import parameters, photons
 from nv_core.control import optimize_qsp, optimize_ramsey
 from nv_core.parameters import DEFAULT_PARAMETERS
 from nv_core.programs import cpmg, qsp, ramsey, spin_echo
@@ -29,29 +32,9 @@ from nv_core.response import response
 import pytest
 
 P = DEFAULT_PARAMETERS
-N0, N1 = P.n0_photons, P.n1_photons
-NBAR0, C = P.mean_photons, P.contrast
+NBAR0, C = P.nbar0_photons, P.contrast
 T2STAR = P.t2_star_s
 T0 = P.t_target_k
-
-
-def pois(k, m):
-    """Poisson pmf from the definition, with math.factorial."""
-    return math.exp(-m) * m ** k / math.factorial(k)
-
-
-def first_order_ratio(z, a, b):
-    """
-    F_exact / F_Poisson - 1 to first order in the photon means a = n0, b = n1.
-
-    Expanding the k = 0, 1, 2 terms of sum_k (dP_k)^2 / P_k with p = (1 + z)/2, q = 1 - p,
-    m = p a + q b, s2 = p a^2 + q b^2 gives m - 2 (a + b) + s2 / m + m (a + b)^2 / (2 s2).
-    """
-    p = 0.5 * (1.0 + z)
-    q = 1.0 - p
-    m = p * a + q * b
-    s2 = p * a * a + q * b * b
-    return m - 2.0 * (a + b) + s2 / m + m * (a + b) ** 2 / (2.0 * s2)
 
 
 @pytest.fixture(scope='module')
@@ -94,28 +77,8 @@ class TestFisherBinary:
         assert info.fisher_binary(z, dz).shape == (2, 3)
 
 
-class TestPhotonPoisson:
-    """Eqs. nbar, FCph: n̄ = n̄0 (1 + C z), F_ph = (n̄0 C z')^2 / n̄."""
-
-    def test_paper_constants(self):
-        # n0 = 0.03, n1 = 0.02 give n̄0 = 0.025 and C = 0.20.
-        np.testing.assert_allclose([NBAR0, C], [0.025, 0.2], rtol=1e-14)
-
-    @pytest.mark.parametrize('z', [-1.0, -0.2, 0.0, 0.6, 1.0])
-    def test_mean_photons(self, z):
-        p0 = 0.5 * (1 + z)
-        np.testing.assert_allclose(info.mean_photons(z), N0 * p0 + N1 * (1 - p0), rtol=1e-14)
-        np.testing.assert_allclose(info.mean_photons(z), NBAR0 * (1 + C * z), rtol=1e-14)
-
-    @pytest.mark.parametrize('z, dz', [(0.0, 10.0), (0.4, -7.0), (-0.8, 1.5)])
-    def test_formula(self, z, dz):
-        np.testing.assert_allclose(info.fisher_photon_poisson(z, dz),
-                                   (NBAR0 * C * dz) ** 2 / (NBAR0 * (1 + C * z)), rtol=1e-14)
-
-    def test_at_zero_crossing(self):
-        # At z = 0: F_ph = n̄0 C^2 z'^2.
-        np.testing.assert_allclose(info.fisher_photon_poisson(0.0, 10.27),
-                                   NBAR0 * C ** 2 * 10.27 ** 2, rtol=1e-14)
+class TestPhotonGains:
+    """Eq. gain-identity on two optimised programs."""
 
     def test_gain_identity(self, ramsey_peak, qsp_d2):
         # Eq. gain-identity: at z ~ 0 (|z| < 1e-3 here) G_F = G_photon = G_chi^2 up to O(z).
@@ -126,72 +89,12 @@ class TestPhotonPoisson:
                                                                             rr.dz_dt_per_k)
         g_photon = (info.fisher_photon_poisson(rq.z, rq.dz_dt_per_k)
                     / info.fisher_photon_poisson(rr.z, rr.dz_dt_per_k)
-                    * info.mean_photons(rr.z) / info.mean_photons(rq.z))
+                    * photons.mean_photons(rr.z) / photons.mean_photons(rq.z))
         g_chi = float(abs(rq.dz_dt_per_k) / abs(rr.dz_dt_per_k))
         np.testing.assert_allclose(g_photon, g_f, rtol=1e-3)
         np.testing.assert_allclose(g_f, g_chi ** 2, rtol=1e-6)
         # Table summary: d = 2 gives G_F = 1.169.
         np.testing.assert_allclose(g_f, 1.169, atol=5e-4)
-
-
-class TestPhotonExact:
-    """Exact spin-projection mixture: P(k) = p0 Pois(k; n0) + p1 Pois(k; n1)."""
-
-    @pytest.mark.parametrize('z', [-1.0, -0.5, 0.0, 0.3, 1.0])
-    def test_count_distribution(self, z):
-        p0 = 0.5 * (1 + z)
-        expected = [p0 * pois(k, N0) + (1 - p0) * pois(k, N1) for k in range(8)]
-        np.testing.assert_allclose(info.count_distribution(z, k_max=7), expected, rtol=1e-13)
-
-    def test_count_distribution_normalised(self):
-        prob = info.count_distribution(np.array([-0.4, 0.9]))
-        np.testing.assert_allclose(prob.sum(axis=-1), 1.0, rtol=1e-15)
-
-    def test_poisson_pmf_at_zero_mean(self):
-        np.testing.assert_array_equal(info.poisson_pmf(np.arange(4), 0.0), [1, 0, 0, 0])
-
-    @pytest.mark.parametrize('z', [-0.9, 0.0, 0.5, 1.0])
-    def test_direct_sum(self, z):
-        dz = 7.5
-        p0 = 0.5 * (1 + z)
-        total = 0.0
-        for k in range(25):
-            prob = p0 * pois(k, N0) + (1 - p0) * pois(k, N1)
-            dprob = 0.5 * dz * (pois(k, N0) - pois(k, N1))
-            total += dprob ** 2 / prob
-        np.testing.assert_allclose(info.fisher_photon_exact(z, dz), total, rtol=1e-12)
-
-    def test_cutoff_converged(self):
-        kmax = info.photon_cutoff()
-        np.testing.assert_allclose(info.fisher_photon_exact(0.2, 3.0, k_max=kmax),
-                                   info.fisher_photon_exact(0.2, 3.0, k_max=60), rtol=1e-15)
-
-    @pytest.mark.parametrize('z', [-0.9, -0.5, 0.0, 0.5, 0.9])
-    @pytest.mark.parametrize('scale', [
-        pytest.param(1.0, id='paper-means'),
-        pytest.param(0.1, id='dimmer'),
-        pytest.param(0.01, id='dimmest'),
-    ])
-    def test_close_to_poisson_for_small_means(self, z, scale):
-        # F_exact / F_Poisson - 1 is first order in the means (-9.2e-4 at the paper's
-        # n0 = 0.03, n1 = 0.02 and z = 0); the remainder is below 1e-3 (n0 + n1)^2
-        # (measured ~5e-4 (n0 + n1)^2 at every z and scale).
-        a, b = N0 * scale, N1 * scale
-        params = P.replace(n0_photons=a, n1_photons=b)
-        ratio = (info.fisher_photon_exact(z, 1.0, params)
-                 / info.fisher_photon_poisson(z, 1.0, params))
-        np.testing.assert_allclose(ratio - 1.0, first_order_ratio(z, a, b),
-                                   rtol=0, atol=1e-3 * (a + b) ** 2)
-
-    def test_paper_means_differ_by_under_one_permille(self):
-        ratio = info.fisher_photon_exact(0.0, 1.0) / info.fisher_photon_poisson(0.0, 1.0)
-        np.testing.assert_allclose(ratio, 1 - 9.22e-4, atol=5e-6)
-
-    def test_bright_dark_limit(self):
-        # With n1 = 0 and n0 -> large, a single shot reveals the projection: F -> z'^2/(1-z^2).
-        params = P.replace(n0_photons=60.0, n1_photons=0.0)
-        np.testing.assert_allclose(info.fisher_photon_exact(0.3, 2.0, params, k_max=200),
-                                   info.fisher_binary(0.3, 2.0), rtol=1e-12)
 
 
 class TestCycleTime:
@@ -300,7 +203,7 @@ class TestPhotonBudget:
     def test_fisher_per_photon(self, ramsey_peak):
         fom = info.figures_of_merit(ramsey_peak, T0)
         np.testing.assert_allclose(fom.fisher_per_photon,
-                                   fom.fisher_photon_exact / info.mean_photons(fom.z),
+                                   fom.fisher_photon_exact / photons.mean_photons(fom.z),
                                    rtol=1e-14)
 
     def test_ramsey_peak_chi(self, ramsey_peak):
@@ -392,3 +295,75 @@ class TestGains:
     def test_depth_one_equals_ramsey(self):
         got = info.rate_gain(self.F_RAM, self.F_RAM, self.TIMES, 1)
         np.testing.assert_allclose(got, 1.0, rtol=1e-15)
+
+
+class TestOneReadoutModel:
+    """The readout model is defined once, in nv_core.photons; information only uses it."""
+
+    @staticmethod
+    def top_level_definitions(module):
+        tree = ast.parse(inspect.getsource(module))
+        return {node.name for node in tree.body
+                if isinstance(node, (ast.FunctionDef, ast.ClassDef))}
+
+    def test_every_public_function_comes_from_information_or_photons(self):
+        # Public: the names of __all__ (imported helpers such as response are not).
+        functions = [(name, getattr(info, name)) for name in info.__all__
+                     if inspect.isfunction(getattr(info, name))]
+        assert len(functions) >= 10
+        for name, obj in functions:
+            assert obj.__module__ in ('nv_core.information', 'nv_core.photons'), name
+
+    def test_no_photons_function_is_redefined_in_information(self):
+        readout = {name for name, obj in vars(photons).items()
+                   if inspect.isfunction(obj) and obj.__module__ == 'nv_core.photons'}
+        assert {'mean_photons', 'poisson_pmf', 'count_probabilities', 'photon_cutoff',
+                'fisher_photon_exact', 'fisher_photon_poisson'} <= readout
+        assert not readout & self.top_level_definitions(info)
+        for name in readout & set(vars(info)):
+            assert getattr(info, name) is getattr(photons, name), name
+
+    @pytest.mark.parametrize('name', ['mean_photons', 'fisher_photon_exact',
+                                      'fisher_photon_poisson'])
+    def test_re_exports_are_the_photons_functions(self, name):
+        assert name in info.__all__
+        assert getattr(info, name) is getattr(photons, name)
+
+    def test_all_lists_every_definition(self):
+        for name in info.__all__:
+            assert hasattr(info, name), name
+        public = {n for n in self.top_level_definitions(info) if not n.startswith('_')}
+        assert public <= set(info.__all__)
+
+    def test_photons_does_not_import_information(self):
+        tree = ast.parse(inspect.getsource(photons))
+        imported = {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
+        imported |= {alias.name for node in ast.walk(tree) if isinstance(node, ast.Import)
+                     for alias in node.names}
+        assert 'nv_core.information' not in imported
+        assert 'nv_core.photons' in {
+            node.module for node in ast.walk(ast.parse(inspect.getsource(info)))
+            if isinstance(node, ast.ImportFrom)}
+
+
+class TestTimingDefaults:
+    """The timing defaults are the constants of nv_core.parameters, not literals."""
+
+    @pytest.mark.parametrize('function, argument, constant', [
+        pytest.param(info.cycle_time_s, 't_p_s', 'DEFAULT_T_P_S', id='cycle-t_p'),
+        pytest.param(info.cycle_time_s, 'overhead_s', 'DEFAULT_OVERHEAD_S', id='cycle-ovh'),
+        pytest.param(info.cycle_time_s, 't_dose_s', 'DEFAULT_T_DOSE_S', id='cycle-dose'),
+        pytest.param(info.rate_gain, 't_p_s', 'DEFAULT_T_P_S', id='gain-t_p'),
+        pytest.param(info.rate_gain, 'overhead_s', 'DEFAULT_OVERHEAD_S', id='gain-ovh'),
+        pytest.param(info.rate_gain, 't_dose_s', 'DEFAULT_T_DOSE_S', id='gain-dose'),
+        pytest.param(info.photons_per_cycle, 't_init_s', 'DEFAULT_T_INIT_S', id='init'),
+        pytest.param(info.photons_per_cycle, 't_read_s', 'DEFAULT_T_READ_S', id='read'),
+    ])
+    def test_default_is_the_parameters_constant(self, function, argument, constant):
+        default = inspect.signature(function).parameters[argument].default
+        assert default == getattr(parameters, constant)
+
+    def test_no_timing_literals_in_the_source(self):
+        source = inspect.getsource(info)
+        for literal in ('50e-9', '2.3e-6', '2e-6', '300e-9', '305.0'):
+            assert literal not in source, literal

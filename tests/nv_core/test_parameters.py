@@ -62,8 +62,14 @@ class TestDefaults:
         # C = (n0 - n1) / (n0 + n1) = 0.01 / 0.05 (Eq. nbar0-C).
         np.testing.assert_allclose(DEFAULT_PARAMETERS.contrast, 0.20, rtol=1e-12)
 
-    def test_mean_photons(self):
-        np.testing.assert_allclose(DEFAULT_PARAMETERS.mean_photons, 0.025, rtol=1e-12)
+    def test_nbar0_photons(self):
+        # n̄0 = (n0 + n1) / 2 = 0.025 (Eq. nbar0-C).
+        np.testing.assert_allclose(DEFAULT_PARAMETERS.nbar0_photons, 0.025, rtol=1e-12)
+
+    def test_one_name_one_meaning(self):
+        # The z-dependent mean n̄(z) is nv_core.photons.mean_photons; the property is n̄0 and
+        # has its own name, so NVParameters has no attribute mean_photons.
+        assert not hasattr(DEFAULT_PARAMETERS, 'mean_photons')
 
     def test_fields_are_floats(self):
         params = NVParameters(r_low_m=350e-9, t_c_k=305)
@@ -155,7 +161,7 @@ class TestParameterValidationErrors:
         pytest.param('beta_per_k2', math.nan, id='nan-beta'),
     ])
     def test_non_finite_field(self, name, value):
-        with pytest.raises(ParameterError, match=f'{name} must be finite'):
+        with pytest.raises(ParameterError, match=f'^{name}: must be finite'):
             _build(**{name: value})
 
     @pytest.mark.parametrize('value', [
@@ -186,8 +192,13 @@ class TestParameterValidationErrors:
         pytest.param('b_ref_t', [0.27e-3], id='list-B_ref'),
     ])
     def test_non_real_field(self, name, value):
-        with pytest.raises(ParameterError, match=f'{name} must be a real number'):
+        with pytest.raises(ParameterError, match=f'^{name}: must be a real number'):
             _build(**{name: value})
+
+    def test_error_carries_the_field(self):
+        with pytest.raises(ParameterError) as info:
+            _build(t2_min_s=5e-6)
+        assert (info.value.field, info.value.reason.split(' ')[0]) == ('t2_min_s', 'must')
 
     def test_unknown_field_in_from_dict(self):
         with pytest.raises(ParameterError, match='t2_star_us'):

@@ -24,9 +24,9 @@ import math
 import numpy as np
 from nv_core import photons
 from nv_core.errors import NVCoreError
-from nv_core.information import count_distribution, fisher_photon_exact, poisson_pmf
 from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
-from nv_core.photons import HistogramError, ReadoutError
+from nv_core.photons import (count_probabilities, fisher_photon_exact, fisher_photon_poisson,
+                             HistogramError, poisson_pmf, ReadoutError)
 from nv_core.programs import ramsey
 from nv_core.response import response
 import pytest
@@ -34,14 +34,33 @@ from scipy.stats import chi2
 
 N0 = DEFAULT_PARAMETERS.n0_photons
 N1 = DEFAULT_PARAMETERS.n1_photons
-NBAR0 = DEFAULT_PARAMETERS.mean_photons
+NBAR0 = DEFAULT_PARAMETERS.nbar0_photons
 CONTRAST = DEFAULT_PARAMETERS.contrast
+
+
+def pois(k, m):
+    """Poisson pmf from the definition, with math.factorial."""
+    return math.exp(-m) * m ** k / math.factorial(k)
+
+
+def first_order_ratio(z, a, b):
+    """
+    F_exact / F_Poisson - 1 to first order in the photon means a = n0, b = n1.
+
+    Expanding the k = 0, 1, 2 terms of sum_k (dP_k)^2 / P_k with p = (1 + z)/2, q = 1 - p,
+    m = p a + q b, s2 = p a^2 + q b^2 gives m - 2 (a + b) + s2 / m + m (a + b)^2 / (2 s2).
+    """
+    p = 0.5 * (1.0 + z)
+    q = 1.0 - p
+    m = p * a + q * b
+    s2 = p * a * a + q * b * b
+    return m - 2.0 * (a + b) + s2 / m + m * (a + b) ** 2 / (2.0 * s2)
 
 
 def exact_moments(z, params=DEFAULT_PARAMETERS):
     """Mean, variance and fourth central moment of the exact mixture, from its pmf."""
     k = np.arange(40, dtype=float)
-    p = count_distribution(z, params, 39)
+    p = count_probabilities(z, 39, params)
     mean = np.dot(k, p)
     var = np.dot((k - mean) ** 2, p)
     mu4 = np.dot((k - mean) ** 4, p)
@@ -50,7 +69,7 @@ def exact_moments(z, params=DEFAULT_PARAMETERS):
 
 def poisson_moments(z, params=DEFAULT_PARAMETERS):
     """Mean, variance and fourth central moment of Pois(n̄0 (1 + C z))."""
-    m = params.mean_photons * (1.0 + params.contrast * z)
+    m = params.nbar0_photons * (1.0 + params.contrast * z)
     return m, m, m + 3.0 * m ** 2
 
 
@@ -136,12 +155,12 @@ class TestSampleHistogram:
         assert abs(v - mean) > 100.0 * se
 
     @pytest.mark.parametrize('z', [-0.5, 0.0, 0.8])
-    def test_exact_model_matches_count_distribution(self, z):
+    def test_exact_model_matches_count_probabilities(self, z):
         # G-test (asymptotically chi-square) against the exact mixture with 1e10 shots,
         # bins k >= 5 lumped (expected count there ~ 1).
         shots = 10 ** 10
         h = photons.sample_histogram(z, shots, np.random.default_rng(21))
-        assert g_test_pvalue(h, count_distribution(z, k_max=10)[:], 5) > 1e-6
+        assert g_test_pvalue(h, count_probabilities(z, 10), 5) > 1e-6
 
     def test_exact_sample_rejects_poisson_hypothesis(self):
         # The same test rejects the Poisson approximation: P(k = 2) differs by ~4 %.
@@ -210,7 +229,7 @@ class TestProbabilities:
     @pytest.mark.parametrize('z', [-1.0, -0.4, 0.0, 0.9, 1.0])
     def test_log_probabilities_exact(self, z):
         np.testing.assert_allclose(
-            np.exp(photons.log_count_probabilities(z, 12)), count_distribution(z, k_max=12),
+            np.exp(photons.log_count_probabilities(z, 12)), count_probabilities(z, 12),
             rtol=1e-12)
 
     def test_count_probabilities_poisson(self):
@@ -238,6 +257,175 @@ class TestProbabilities:
                                    rtol=1e-14)
 
 
+class TestMeanPhotons:
+    """Eqs. nbar, nbar0-C: n̄(z) = n0 p0 + n1 p1 = n̄0 (1 + C z), n̄0 = (n0 + n1) / 2."""
+
+    def test_paper_constants(self):
+        # n0 = 0.03, n1 = 0.02 give n̄0 = 0.025 and C = 0.20.
+        np.testing.assert_allclose([NBAR0, CONTRAST], [0.025, 0.2], rtol=1e-14)
+
+    @pytest.mark.parametrize('z', [-1.0, -0.2, 0.0, 0.6, 1.0])
+    def test_mean_photons(self, z):
+        p0 = 0.5 * (1 + z)
+        np.testing.assert_allclose(photons.mean_photons(z), N0 * p0 + N1 * (1 - p0), rtol=1e-14)
+        np.testing.assert_allclose(photons.mean_photons(z), NBAR0 * (1 + CONTRAST * z),
+                                   rtol=1e-14)
+
+    def test_at_zero_is_nbar0(self):
+        assert photons.mean_photons(0.0) == DEFAULT_PARAMETERS.nbar0_photons
+
+    @pytest.mark.parametrize('model', ['exact', 'poisson'])
+    def test_is_the_mean_of_both_models(self, model):
+        z = np.array([-0.8, 0.1, 0.7])
+        prob = count_probabilities(z, 30, model=model)
+        np.testing.assert_allclose(prob @ np.arange(31), photons.mean_photons(z), rtol=1e-13)
+
+    def test_rounding_outside_the_interval_is_clipped(self):
+        z = np.array([1.0 + 1e-15, -1.0 - 1e-13])
+        np.testing.assert_allclose(photons.mean_photons(z), [N0, N1], rtol=1e-15)
+
+
+class TestCountProbabilities:
+    """The exact spin-projection mixture and its Poisson approximation."""
+
+    @pytest.mark.parametrize('z', [-1.0, -0.5, 0.0, 0.3, 1.0])
+    def test_exact_mixture(self, z):
+        p0 = 0.5 * (1 + z)
+        expected = [p0 * pois(k, N0) + (1 - p0) * pois(k, N1) for k in range(8)]
+        np.testing.assert_allclose(count_probabilities(z, 7), expected, rtol=1e-13)
+
+    @pytest.mark.parametrize('model', ['exact', 'poisson'])
+    @pytest.mark.parametrize('scale', [
+        pytest.param(1.0, id='paper-means'),
+        pytest.param(100.0, id='bright-means'),
+    ])
+    def test_sums_to_one_at_default_cutoff(self, model, scale):
+        # The default k_max (photon_cutoff) leaves less than 1e-18 per bin beyond it.
+        params = DEFAULT_PARAMETERS.replace(n0_photons=N0 * scale, n1_photons=N1 * scale)
+        prob = count_probabilities(np.array([-1.0, -0.4, 0.0, 0.9, 1.0]), params=params,
+                                   model=model)
+        assert prob.shape == (5, photons.photon_cutoff(params) + 1)
+        np.testing.assert_allclose(prob.sum(axis=-1), 1.0, rtol=0, atol=1e-15)
+
+    def test_cutoff_of_paper_means(self):
+        k = photons.photon_cutoff()
+        assert pois(k - 1, N0) <= 1e-18 < pois(k - 2, N0)
+
+    def test_poisson_pmf_at_zero_mean(self):
+        np.testing.assert_array_equal(poisson_pmf(np.arange(4), 0.0), [1, 0, 0, 0])
+
+    @pytest.mark.parametrize('z', [-0.6, 0.0, 0.5])
+    def test_poisson_approximation_limit(self, z):
+        # The mixture is E[Pois(k; N)] with N = n0 or n1, of mean n̄ and variance
+        # s2 = p0 p1 (n0 - n1)^2, so P_exact - P_Poisson = (s2 / 2) d2Pois/dm2 + O(delta^3),
+        # delta = n0 - n1: the Poisson approximation is the limit of vanishing contrast.
+        nbar0, k = 0.025, np.arange(6)
+        p0 = 0.5 * (1 + z)
+        errors = []
+        for delta in (4e-3, 2e-3, 1e-3):
+            params = DEFAULT_PARAMETERS.replace(n0_photons=nbar0 + delta / 2,
+                                                n1_photons=nbar0 - delta / 2)
+            diff = (count_probabilities(z, 5, params)
+                    - count_probabilities(z, 5, params, model='poisson'))
+            m = float(photons.mean_photons(z, params))
+            second = poisson_pmf(k, m) * (((k - m) / m) ** 2 - k / m ** 2)
+            leading = 0.5 * p0 * (1 - p0) * delta ** 2 * second
+            # Measured remainder: below 1.3e-3 of the leading term's largest entry.
+            np.testing.assert_allclose(diff, leading, rtol=0,
+                                       atol=2e-3 * np.max(np.abs(leading)))
+            errors.append(np.max(np.abs(diff - leading)))
+        # The remainder is third order (fourth at z = 0): halving delta divides it by >= 8.
+        assert errors[0] / errors[1] > 7.5 and errors[1] / errors[2] > 7.5
+
+
+class TestPhotonFisherPoisson:
+    """Eq. FCph: F_ph = (n̄0 C z')^2 / n̄; Eq. eta-photon: n̄0 C^2 z'^2 at z = 0."""
+
+    @pytest.mark.parametrize('z, dz', [(0.0, 10.0), (0.4, -7.0), (-0.8, 1.5)])
+    def test_formula(self, z, dz):
+        np.testing.assert_allclose(fisher_photon_poisson(z, dz),
+                                   (NBAR0 * CONTRAST * dz) ** 2 / (NBAR0 * (1 + CONTRAST * z)),
+                                   rtol=1e-14)
+
+    def test_at_zero_crossing(self):
+        # At z = 0: F_ph = n̄0 C^2 z'^2.
+        np.testing.assert_allclose(fisher_photon_poisson(0.0, 10.27),
+                                   NBAR0 * CONTRAST ** 2 * 10.27 ** 2, rtol=1e-14)
+
+    def test_is_fisher_z_times_slope_squared(self):
+        z = np.array([-0.3, 0.0, 0.8])
+        np.testing.assert_allclose(fisher_photon_poisson(z, 3.0),
+                                   9.0 * photons.fisher_information_z(z, model='poisson'),
+                                   rtol=1e-15)
+
+    def test_eta_photon_at_the_ramsey_working_point(self):
+        # Eq. eta-photon: near z = 0, F_ph ~ n̄0 C^2 (dz/dT)^2. Ramsey at t = T2* with the
+        # readout phase -pi/2 works at z ~ 0 (the paper's chi = 10.27 /K); there the Poisson
+        # form equals it up to the factor 1 / (1 + C z) and the exact mixture is 9.2e-4 lower.
+        res = response(ramsey(2e-6, -math.pi / 2), DEFAULT_PARAMETERS.t_target_k)
+        z, dz = float(res.z), float(res.dz_dt_per_k)
+        assert abs(z) < 1e-3
+        np.testing.assert_allclose(abs(dz), 10.27, atol=5e-3)
+        paper = NBAR0 * CONTRAST ** 2 * dz ** 2
+        np.testing.assert_allclose(fisher_photon_poisson(z, dz), paper / (1 + CONTRAST * z),
+                                   rtol=1e-14)
+        np.testing.assert_allclose(fisher_photon_poisson(z, dz), paper, rtol=CONTRAST * 1e-3)
+        np.testing.assert_allclose(fisher_photon_exact(z, dz) / paper, 1 - 9.22e-4, atol=2e-4)
+
+
+class TestPhotonFisherExact:
+    """Exact spin-projection mixture: F = sum_k (dP(k)/dT)^2 / P(k)."""
+
+    @pytest.mark.parametrize('z', [-0.9, 0.0, 0.5, 1.0])
+    def test_direct_sum(self, z):
+        dz = 7.5
+        p0 = 0.5 * (1 + z)
+        total = 0.0
+        for k in range(25):
+            prob = p0 * pois(k, N0) + (1 - p0) * pois(k, N1)
+            dprob = 0.5 * dz * (pois(k, N0) - pois(k, N1))
+            total += dprob ** 2 / prob
+        np.testing.assert_allclose(fisher_photon_exact(z, dz), total, rtol=1e-12)
+
+    def test_cutoff_converged(self):
+        kmax = photons.photon_cutoff()
+        np.testing.assert_allclose(fisher_photon_exact(0.2, 3.0, k_max=kmax),
+                                   fisher_photon_exact(0.2, 3.0, k_max=60), rtol=1e-15)
+
+    def test_broadcasts_z_with_slope(self):
+        z = np.array([[0.0], [0.5]])
+        dz = np.array([1.0, 2.0, 3.0])
+        out = fisher_photon_exact(z, dz)
+        assert out.shape == (2, 3)
+        np.testing.assert_allclose(out[1, 2], fisher_photon_exact(0.5, 3.0), rtol=1e-15)
+
+    @pytest.mark.parametrize('z', [-0.9, -0.5, 0.0, 0.5, 0.9])
+    @pytest.mark.parametrize('scale', [
+        pytest.param(1.0, id='paper-means'),
+        pytest.param(0.1, id='dimmer'),
+        pytest.param(0.01, id='dimmest'),
+    ])
+    def test_close_to_poisson_for_small_means(self, z, scale):
+        # F_exact / F_Poisson - 1 is first order in the means (-9.2e-4 at the paper's
+        # n0 = 0.03, n1 = 0.02 and z = 0); the remainder is below 1e-3 (n0 + n1)^2
+        # (measured ~5e-4 (n0 + n1)^2 at every z and scale).
+        a, b = N0 * scale, N1 * scale
+        params = DEFAULT_PARAMETERS.replace(n0_photons=a, n1_photons=b)
+        ratio = fisher_photon_exact(z, 1.0, params) / fisher_photon_poisson(z, 1.0, params)
+        np.testing.assert_allclose(ratio - 1.0, first_order_ratio(z, a, b),
+                                   rtol=0, atol=1e-3 * (a + b) ** 2)
+
+    def test_paper_means_differ_by_under_one_permille(self):
+        ratio = fisher_photon_exact(0.0, 1.0) / fisher_photon_poisson(0.0, 1.0)
+        np.testing.assert_allclose(ratio, 1 - 9.22e-4, atol=5e-6)
+
+    def test_bright_dark_limit(self):
+        # With n1 = 0 and n0 -> large, a single shot reveals the projection: F -> z'^2/(1-z^2).
+        params = DEFAULT_PARAMETERS.replace(n0_photons=60.0, n1_photons=0.0)
+        np.testing.assert_allclose(fisher_photon_exact(0.3, 2.0, params, k_max=200),
+                                   2.0 ** 2 / (1 - 0.3 ** 2), rtol=1e-12)
+
+
 class TestLogLikelihood:
     """:func:`log_likelihood` against direct sums, at the poles, vectorised over T."""
 
@@ -245,7 +433,7 @@ class TestLogLikelihood:
 
     def test_direct_sum_exact(self):
         z = np.linspace(-0.9, 0.9, 12).reshape(3, 4)
-        expected = (self.HIST * np.log(count_distribution(z, k_max=3))).sum(axis=-1)
+        expected = (self.HIST * np.log(count_probabilities(z, 3))).sum(axis=-1)
         out = photons.log_likelihood(self.HIST, z)
         assert out.shape == (3, 4)
         np.testing.assert_allclose(out, expected, rtol=1e-12)
@@ -435,6 +623,25 @@ class TestReadoutErrors:
     def test_likelihood_unknown_model(self):
         with pytest.raises(ReadoutError, match='model'):
             photons.log_likelihood([10, 1], 0.0, model='binomial')
+
+    def test_z_beyond_rounding(self):
+        with pytest.raises(ReadoutError, match=r'\[-1, 1\]') as info:
+            photons.mean_photons(1.0 + 1e-9)
+        assert info.value.field == 'z'
+
+    def test_fisher_z_out_of_range(self):
+        with pytest.raises(ReadoutError, match=r'\[-1, 1\]'):
+            fisher_photon_poisson(-1.2, 1.0)
+
+    @pytest.mark.parametrize('k_max', [
+        pytest.param(-1, id='negative'),
+        pytest.param(2.0, id='float'),
+        pytest.param(True, id='bool'),
+    ])
+    def test_bad_k_max(self, k_max):
+        with pytest.raises(ReadoutError, match='k_max') as info:
+            count_probabilities(0.0, k_max)
+        assert info.value.field == 'k_max'
 
     def test_params_are_validated_upstream(self):
         # Photon means come from validated NVParameters (n0 > n1 >= 0).

@@ -12,24 +12,78 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Typed exceptions of nv_core, all under one root :class:`NVCoreError`."""
+"""
+Typed exceptions of nv_core, all under one root :class:`NVCoreError`.
+
+Every exception the library raises on purpose is defined here, so that a caller (a node, the
+replay tool, a script) can catch the suite's own errors with ``except NVCoreError`` and let a
+bug (a plain ``ValueError`` or ``TypeError`` from numpy, say) propagate as what it is. Errors
+about a named field carry that field as an attribute (``error.field``), so a node reports it
+without parsing the message text.
+"""
+
+from typing import Optional
 
 
 class NVCoreError(Exception):
     """Root of every error raised by nv_core."""
 
 
-class ParameterError(NVCoreError, ValueError):
+class FieldError(NVCoreError, ValueError):
+    """
+    A value of a named field is malformed or out of range.
+
+    ``str(error)`` is ``'<field>: <reason>'``; the parts are the attributes :attr:`field`
+    and :attr:`reason`.
+    """
+
+    def __init__(self, field: str, reason: str) -> None:
+        super().__init__(f'{field}: {reason}')
+        self.field = str(field)
+        self.reason = str(reason)
+
+    def __reduce__(self):
+        return (type(self), (self.field, self.reason))
+
+
+class ParameterError(FieldError):
     """An :class:`~nv_core.parameters.NVParameters` field is out of its physical range."""
 
 
-class ProgramError(NVCoreError, ValueError):
-    """A pulse program is malformed; the message names the field and what was expected."""
+class ProgramError(FieldError):
+    """
+    A pulse program is malformed.
+
+    :attr:`field` is the offending field of the program's plain-dict form (``'protocol'``,
+    ``'tau_s'``, ``'euler_rad'``, ...) or ``'program'`` for the program as a whole.
+    """
 
 
-class OptionError(NVCoreError, TypeError):
-    """An unknown or ill-typed keyword option was passed to a solver or optimiser."""
+class OptionError(NVCoreError, ValueError):
+    """An option of a solver, optimiser or command has a value out of its allowed range."""
+
+
+class UnknownOptionError(OptionError, TypeError):
+    """An unknown or ill-typed keyword option was passed (a ``TypeError``, as Python's own)."""
 
 
 class TableError(NVCoreError, ValueError):
     """A table of optimal angles is malformed or does not match the requested entry."""
+
+
+class HistogramError(FieldError):
+    """A photon-count histogram is malformed (its field is ``'histogram'``)."""
+
+    def __init__(self, reason: str, field: Optional[str] = None) -> None:
+        super().__init__(field or 'histogram', reason)
+
+    def __reduce__(self):
+        return (type(self), (self.reason, self.field))
+
+
+class ReadoutError(FieldError):
+    """An input of the readout model (z, shots, model name, generator) is out of range."""
+
+
+class AnalysisError(NVCoreError, ValueError):
+    """An analysis (fringe fit, bandwidth, closed form) cannot be carried out for its input."""

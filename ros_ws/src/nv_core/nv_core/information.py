@@ -18,12 +18,14 @@ Fisher information, cycle times, information rates, sensitivities and gains.
 Per-shot quantities (paper Sec. Methods):
 
 * binary readout, Eq. FCz:      F_C^(z) = (dz/dT)^2 / (1 - z^2);
-* photon counting, Poisson approximation, Eqs. nbar, FCph:
-  n̄ = n̄0 (1 + C z), F_C^(ph) = (n̄0 C dz/dT)^2 / n̄;
-* photon counting, exact spin-projection mixture (the suite's default readout model):
-  P(k) = p0 Pois(k; n0) + p1 Pois(k; n1), p0 = (1 + z)/2,
-  F = sum_k (dP(k)/dT)^2 / P(k);
-* cycle time, Eq. tcyc-dose: t_cyc = max(t_ovh + t + n_p t_p, t_dose);
+* photon counting: the readout model lives in :mod:`nv_core.photons` (photon means, count
+  distributions, and the photon Fisher information :func:`~nv_core.photons.fisher_photon_exact`
+  of the exact spin-projection mixture, the suite's default, and
+  :func:`~nv_core.photons.fisher_photon_poisson`, the Poisson approximation of Eqs. nbar,
+  FCph); this module uses them and re-exports ``mean_photons``, ``fisher_photon_exact`` and
+  ``fisher_photon_poisson`` under their names, which are defined only there;
+* cycle time, Eq. tcyc-dose: t_cyc = max(t_ovh + t + n_p t_p, t_dose), with the paper's
+  timing defaults of :mod:`nv_core.parameters`;
 * rates F / t_cyc and sensitivities eta_T = 1 / sqrt(F / t_cyc) [K / sqrt(Hz)], Eq. rate-z;
 * photon-normalised information F_C^(ph) / n̄_cyc, Eq. Fperphoton, with n̄_cyc the readout
   photons (optionally plus n̄_init = n̄_read t_init / t_read).
@@ -35,13 +37,21 @@ the maxima of F / t_cyc.
 """
 
 from dataclasses import dataclass
-import math
 
 import numpy as np
-from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
+from nv_core.parameters import (DEFAULT_OVERHEAD_S, DEFAULT_PARAMETERS, DEFAULT_T_DOSE_S,
+                                DEFAULT_T_INIT_S, DEFAULT_T_P_S, DEFAULT_T_READ_S,
+                                NVParameters)
+# Re-exported: the readout model's photon mean and Fisher information, defined in photons.
+from nv_core.photons import fisher_photon_exact, fisher_photon_poisson, mean_photons
 from nv_core.programs import PulseProgram
 from nv_core.response import response
-from scipy.special import gammaln, xlogy
+
+__all__ = [
+    'FiguresOfMerit', 'cycle_time_s', 'equal_time_gain', 'figures_of_merit', 'fisher_binary',
+    'fisher_photon_exact', 'fisher_photon_poisson', 'mean_photons', 'peak_gain',
+    'photons_per_cycle', 'rate_gain', 'sensitivity_k_per_sqrt_hz',
+]
 
 #: Guard on 1 - z^2 so that a saturated fringe gives a finite (huge) information.
 _SATURATION_FLOOR = 1e-300
@@ -54,71 +64,8 @@ def fisher_binary(z, dz_dt_per_k):
     return dz ** 2 / np.maximum(1.0 - z ** 2, _SATURATION_FLOOR)
 
 
-def mean_photons(z, params: NVParameters = DEFAULT_PARAMETERS):
-    """Mean detected photons per readout n̄ = n0 p0 + n1 p1 = n̄0 (1 + C z)."""
-    z = np.asarray(z, dtype=float)
-    return 0.5 * (params.n0_photons + params.n1_photons) + 0.5 * (
-        params.n0_photons - params.n1_photons) * z
-
-
-def fisher_photon_poisson(z, dz_dt_per_k, params: NVParameters = DEFAULT_PARAMETERS):
-    """Photon-counting Fisher information per shot, Poisson approximation (Eq. FCph)."""
-    dnbar = 0.5 * (params.n0_photons - params.n1_photons) * np.asarray(dz_dt_per_k, float)
-    return dnbar ** 2 / mean_photons(z, params)
-
-
-def poisson_pmf(k, mean):
-    """Poisson probabilities P(k; mean) = mean^k e^-mean / k!, broadcasting, exact at mean 0."""
-    k = np.asarray(k, dtype=float)
-    mean = np.asarray(mean, dtype=float)
-    return np.exp(xlogy(k, mean) - mean - gammaln(k + 1.0))
-
-
-def photon_cutoff(params: NVParameters = DEFAULT_PARAMETERS, tail: float = 1e-18) -> int:
-    """
-    Smallest k_max beyond which the bright/dark Poisson probabilities are all below ``tail``.
-
-    For means below one the pmf decreases with k and bounds the remaining tail.
-    """
-    n = max(params.n0_photons, params.n1_photons)
-    k = max(int(math.ceil(n)), 1)
-    while float(poisson_pmf(k, n)) > tail:
-        k += 1
-    return k + 1
-
-
-def count_distribution(z, params: NVParameters = DEFAULT_PARAMETERS, k_max=None):
-    """
-    Probabilities P(k | z) of k = 0..k_max photons in one shot (spin-projection mixture).
-
-    Returns an array of shape shape(z) + (k_max + 1,).
-    """
-    if k_max is None:
-        k_max = photon_cutoff(params)
-    k = np.arange(k_max + 1)
-    p0 = 0.5 * (1.0 + np.asarray(z, dtype=float))[..., None]
-    return p0 * poisson_pmf(k, params.n0_photons) + (1.0 - p0) * poisson_pmf(k, params.n1_photons)
-
-
-def fisher_photon_exact(z, dz_dt_per_k, params: NVParameters = DEFAULT_PARAMETERS, k_max=None):
-    """
-    Exact photon-counting Fisher information per shot of the spin-projection mixture.
-
-    F = sum_k (dP(k)/dT)^2 / P(k), dP(k)/dT = (z'/2) (Pois(k; n0) - Pois(k; n1)).
-    """
-    if k_max is None:
-        k_max = photon_cutoff(params)
-    k = np.arange(k_max + 1)
-    diff = poisson_pmf(k, params.n0_photons) - poisson_pmf(k, params.n1_photons)
-    prob = count_distribution(z, params, k_max)
-    dz = np.asarray(dz_dt_per_k, dtype=float)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        terms = np.where(prob > 0.0, diff ** 2 / np.where(prob > 0.0, prob, 1.0), 0.0)
-    return 0.25 * dz ** 2 * terms.sum(axis=-1)
-
-
-def cycle_time_s(interrogation_time_s, n_pulses, *, t_p_s: float = 50e-9,
-                 overhead_s: float = 2.3e-6, t_dose_s: float = 0.0):
+def cycle_time_s(interrogation_time_s, n_pulses, *, t_p_s: float = DEFAULT_T_P_S,
+                 overhead_s: float = DEFAULT_OVERHEAD_S, t_dose_s: float = DEFAULT_T_DOSE_S):
     """Cycle time t_cyc = max(t_ovh + t + n_p t_p, t_dose) [s] (Eq. tcyc-dose), broadcasting."""
     busy = overhead_s + np.asarray(interrogation_time_s, dtype=float) + np.asarray(
         n_pulses, dtype=float) * t_p_s
@@ -133,8 +80,8 @@ def sensitivity_k_per_sqrt_hz(fisher_per_shot, cycle_time):
 
 
 def photons_per_cycle(z, params: NVParameters = DEFAULT_PARAMETERS, *,
-                      include_init: bool = False, t_init_s: float = 2e-6,
-                      t_read_s: float = 300e-9):
+                      include_init: bool = False, t_init_s: float = DEFAULT_T_INIT_S,
+                      t_read_s: float = DEFAULT_T_READ_S):
     """Return the detected photons per cycle n̄_cyc (readout; plus n̄_read t_init/t_read)."""
     nread = mean_photons(z, params)
     if include_init:
@@ -198,8 +145,9 @@ def peak_gain(curve_qsp, curve_ramsey):
     return float(np.max(curve_qsp) / np.max(curve_ramsey))
 
 
-def rate_gain(fisher_qsp, fisher_ramsey, times_s, depth: int, *, t_p_s: float = 50e-9,
-              overhead_s: float = 2.3e-6, t_dose_s: float = 0.0, equal_time: bool = False):
+def rate_gain(fisher_qsp, fisher_ramsey, times_s, depth: int, *,
+              t_p_s: float = DEFAULT_T_P_S, overhead_s: float = DEFAULT_OVERHEAD_S,
+              t_dose_s: float = DEFAULT_T_DOSE_S, equal_time: bool = False):
     """
     Fisher-rate gain of a depth-d sequence over Ramsey on a grid of interrogation times.
 

@@ -40,6 +40,19 @@ HBAR_J_S = 1.054571817e-34
 #: Boltzmann constant [J/K] (CODATA 2018, exact).
 K_B_J_PER_K = 1.380649e-23
 
+#: The paper's operating point T_target [K] (Eq. Ttarget); the default of every program and
+#: optimisation, and ``NVParameters.t_target_k``.
+T_TARGET_K = 305.0
+#: The paper's cycle timing [s] (Sec. "Operating point, control parameters, and timing"):
+#: initialisation 2 us, readout 300 ns, no dead time, no dose floor, 50 ns per pulse.
+DEFAULT_T_INIT_S = 2.0e-6
+DEFAULT_T_READ_S = 300e-9
+DEFAULT_T_DEAD_S = 0.0
+DEFAULT_T_DOSE_S = 0.0
+DEFAULT_T_P_S = 50e-9
+#: Fixed overhead per shot t_ovh = t_init + t_read + t_dead [s] (Eq. tovh): 2.3 us.
+DEFAULT_OVERHEAD_S = DEFAULT_T_INIT_S + DEFAULT_T_READ_S + DEFAULT_T_DEAD_S
+
 
 @dataclass(frozen=True)
 class NVParameters:
@@ -82,43 +95,43 @@ class NVParameters:
     #: Mean detected photons per readout in the dark state m_s = -1.
     n1_photons: float = 0.02
     #: Operating temperature at which protocols are optimised and compared [K].
-    t_target_k: float = 305.0
+    t_target_k: float = T_TARGET_K
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ParameterError(
-                    f'{f.name} must be a real number, got {value!r} ({type(value).__name__})')
+                    f.name, f'must be a real number, got {value!r} ({type(value).__name__})')
             if not math.isfinite(value):
-                raise ParameterError(f'{f.name} must be finite, got {value!r}')
+                raise ParameterError(f.name, f'must be finite, got {value!r}')
             object.__setattr__(self, f.name, float(value))
         positive = ('r_low_m', 'r_high_m', 't_c_k', 'k_per_k', 'b_ref_t', 'r_ref_m',
                     'zfs_rad_s', 'gamma_e_rad_s_per_t', 't1_base_s', 't_ref_k',
                     't2_star_s', 't2_min_s', 't_target_k')
         for name in positive:
             if getattr(self, name) <= 0.0:
-                raise ParameterError(f'{name} must be > 0, got {getattr(self, name)!r}')
+                raise ParameterError(name, f'must be > 0, got {getattr(self, name)!r}')
         if self.r_high_m <= self.r_low_m:
             raise ParameterError(
-                f'r_high_m must exceed r_low_m ({self.r_low_m!r} m), got {self.r_high_m!r}')
+                'r_high_m', f'must exceed r_low_m ({self.r_low_m!r} m), got {self.r_high_m!r}')
         if self.beta_per_k2 < 0.0:
-            raise ParameterError(f'beta_per_k2 must be >= 0, got {self.beta_per_k2!r}')
+            raise ParameterError('beta_per_k2', f'must be >= 0, got {self.beta_per_k2!r}')
         if self.t2_min_s > self.t2_star_s:
             raise ParameterError(
-                f't2_min_s must not exceed t2_star_s ({self.t2_star_s!r} s), '
+                't2_min_s', f'must not exceed t2_star_s ({self.t2_star_s!r} s), '
                 f'got {self.t2_min_s!r}')
         if self.t2_star_s > 2.0 * self.t1_base_s:
             raise ParameterError(
-                f't2_star_s must not exceed 2 * t1_base_s ({2.0 * self.t1_base_s!r} s), '
+                't2_star_s', f'must not exceed 2 * t1_base_s ({2.0 * self.t1_base_s!r} s), '
                 f'got {self.t2_star_s!r}')
         if self.n0_photons <= 0.0 or self.n1_photons < 0.0:
             raise ParameterError(
-                f'n0_photons must be > 0 and n1_photons >= 0, got '
+                'n0_photons', f'must be > 0 and n1_photons >= 0, got '
                 f'{self.n0_photons!r}, {self.n1_photons!r}')
         if self.n0_photons <= self.n1_photons:
             raise ParameterError(
-                f'n0_photons (bright) must exceed n1_photons ({self.n1_photons!r}), '
+                'n0_photons', f'(bright) must exceed n1_photons ({self.n1_photons!r}), '
                 f'got {self.n0_photons!r}')
 
     @property
@@ -127,15 +140,20 @@ class NVParameters:
         return (self.n0_photons - self.n1_photons) / (self.n0_photons + self.n1_photons)
 
     @property
-    def mean_photons(self) -> float:
-        """Mean photon number n̄0 = (n0 + n1) / 2 at z = 0."""
+    def nbar0_photons(self) -> float:
+        """
+        Mean detected photons per readout at z = 0, n̄0 = (n0 + n1) / 2 (Eq. nbar0-C).
+
+        The mean at any z, n̄(z) = n̄0 (1 + C z) (Eq. nbar), is
+        :func:`nv_core.photons.mean_photons`.
+        """
         return 0.5 * (self.n0_photons + self.n1_photons)
 
     def replace(self, **changes: Any) -> 'NVParameters':
         """Return a validated copy with some fields changed."""
         unknown = set(changes) - {f.name for f in fields(self)}
         if unknown:
-            raise ParameterError(f'unknown NVParameters field(s): {sorted(unknown)}')
+            raise ParameterError('params', f'unknown NVParameters field(s): {sorted(unknown)}')
         return replace(self, **changes)
 
     def to_dict(self) -> Dict[str, float]:
@@ -147,7 +165,7 @@ class NVParameters:
         """Build from a plain dict; unknown keys are rejected."""
         unknown = set(data) - {f.name for f in fields(cls)}
         if unknown:
-            raise ParameterError(f'unknown NVParameters field(s): {sorted(unknown)}')
+            raise ParameterError('params', f'unknown NVParameters field(s): {sorted(unknown)}')
         return cls(**data)
 
 

@@ -13,22 +13,32 @@
 # limitations under the License.
 
 r"""
-Photon-count readout model: sampling of count histograms and their likelihood.
+The photon-count readout model, once: means, count distributions, Fisher information, sampling.
 
 Every shot ends with an optical readout. Two models of one readout are provided:
 
 * ``model='exact'`` (the default, the suite's readout model): the readout first projects the
-  spin, m_s = 0 with probability p0 = (1 + z) / 2 and m_s = -1 with p1 = 1 - p0, and then
+  spin, m_s = 0 with probability p0 = (1 + z) / 2 and m_s = -1 with p1 = (1 - z) / 2, and then
   yields a Poisson count of mean n0 (bright) or n1 (dark), so
 
   .. math:: P(k \mid z) = p_0\,\mathrm{Pois}(k; n_0) + p_1\,\mathrm{Pois}(k; n_1);
 
 * ``model='poisson'`` (the paper's approximation, Eqs. nbar, FCph): a single Poisson count of
-  mean :math:`\bar n(z) = \bar n_0 (1 + C z)`, with :math:`\bar n_0 = (n_0 + n_1)/2` and
-  :math:`C = (n_0 - n_1)/(n_0 + n_1)`.
+  mean :math:`\bar n(z) = \bar n_0 (1 + C z)`, with :math:`\bar n_0 = (n_0 + n_1)/2`
+  (:attr:`NVParameters.nbar0_photons <nv_core.parameters.NVParameters.nbar0_photons>`) and
+  :math:`C = (n_0 - n_1)/(n_0 + n_1)` (``NVParameters.contrast``), Eq. nbar0-C.
 
-Both have the same mean :math:`\bar n(z)`; the exact model has the larger variance
-:math:`\bar n + p_0 p_1 (n_0 - n_1)^2`.
+Both have the same mean :func:`mean_photons` :math:`\bar n(z)`; the exact model has the larger
+variance :math:`\bar n + p_0 p_1 (n_0 - n_1)^2`.
+
+Fisher information per shot. About z: :func:`fisher_information_z`,
+:math:`F_z = \sum_k (\partial_z P(k|z))^2 / P(k|z)`; about temperature
+:math:`F = F_z (\partial_T z)^2`: :func:`fisher_photon_exact` (the exact mixture, the suite's
+default) and :func:`fisher_photon_poisson` (Eq. FCph,
+:math:`F_C^{(ph)} = (\bar n_0 C\,\partial_T z)^2 / \bar n`, which is
+:math:`\bar n_0 C^2 (\partial_T z)^2` at z = 0, Eq. eta-photon). The two agree to first order in
+the photon means (relative difference -9.2e-4 at the paper's n0 = 0.03, n1 = 0.02, z = 0).
+:mod:`nv_core.information` builds rates, sensitivities and gains on these functions.
 
 The counts of a batch of shots of one program are fully described by their histogram
 ``h[k]`` = number of shots that gave k photons (a 1-D int64 array). :func:`sample_histogram`
@@ -36,41 +46,40 @@ draws one exactly, for any number of shots, in O(k_max) random numbers:
 the number of bright shots is Binomial(N, p0), and the histogram of N i.i.d. Poisson counts
 is drawn by sequential conditional binomials (the stick-breaking form of a multinomial over
 the infinite support), h_k ~ Binomial(N - sum_{j<k} h_j, P(k) / P(X >= k)), which lumps no
-tail and stops when every shot is placed.
+tail and stops when every shot is placed. The source of randomness is always passed in.
 
 The log-likelihood of a histogram, :math:`\ell(z) = \sum_k h_k \log P(k \mid z)`, is
 vectorised over an array of z (for instance z(T) on a temperature grid) and computed in
 log space (log-sum-exp of the bright and dark branches), so it is finite and exact at
 z = +1 and z = -1.
+
+Values of z are checked to lie in [-1, 1]; values outside by at most :data:`Z_ROUNDING` (the
+rounding of a propagation) are clipped to the interval, anything further raises
+:class:`~nv_core.errors.ReadoutError`.
 """
 
 import math
 import numbers
-from typing import Tuple
+from typing import Optional, Tuple
 
 import numpy as np
-from nv_core.errors import NVCoreError
-from nv_core.information import count_distribution, fisher_photon_exact, poisson_pmf
+from nv_core.errors import HistogramError, ReadoutError
 from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
 import scipy.optimize
-from scipy.special import gammaln, pdtrc
+from scipy.special import gammaln, pdtrc, xlogy
 
 #: Readout models understood by this module.
 MODELS = ('exact', 'poisson')
+#: How far outside [-1, 1] a z may lie by rounding; such values are clipped.
+Z_ROUNDING = 1e-12
+#: Default tail bound of :func:`photon_cutoff`.
+DEFAULT_TAIL = 1e-18
 _LOG_HALF = math.log(0.5)
-
-
-class HistogramError(NVCoreError, ValueError):
-    """A photon-count histogram is malformed; the message says what was expected."""
-
-
-class ReadoutError(NVCoreError, ValueError):
-    """An argument of the readout model (z, shots, model, rng) is out of range."""
 
 
 def _check_model(model: str) -> str:
     if model not in MODELS:
-        raise ReadoutError(f'model: expected one of {list(MODELS)}, got {model!r}')
+        raise ReadoutError('model', f'expected one of {list(MODELS)}, got {model!r}')
     return model
 
 
@@ -78,29 +87,42 @@ def _check_z(z) -> np.ndarray:
     try:
         arr = np.asarray(z, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise ReadoutError(f'z: expected real numbers in [-1, 1], got {z!r}') from exc
+        raise ReadoutError('z', f'expected real numbers in [-1, 1], got {z!r}') from exc
     if not np.all(np.isfinite(arr)):
-        raise ReadoutError(f'z: expected finite values in [-1, 1], got {z!r}')
-    if np.any(np.abs(arr) > 1.0):
-        raise ReadoutError(f'z: expected values in [-1, 1], got {z!r}')
+        raise ReadoutError('z', f'expected finite values in [-1, 1], got {z!r}')
+    outside = np.abs(arr) > 1.0
+    if np.any(outside):
+        if np.any(np.abs(arr) > 1.0 + Z_ROUNDING):
+            raise ReadoutError('z', f'expected values in [-1, 1], got {z!r}')
+        arr = np.clip(arr, -1.0, 1.0)
     return arr
 
 
-def poisson_mean(z, params: NVParameters = DEFAULT_PARAMETERS) -> np.ndarray:
-    """
-    Return the mean count per shot of the Poisson model, n̄(z) = n̄0 (1 + C z).
+def _check_k_max(k_max, params: NVParameters) -> int:
+    if k_max is None:
+        return photon_cutoff(params)
+    if isinstance(k_max, bool) or not isinstance(k_max, numbers.Integral) or k_max < 0:
+        raise ReadoutError('k_max', f'expected an integer >= 0, got {k_max!r}')
+    return int(k_max)
 
-    It equals the mean n0 p0 + n1 p1 of the exact model.
+
+def poisson_pmf(k, mean) -> np.ndarray:
     """
-    return params.mean_photons * (1.0 + params.contrast * _check_z(z))
+    Return Pois(k; mean) = mean^k e^-mean / k!, broadcasting; exact at mean = 0.
+
+    Underflows to 0 for very large k; :func:`log_poisson_pmf` does not.
+    """
+    k = np.asarray(k, dtype=float)
+    mean = np.asarray(mean, dtype=float)
+    return np.exp(xlogy(k, mean) - mean - gammaln(k + 1.0))
 
 
 def log_poisson_pmf(k, mean) -> np.ndarray:
     """
     Return log Pois(k; mean) = k log(mean) - mean - log(k!), broadcasting.
 
-    Exact at mean = 0 (0 for k = 0, -inf otherwise); the log of
-    :func:`nv_core.information.poisson_pmf` without its underflow at large k.
+    Exact at mean = 0 (0 for k = 0, -inf otherwise); the log of :func:`poisson_pmf` without
+    its underflow at large k.
     """
     k = np.asarray(k, dtype=float)
     mean = np.asarray(mean, dtype=float)
@@ -111,20 +133,46 @@ def log_poisson_pmf(k, mean) -> np.ndarray:
     return np.where(positive, general, np.where(k == 0, 0.0, -np.inf))
 
 
-def log_count_probabilities(z, k_max: int, params: NVParameters = DEFAULT_PARAMETERS, *,
+def photon_cutoff(params: NVParameters = DEFAULT_PARAMETERS, tail: float = DEFAULT_TAIL) -> int:
+    """
+    Return the count k_max beyond which the bright and dark Poisson pmfs are below ``tail``.
+
+    The default k_max of the count distributions and Fisher sums. For means below one the
+    pmf decreases with k and bounds the remaining tail (k_max = 10 for the paper's means).
+    """
+    n = max(params.n0_photons, params.n1_photons)
+    k = max(int(math.ceil(n)), 1)
+    while float(poisson_pmf(k, n)) > tail:
+        k += 1
+    return k + 1
+
+
+def mean_photons(z, params: NVParameters = DEFAULT_PARAMETERS) -> np.ndarray:
+    """
+    Return the mean detected photons per readout, n̄(z) = n0 p0 + n1 p1 = n̄0 (1 + C z).
+
+    Eq. nbar of the paper, the same for both readout models; n̄0 = (n0 + n1)/2 is
+    ``params.nbar0_photons`` (Eq. nbar0-C). Broadcasts over an array of z.
+    """
+    zz = _check_z(z)
+    return params.nbar0_photons + 0.5 * (params.n0_photons - params.n1_photons) * zz
+
+
+def log_count_probabilities(z, k_max: Optional[int] = None,
+                            params: NVParameters = DEFAULT_PARAMETERS, *,
                             model: str = 'exact') -> np.ndarray:
     """
     Return log P(k | z) for k = 0..k_max, of shape shape(z) + (k_max + 1,).
 
     Exact model: log-sum-exp of log p0 + log Pois(k; n0) and log p1 + log Pois(k; n1), with
     log p0 = log1p(z) + log(1/2) and log p1 = log1p(-z) + log(1/2) (so z = +-1 is exact).
-    Poisson model: log Pois(k; n̄0 (1 + C z)).
+    Poisson model: log Pois(k; n̄(z)). ``k_max`` defaults to :func:`photon_cutoff`.
     """
     _check_model(model)
     zz = _check_z(z)[..., None]
-    k = np.arange(int(k_max) + 1)
+    k = np.arange(_check_k_max(k_max, params) + 1)
     if model == 'poisson':
-        return log_poisson_pmf(k, params.mean_photons * (1.0 + params.contrast * zz))
+        return log_poisson_pmf(k, mean_photons(zz, params))
     with np.errstate(divide='ignore'):
         log_p0 = np.log1p(zz) + _LOG_HALF
         log_p1 = np.log1p(-zz) + _LOG_HALF
@@ -132,38 +180,73 @@ def log_count_probabilities(z, k_max: int, params: NVParameters = DEFAULT_PARAME
                         log_p1 + log_poisson_pmf(k, params.n1_photons))
 
 
-def count_probabilities(z, k_max: int, params: NVParameters = DEFAULT_PARAMETERS, *,
+def count_probabilities(z, k_max: Optional[int] = None,
+                        params: NVParameters = DEFAULT_PARAMETERS, *,
                         model: str = 'exact') -> np.ndarray:
     """
-    Return P(k | z) for k = 0..k_max, of shape shape(z) + (k_max + 1,).
+    Return the count distribution P(k | z) for k = 0..k_max, of shape shape(z) + (k_max + 1,).
 
-    The exact model is :func:`nv_core.information.count_distribution`,
-    P(k | z) = p0 Pois(k; n0) + p1 Pois(k; n1); the Poisson model is Pois(k; n̄0 (1 + C z)).
+    Exact model: the spin-projection mixture P(k | z) = p0 Pois(k; n0) + p1 Pois(k; n1),
+    p0 = (1 + z)/2, p1 = (1 - z)/2. Poisson model: Pois(k; n̄0 (1 + C z)). ``k_max``
+    defaults to :func:`photon_cutoff`, beyond which less than ~1e-18 of the probability lies.
     """
     _check_model(model)
-    zz = _check_z(z)
-    if model == 'exact':
-        return count_distribution(zz, params, int(k_max))
-    k = np.arange(int(k_max) + 1)
-    return poisson_pmf(k, params.mean_photons * (1.0 + params.contrast * zz[..., None]))
+    zz = _check_z(z)[..., None]
+    k = np.arange(_check_k_max(k_max, params) + 1)
+    if model == 'poisson':
+        return poisson_pmf(k, mean_photons(zz, params))
+    p0 = 0.5 * (1.0 + zz)
+    p1 = 0.5 * (1.0 - zz)
+    return p0 * poisson_pmf(k, params.n0_photons) + p1 * poisson_pmf(k, params.n1_photons)
 
 
 def fisher_information_z(z, params: NVParameters = DEFAULT_PARAMETERS, *,
-                         model: str = 'exact') -> np.ndarray:
+                         model: str = 'exact', k_max: Optional[int] = None) -> np.ndarray:
     """
     Return the Fisher information per shot about z, F_z = sum_k (dP(k|z)/dz)^2 / P(k|z).
 
-    Exact model: dP(k)/dz = (Pois(k; n0) - Pois(k; n1)) / 2 (see
-    :func:`nv_core.information.fisher_photon_exact`). Poisson model:
-    F_z = (n̄0 C)^2 / n̄(z). The Cramér-Rao bound of an unbiased estimate of z from N shots
-    is 1 / (N F_z); multiply by (dz/dT)^2 for the information about temperature.
+    Exact model: dP(k)/dz = (Pois(k; n0) - Pois(k; n1)) / 2, summed to ``k_max`` (default
+    :func:`photon_cutoff`). Poisson model: F_z = (n̄0 C)^2 / n̄(z). The Cramér-Rao bound of
+    an unbiased estimate of z from N shots is 1 / (N F_z); multiply by (dz/dT)^2 for the
+    information about temperature (:func:`fisher_photon_exact`, :func:`fisher_photon_poisson`).
     """
     _check_model(model)
     zz = _check_z(z)
-    if model == 'exact':
-        return fisher_photon_exact(zz, np.ones_like(zz), params)
-    slope = params.mean_photons * params.contrast
-    return slope ** 2 / (params.mean_photons * (1.0 + params.contrast * zz))
+    if model == 'poisson':
+        slope = 0.5 * (params.n0_photons - params.n1_photons)      # n̄0 C
+        with np.errstate(divide='ignore'):
+            return slope ** 2 / mean_photons(zz, params)
+    kmax = _check_k_max(k_max, params)
+    k = np.arange(kmax + 1)
+    diff = poisson_pmf(k, params.n0_photons) - poisson_pmf(k, params.n1_photons)
+    prob = count_probabilities(zz, kmax, params)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        terms = np.where(prob > 0.0, diff ** 2 / np.where(prob > 0.0, prob, 1.0), 0.0)
+    return 0.25 * terms.sum(axis=-1)
+
+
+def fisher_photon_exact(z, dz_dt_per_k, params: NVParameters = DEFAULT_PARAMETERS,
+                        k_max: Optional[int] = None) -> np.ndarray:
+    """
+    Return the photon-counting Fisher information per shot about T, exact mixture [1/K^2].
+
+    F = sum_k (dP(k)/dT)^2 / P(k) = F_z (dz/dT)^2 with dP(k)/dT = (z'/2) (Pois(k; n0) -
+    Pois(k; n1)) (:func:`fisher_information_z`, ``model='exact'``); broadcasts z with z'.
+    """
+    dz = np.asarray(dz_dt_per_k, dtype=float)
+    return fisher_information_z(z, params, model='exact', k_max=k_max) * dz ** 2
+
+
+def fisher_photon_poisson(z, dz_dt_per_k,
+                          params: NVParameters = DEFAULT_PARAMETERS) -> np.ndarray:
+    """
+    Return the photon-counting Fisher information per shot about T, Poisson approximation.
+
+    Eq. FCph: F_C^(ph) = (dn̄/dT)^2 / n̄ = (n̄0 C z')^2 / (n̄0 (1 + C z)) [1/K^2], which is
+    n̄0 C^2 z'^2 at z = 0 (Eq. eta-photon); broadcasts z with z'.
+    """
+    dz = np.asarray(dz_dt_per_k, dtype=float)
+    return fisher_information_z(z, params, model='poisson') * dz ** 2
 
 
 def _poisson_histogram(shots: int, mean: float, rng: np.random.Generator) -> np.ndarray:
@@ -229,15 +312,15 @@ def sample_histogram(z: float, shots: int, rng: np.random.Generator,
     _check_model(model)
     zz = _check_z(z)
     if zz.ndim != 0:
-        raise ReadoutError(f'z: expected a scalar, got shape {zz.shape}')
+        raise ReadoutError('z', f'expected a scalar, got shape {zz.shape}')
     if isinstance(shots, bool) or not isinstance(shots, numbers.Integral) or shots < 0:
-        raise ReadoutError(f'shots: expected an integer >= 0, got {shots!r}')
+        raise ReadoutError('shots', f'expected an integer >= 0, got {shots!r}')
     if not isinstance(rng, np.random.Generator):
-        raise ReadoutError(f'rng: expected a numpy.random.Generator, got {type(rng).__name__}')
+        raise ReadoutError('rng', f'expected a numpy.random.Generator, got {type(rng).__name__}')
     shots = int(shots)
     zval = float(zz)
     if model == 'poisson':
-        mean = params.mean_photons * (1.0 + params.contrast * zval)
+        mean = float(mean_photons(zval, params))
         return _trim(_poisson_histogram(shots, mean, rng))
     p0 = min(max(0.5 * (1.0 + zval), 0.0), 1.0)
     bright = int(rng.binomial(shots, p0))
@@ -257,30 +340,30 @@ def validate_histogram(histogram) -> np.ndarray:
     try:
         arr = np.asarray(histogram)
     except (TypeError, ValueError) as exc:
-        raise HistogramError(f'histogram: expected a 1-D array of counts, got {histogram!r}'
+        raise HistogramError(f'expected a 1-D array of counts, got {histogram!r}'
                              ) from exc
     if arr.ndim != 1:
-        raise HistogramError(f'histogram: expected a 1-D array, got shape {arr.shape}')
+        raise HistogramError(f'expected a 1-D array, got shape {arr.shape}')
     if arr.size == 0:
-        raise HistogramError('histogram: expected at least one bin, got an empty array')
+        raise HistogramError('expected at least one bin, got an empty array')
     if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.integer)
                                  or np.issubdtype(arr.dtype, np.floating)):
-        raise HistogramError(f'histogram: expected integer counts, got dtype {arr.dtype}')
+        raise HistogramError(f'expected integer counts, got dtype {arr.dtype}')
     if np.issubdtype(arr.dtype, np.floating):
         if np.any(np.isnan(arr)):
-            raise HistogramError(f'histogram: NaN at bin {int(np.flatnonzero(np.isnan(arr))[0])}')
+            raise HistogramError(f'NaN at bin {int(np.flatnonzero(np.isnan(arr))[0])}')
         if not np.all(np.isfinite(arr)):
             bad = int(np.flatnonzero(~np.isfinite(arr))[0])
-            raise HistogramError(f'histogram: infinite count at bin {bad}')
+            raise HistogramError(f'infinite count at bin {bad}')
         frac = arr != np.round(arr)
         if np.any(frac):
             bad = int(np.flatnonzero(frac)[0])
-            raise HistogramError(f'histogram: non-integer count {arr[bad]!r} at bin {bad}')
+            raise HistogramError(f'non-integer count {arr[bad]!r} at bin {bad}')
         if np.any(np.abs(arr) >= 2.0 ** 63):
-            raise HistogramError('histogram: count too large for int64')
+            raise HistogramError('count too large for int64')
     if np.any(arr < 0):
         bad = int(np.flatnonzero(arr < 0)[0])
-        raise HistogramError(f'histogram: negative count {arr[bad]!r} at bin {bad}')
+        raise HistogramError(f'negative count {arr[bad]!r} at bin {bad}')
     return arr.astype(np.int64)
 
 
@@ -304,7 +387,7 @@ def histogram_mean(histogram) -> float:
     h = validate_histogram(histogram)
     n = int(h.sum())
     if n == 0:
-        raise HistogramError('histogram: the mean of a histogram without shots is undefined')
+        raise HistogramError('the mean of a histogram without shots is undefined')
     return total_photons(h) / n
 
 
@@ -313,7 +396,7 @@ def histogram_variance(histogram) -> float:
     h = validate_histogram(histogram)
     n = int(h.sum())
     if n == 0:
-        raise HistogramError('histogram: the variance of a histogram without shots is undefined')
+        raise HistogramError('the variance of a histogram without shots is undefined')
     k = np.arange(h.size, dtype=float)
     mean = float(np.dot(k, h)) / n
     return float(np.dot((k - mean) ** 2, h)) / n
@@ -361,13 +444,13 @@ def score_z(histogram, z, params: NVParameters = DEFAULT_PARAMETERS, *,
     zz = _check_z(z)
     k = np.arange(h.size)
     if model == 'poisson':
-        nbar = params.mean_photons * (1.0 + params.contrast * zz)
-        slope = params.mean_photons * params.contrast
+        nbar = mean_photons(zz, params)
+        slope = 0.5 * (params.n0_photons - params.n1_photons)      # n̄0 C
         photons = float(np.dot(k, h))
         with np.errstate(divide='ignore', invalid='ignore'):
             rate = np.where(photons > 0.0, photons / nbar, 0.0)
         return slope * (rate - float(h.sum()))
-    prob = count_distribution(zz, params, h.size - 1)
+    prob = count_probabilities(zz, h.size - 1, params)
     dprob = 0.5 * (poisson_pmf(k, params.n0_photons) - poisson_pmf(k, params.n1_photons))
     used = h > 0
     with np.errstate(divide='ignore', invalid='ignore'):
@@ -388,7 +471,7 @@ def estimate_z(histogram, params: NVParameters = DEFAULT_PARAMETERS, *,
     h = validate_histogram(histogram)
     n = int(h.sum())
     if n == 0:
-        raise HistogramError('histogram: cannot estimate z from a histogram without shots')
+        raise HistogramError('cannot estimate z from a histogram without shots')
     lo, hi = -1.0, 1.0
     s_lo = float(score_z(h, lo, params, model=model))
     s_hi = float(score_z(h, hi, params, model=model))

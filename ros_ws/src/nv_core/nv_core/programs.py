@@ -50,7 +50,9 @@ from typing import Any, Dict, Optional, Sequence
 import numpy as np
 
 from nv_core.errors import ProgramError
-from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters, TWO_PI
+from nv_core.parameters import (DEFAULT_PARAMETERS, DEFAULT_T_DEAD_S,  # noqa: F401 (re-export)
+                                DEFAULT_T_DOSE_S, DEFAULT_T_INIT_S, DEFAULT_T_P_S,
+                                DEFAULT_T_READ_S, NVParameters, T_TARGET_K, TWO_PI)
 from nv_core.transduction import qubit_frequency_rad_s
 
 #: Protocol names understood by the suite.
@@ -59,18 +61,15 @@ PROTOCOLS = ('ramsey', 'qsp', 'spin_echo', 'cpmg')
 MAX_DEPTH = 100
 #: Largest number of shots in one program.
 MAX_SHOTS = 1_000_000_000
-#: Paper defaults of the cycle timing [s] (Table "Physical scales").
-DEFAULT_T_INIT_S = 2.0e-6
-DEFAULT_T_READ_S = 300e-9
-DEFAULT_T_DEAD_S = 0.0
-DEFAULT_T_DOSE_S = 0.0
-DEFAULT_T_P_S = 50e-9
 DEFAULT_SHOTS = 1000
 #: Longest free-evolution block accepted [s] (10 T1 of the default sensor).
 MAX_TAU_S = 1e-3
 
-_KEYS = ('protocol', 'depth', 'tau_s', 't_p_s', 'euler_rad', 'mw_frequency_hz',
-         'operating_temperature_k', 't_init_s', 't_read_s', 't_dead_s', 't_dose_s', 'shots')
+#: The fields of a program's plain-dict form (:meth:`PulseProgram.to_dict`), in message order.
+PROGRAM_FIELDS = ('protocol', 'depth', 'tau_s', 't_p_s', 'euler_rad', 'mw_frequency_hz',
+                  'operating_temperature_k', 't_init_s', 't_read_s', 't_dead_s', 't_dose_s',
+                  'shots')
+_KEYS = PROGRAM_FIELDS
 
 
 def resonant_frequency_hz(temperature_k: float,
@@ -81,10 +80,10 @@ def resonant_frequency_hz(temperature_k: float,
 
 def _real(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ProgramError(f'{name}: expected a real number, got {value!r}')
+        raise ProgramError(name, f'expected a real number, got {value!r}')
     value = float(value)
     if not math.isfinite(value):
-        raise ProgramError(f'{name}: expected a finite number, got {value!r}')
+        raise ProgramError(name, f'expected a finite number, got {value!r}')
     return value + 0.0      # normalise -0.0 so that equal programs hash equally
 
 
@@ -99,12 +98,12 @@ def _all_real(obj: Any) -> bool:
 
 def _integer(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ProgramError(f'{name}: expected an integer, got {value!r}')
+        raise ProgramError(name, f'expected an integer, got {value!r}')
     if isinstance(value, numbers.Integral):
         return int(value)
     value = float(value)
     if not math.isfinite(value) or value != int(value):
-        raise ProgramError(f'{name}: expected an integer, got {value!r}')
+        raise ProgramError(name, f'expected an integer, got {value!r}')
     return int(value)
 
 
@@ -125,7 +124,7 @@ class PulseProgram:
     euler_rad: Any
     t_p_s: float = DEFAULT_T_P_S
     mw_frequency_hz: Optional[float] = None
-    operating_temperature_k: float = 305.0
+    operating_temperature_k: float = T_TARGET_K
     t_init_s: float = DEFAULT_T_INIT_S
     t_read_s: float = DEFAULT_T_READ_S
     t_dead_s: float = DEFAULT_T_DEAD_S
@@ -135,63 +134,63 @@ class PulseProgram:
 
     def __post_init__(self) -> None:
         if not isinstance(self.protocol, str) or self.protocol not in PROTOCOLS:
-            raise ProgramError(f'protocol: expected one of {list(PROTOCOLS)}, '
+            raise ProgramError('protocol', f'expected one of {list(PROTOCOLS)}, '
                                f'got {self.protocol!r}')
         depth = _integer('depth', self.depth)
         if not 1 <= depth <= MAX_DEPTH:
-            raise ProgramError(f'depth: expected an integer in [1, {MAX_DEPTH}], got {depth}')
+            raise ProgramError('depth', f'expected an integer in [1, {MAX_DEPTH}], got {depth}')
         object.__setattr__(self, 'depth', depth)
         if self.protocol == 'ramsey' and depth != 1:
-            raise ProgramError(f'depth: a ramsey program has depth 1, got {depth}')
+            raise ProgramError('depth', f'a ramsey program has depth 1, got {depth}')
         if self.protocol == 'spin_echo' and depth != 2:
-            raise ProgramError(f'depth: a spin_echo program has depth 2, got {depth}')
+            raise ProgramError('depth', f'a spin_echo program has depth 2, got {depth}')
         if self.protocol == 'cpmg' and depth % 2:
-            raise ProgramError(f'depth: a cpmg program has an even depth 2n, got {depth}')
+            raise ProgramError('depth', f'a cpmg program has an even depth 2n, got {depth}')
 
         tau = _real('tau_s', self.tau_s)
         if not 0.0 < tau <= MAX_TAU_S:
-            raise ProgramError(f'tau_s: expected 0 < tau_s <= {MAX_TAU_S} s, got {tau!r}')
+            raise ProgramError('tau_s', f'expected 0 < tau_s <= {MAX_TAU_S} s, got {tau!r}')
         object.__setattr__(self, 'tau_s', tau)
         for name in ('t_p_s', 't_init_s', 't_read_s', 't_dead_s', 't_dose_s'):
             value = _real(name, getattr(self, name))
             if value < 0.0:
-                raise ProgramError(f'{name}: expected a duration >= 0 s, got {value!r}')
+                raise ProgramError(name, f'expected a duration >= 0 s, got {value!r}')
             object.__setattr__(self, name, value)
 
         temp = _real('operating_temperature_k', self.operating_temperature_k)
         if temp <= 0.0:
-            raise ProgramError(f'operating_temperature_k: expected > 0 K, got {temp!r}')
+            raise ProgramError('operating_temperature_k', f'expected > 0 K, got {temp!r}')
         object.__setattr__(self, 'operating_temperature_k', temp)
         if self.mw_frequency_hz is None:
             freq = resonant_frequency_hz(temp)
         else:
             freq = _real('mw_frequency_hz', self.mw_frequency_hz)
             if freq < 0.0:
-                raise ProgramError(f'mw_frequency_hz: expected >= 0 Hz, got {freq!r}')
+                raise ProgramError('mw_frequency_hz', f'expected >= 0 Hz, got {freq!r}')
         object.__setattr__(self, 'mw_frequency_hz', freq)
 
         shots = _integer('shots', self.shots)
         if not 1 <= shots <= MAX_SHOTS:
-            raise ProgramError(f'shots: expected an integer in [1, {MAX_SHOTS}], got {shots}')
+            raise ProgramError('shots', f'expected an integer in [1, {MAX_SHOTS}], got {shots}')
         object.__setattr__(self, 'shots', shots)
 
         try:
             raw = np.asarray(self.euler_rad)
         except (TypeError, ValueError) as exc:
             raise ProgramError(
-                f'euler_rad: expected a ({depth + 1}, 3) array of real angles, '
+                'euler_rad', f'expected a ({depth + 1}, 3) array of real angles, '
                 f'got {self.euler_rad!r}') from exc
         if raw.dtype.kind not in 'iuf' or not _all_real(self.euler_rad):
             raise ProgramError(
-                f'euler_rad: expected a ({depth + 1}, 3) array of real angles, got '
+                'euler_rad', f'expected a ({depth + 1}, 3) array of real angles, got '
                 f'{self.euler_rad!r} (element type {raw.dtype})')
         angles = raw.astype(float) + 0.0
         if angles.shape != (depth + 1, 3):
-            raise ProgramError(f'euler_rad: expected shape ({depth + 1}, 3) for depth {depth}, '
+            raise ProgramError('euler_rad', f'expected shape ({depth + 1}, 3) for depth {depth}, '
                                f'got shape {angles.shape}')
         if not np.all(np.isfinite(angles)):
             bad = np.argwhere(~np.isfinite(angles))[0]
-            raise ProgramError(f'euler_rad: expected finite angles, got '
+            raise ProgramError('euler_rad', f'expected finite angles, got '
                                f'{angles[tuple(bad)]!r} at block {bad[0]}, '
                                f'{"alpha beta gamma".split()[bad[1]]}')
         angles.setflags(write=False)
@@ -265,20 +264,20 @@ class PulseProgram:
         for the sensor ``params``.
         """
         if not isinstance(data, dict):
-            raise ProgramError(f'program: expected a JSON object, got {type(data).__name__}')
+            raise ProgramError('program', f'expected a JSON object, got {type(data).__name__}')
         unknown = sorted(set(data) - set(_KEYS))
         if unknown:
-            raise ProgramError(f'program: unknown field(s) {unknown}; expected a subset of '
+            raise ProgramError('program', f'unknown field(s) {unknown}; expected a subset of '
                                f'{list(_KEYS)}')
         for key in ('protocol', 'tau_s', 'euler_rad'):
             if key not in data:
-                raise ProgramError(f'{key}: required field is missing')
+                raise ProgramError(key, 'required field is missing')
         kwargs = dict(data)
         if 'depth' not in kwargs:
             try:
                 kwargs['depth'] = len(kwargs['euler_rad']) - 1
             except TypeError as exc:
-                raise ProgramError('euler_rad: expected a list of [alpha, beta, gamma] '
+                raise ProgramError('euler_rad', 'expected a list of [alpha, beta, gamma] '
                                    f'rows, got {kwargs["euler_rad"]!r}') from exc
         _resolve_frequency(kwargs, params)
         return cls(**kwargs)
@@ -293,7 +292,7 @@ class PulseProgram:
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
-            raise ProgramError(f'program: invalid JSON ({exc})') from exc
+            raise ProgramError('program', f'invalid JSON ({exc})') from exc
         return cls.from_dict(data)
 
     def content_hash(self) -> str:
@@ -305,7 +304,7 @@ class PulseProgram:
         names = {f.name for f in fields(self) if f.init}
         unknown = sorted(set(changes) - names)
         if unknown:
-            raise ProgramError(f'program: unknown field(s) {unknown}')
+            raise ProgramError('program', f'unknown field(s) {unknown}')
         return replace(self, **changes)
 
 
@@ -317,7 +316,7 @@ _PI_X = (0.0, HALF_PI, 0.0)
 def _resolve_frequency(kwargs: Dict[str, Any], params: NVParameters) -> None:
     # A missing drive frequency means resonant at the operating temperature of *this* sensor.
     if kwargs.get('mw_frequency_hz') is None:
-        temp = _real('operating_temperature_k', kwargs.get('operating_temperature_k', 305.0))
+        temp = _real('operating_temperature_k', kwargs.get('operating_temperature_k', T_TARGET_K))
         if temp > 0.0:
             kwargs['mw_frequency_hz'] = resonant_frequency_hz(temp, params)
 
@@ -327,11 +326,11 @@ def _timing(kwargs: Dict[str, Any]) -> Dict[str, Any]:
                't_dead_s', 't_dose_s', 'shots', 'params'}
     unknown = sorted(set(kwargs) - allowed)
     if unknown:
-        raise ProgramError(f'builder: unknown option(s) {unknown}; allowed {sorted(allowed)}')
+        raise ProgramError('builder', f'unknown option(s) {unknown}; allowed {sorted(allowed)}')
     kwargs = dict(kwargs)
     params = kwargs.pop('params', DEFAULT_PARAMETERS)
     if not isinstance(params, NVParameters):
-        raise ProgramError(f'params: expected NVParameters, got {type(params).__name__}')
+        raise ProgramError('params', f'expected NVParameters, got {type(params).__name__}')
     _resolve_frequency(kwargs, params)
     return kwargs
 
@@ -348,7 +347,7 @@ def qsp(euler_rad: Sequence[Sequence[float]], tau_s: float, **timing: Any) -> Pu
     try:
         depth = len(euler_rad) - 1
     except TypeError as exc:
-        raise ProgramError(f'euler_rad: expected a (d+1, 3) array, got {euler_rad!r}') from exc
+        raise ProgramError('euler_rad', f'expected a (d+1, 3) array, got {euler_rad!r}') from exc
     return PulseProgram(protocol='qsp', depth=depth, tau_s=tau_s, euler_rad=euler_rad,
                         **_timing(timing))
 
@@ -367,7 +366,7 @@ def cpmg(n_pi: int, total_time_s: float, phase_rad: float = 0.0,
     """
     n = _integer('n_pi', n_pi)
     if not 1 <= n <= MAX_DEPTH // 2:
-        raise ProgramError(f'n_pi: expected an integer in [1, {MAX_DEPTH // 2}], got {n}')
+        raise ProgramError('n_pi', f'expected an integer in [1, {MAX_DEPTH // 2}], got {n}')
     total = _real('total_time_s', total_time_s)
     euler = [_PI_X]
     for k in range(1, 2 * n):
