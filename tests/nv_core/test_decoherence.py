@@ -331,3 +331,25 @@ class TestFreeEvolution:
         rho = _unvec(superop @ _vec(np.diag([0.0, 1.0]).astype(complex)))
         np.testing.assert_allclose(np.real(np.trace(SIGMA_Z @ rho)), rates(T_TARGET).z_eq,
                                    rtol=1e-9)
+
+
+class TestScalarPath:
+    """A scalar temperature runs the same formulas on Python floats, equal to the array path."""
+
+    @pytest.mark.parametrize('temperature_k', [
+        pytest.param(T_TARGET, id='target'),
+        pytest.param(T_REF, id='ref'),
+        pytest.param(290.0, id='floored-T2'),
+        pytest.param(np.float64(306.9), id='numpy-scalar'),
+    ])
+    def test_scalar_equals_array(self, temperature_k):
+        scalar = rates(temperature_k)
+        array = rates(np.array([float(temperature_k)]))
+        for name in scalar.__dataclass_fields__:
+            value = getattr(scalar, name)
+            assert type(value) is float, name
+            np.testing.assert_allclose(value, getattr(array, name)[0], rtol=1e-15, atol=0,
+                                       err_msg=name)
+
+    def test_zero_d_array_stays_an_array(self):
+        assert isinstance(rates(np.array(T_TARGET)).transverse, np.ndarray)

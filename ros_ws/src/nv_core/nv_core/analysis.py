@@ -38,18 +38,13 @@ import math
 from typing import Dict, Optional, Tuple
 
 import numpy as np
-from nv_core.decoherence import rates, t1_s, t2_s
-from nv_core.errors import NVCoreError
-from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters, TWO_PI
+from nv_core.decoherence import t1_s, t2_s
+from nv_core.errors import AnalysisError
+from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
 from nv_core.programs import cpmg, PulseProgram, ramsey, resonant_frequency_hz, spin_echo
-from nv_core.response import bloch_trajectory, euler_matrix, response
-from nv_core.transduction import (kappa_rad_s_per_k, qubit_frequency_rad_s,
-                                  qubit_frequency_slope_rad_s_per_k)
+from nv_core.response import bloch_trajectory, euler_matrix, propagate, response
+from nv_core.transduction import kappa_rad_s_per_k
 import scipy.optimize
-
-
-class AnalysisError(NVCoreError, ValueError):
-    """An analysis cannot be carried out for the given program or arguments."""
 
 
 def _temperature(program: PulseProgram, temperature_k: Optional[float]) -> float:
@@ -314,42 +309,14 @@ def detuned_response(program: PulseProgram, detunings_hz,
     Return z and dz/dT [1/K] with the drive at mw_frequency_hz + delta, vectorised over delta.
 
     The free-evolution phase becomes theta = (omega_q(T) - 2 pi (f_mw + delta)) tau; the
-    decoherence (lambda, mu, z_eq and their T-derivatives) is that of T. This is the exact
-    Bloch propagation of :func:`nv_core.response.response`, with the temperature fixed and the
+    decoherence (lambda, mu, z_eq and their T-derivatives) is that of T. This is the
+    propagation engine :func:`nv_core.response.propagate` with the temperature fixed and the
     detuning as the vectorised axis (it equals ``response(program.replace(mw_frequency_hz=
     f + delta), T)`` for every delta).
     """
-    temp = _temperature(program, temperature_k)
-    delta = np.asarray(detunings_hz, dtype=float)
-    flat = delta.reshape(-1)
-    tau = program.tau_s
-    r = rates(temp, params)
-    theta = (float(qubit_frequency_rad_s(temp, params))
-             - TWO_PI * (program.mw_frequency_hz + flat)) * tau
-    d_theta = float(qubit_frequency_slope_rad_s_per_k(temp, params)) * tau
-    cos, sin = np.cos(theta), np.sin(theta)
-    lam = math.exp(-float(r.transverse) * tau)
-    d_lam = -tau * float(r.d_transverse) * lam
-    mu = math.exp(-float(r.longitudinal) * tau)
-    d_mu = -tau * float(r.d_longitudinal) * mu
-    z_eq, d_z_eq = float(r.z_eq), float(r.d_z_eq)
-
-    val = np.zeros((3, flat.size))
-    der = np.zeros((3, flat.size))
-    val[2] = 1.0
-    rots = [euler_matrix(*row) for row in program.angles]
-    val, der = rots[0] @ val, rots[0] @ der
-    for rot in rots[1:]:
-        xr = cos * val[0] - sin * val[1]
-        yr = sin * val[0] + cos * val[1]
-        sxr = cos * der[0] - sin * der[1] - d_theta * yr
-        syr = sin * der[0] + cos * der[1] + d_theta * xr
-        dz = val[2] - z_eq
-        new_val = np.stack([lam * xr, lam * yr, z_eq + mu * dz])
-        new_der = np.stack([d_lam * xr + lam * sxr, d_lam * yr + lam * syr,
-                            d_z_eq * (1.0 - mu) + d_mu * dz + mu * der[2]])
-        val, der = rot @ new_val, rot @ new_der
-    return val[2].reshape(delta.shape), der[2].reshape(delta.shape)
+    res = propagate(program.angles, program.tau_s, _temperature(program, temperature_k),
+                    detunings_hz, mw_frequency_hz=program.mw_frequency_hz, params=params)
+    return res.z, res.dz_dt_per_k
 
 
 def detuning_retention(program: PulseProgram, detunings_hz,

@@ -38,7 +38,8 @@ import functools
 
 import numpy as np
 from nv_core.parameters import DEFAULT_PARAMETERS, HBAR_J_S, K_B_J_PER_K, NVParameters
-from nv_core.transduction import qubit_frequency_and_slope, qubit_frequency_rad_s
+from nv_core.transduction import (as_input, qubit_frequency_and_slope, qubit_frequency_rad_s,
+                                  ufunc)
 import scipy.linalg
 
 #: Pauli matrices in the basis (|0>, |1>).
@@ -53,9 +54,16 @@ IDENTITY_2 = np.eye(2, dtype=complex)
 
 def thermal_occupation(omega_rad_s, temperature_k):
     """Planck occupation n_th = 1 / (exp(hbar omega / k_B T) - 1)."""
-    x = HBAR_J_S * np.asarray(omega_rad_s, dtype=float) / (
-        K_B_J_PER_K * np.asarray(temperature_k, dtype=float))
-    return 1.0 / np.expm1(x)
+    omega, t = as_input(omega_rad_s), as_input(temperature_k)
+    x = HBAR_J_S * omega / (K_B_J_PER_K * t)
+    return 1.0 / ufunc(np.expm1, x)
+
+
+def _select(condition, if_true, if_false):
+    # np.where for arrays, a plain conditional for Python floats (see transduction.is_scalar).
+    if type(condition) is bool:
+        return if_true if condition else if_false
+    return np.where(condition, if_true, if_false)
 
 
 @functools.lru_cache(maxsize=64)
@@ -91,8 +99,13 @@ class Rates:
 
 
 def rates(temperature_k, params: NVParameters = DEFAULT_PARAMETERS) -> Rates:
-    """Evaluate every rate of the Lindblad model, and its temperature derivative."""
-    t = np.asarray(temperature_k, dtype=float)
+    """
+    Evaluate every rate of the Lindblad model, and its temperature derivative.
+
+    A scalar temperature gives Python floats (evaluated with :mod:`math`), an array of
+    temperatures arrays of its shape; the formulas are the same lines for both.
+    """
+    t = as_input(temperature_k)
     omega, d_omega = qubit_frequency_and_slope(t, params)
     n = thermal_occupation(omega, t)
     # x = hbar omega / (k_B T); dn/dx = -n (n + 1).
@@ -109,15 +122,15 @@ def rates(temperature_k, params: NVParameters = DEFAULT_PARAMETERS) -> Rates:
     d_model_rate = 2.0 * params.beta_per_k2 * dt / params.t2_star_s
     floor_rate = 1.0 / params.t2_min_s
     floored = model_rate > floor_rate
-    t2_rate = np.where(floored, floor_rate, model_rate)
-    d_t2_rate = np.where(floored, 0.0, d_model_rate)
+    t2_rate = _select(floored, floor_rate, model_rate)
+    d_t2_rate = _select(floored, 0.0, d_model_rate)
     # Gamma_phi = 1/T2 - 1/(2 T1) when positive; otherwise no dephasing operator and the
     # transverse rate is the T1 limit 1/(2 T1).
     gamma_phi_raw = t2_rate - 0.5 * longitudinal
     has_phi = gamma_phi_raw > 0.0
-    gamma_phi = np.where(has_phi, gamma_phi_raw, 0.0)
-    transverse = np.where(has_phi, t2_rate, 0.5 * longitudinal)
-    d_transverse = np.where(has_phi, d_t2_rate, 0.5 * d_longitudinal)
+    gamma_phi = _select(has_phi, gamma_phi_raw, 0.0)
+    transverse = _select(has_phi, t2_rate, 0.5 * longitudinal)
+    d_transverse = _select(has_phi, d_t2_rate, 0.5 * d_longitudinal)
 
     z_eq = 1.0 / (2.0 * n + 1.0)
     d_z_eq = -2.0 * dn_dt / (2.0 * n + 1.0) ** 2

@@ -26,15 +26,49 @@ the nanomagnet's dipolar field at the NV is :math:`B_0(r) = B_\mathrm{ref}(r_\ma
 of temperatures [K] and broadcast.
 """
 
+import numbers
+
 import numpy as np
 
 from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
 
 
+def is_scalar(value) -> bool:
+    """
+    Tell whether ``value`` is a plain real scalar (Python or numpy float/int, not an array).
+
+    The physics functions of :mod:`transduction` and :mod:`nv_core.decoherence` evaluate
+    one formula for both kinds of input: on a scalar with Python float arithmetic, on an
+    array with numpy, so that a single-temperature evaluation (the backend draws a new true
+    temperature for every batch) is not dominated by numpy's per-call overhead on 0-d
+    arrays. Transcendental functions are numpy's ufuncs for both kinds, via :func:`ufunc`:
+    numpy's SIMD tanh differs from libm's in the last bit, and a phase omega_q tau of 1e4 rad
+    turns one ulp of omega_q into 1e-12 of z, so the two kinds agree to rounding of the
+    arithmetic only.
+    """
+    if type(value) is float:        # the common case, without the ABC check's cost
+        return True
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.ndarray))
+
+
+def as_input(value):
+    """Return ``value`` as a Python float if it is a scalar, else as a float array."""
+    if type(value) is float:
+        return value
+    return float(value) if is_scalar(value) else np.asarray(value, dtype=float)
+
+
+def ufunc(function, value):
+    """Apply a numpy ufunc; a Python float in gives a Python float out (not a 0-d array)."""
+    out = function(value)
+    return float(out) if type(value) is float else out
+
+
 def _sigmoid_terms(temperature_k, params: NVParameters):
     # e = exp(k (T - Tc)), computed stably; s = 1 / (1 + e).
-    x = params.k_per_k * (np.asarray(temperature_k, dtype=float) - params.t_c_k)
-    s = 0.5 * (1.0 - np.tanh(0.5 * x))          # 1 / (1 + e^x)
+    t = as_input(temperature_k)
+    x = params.k_per_k * (t - params.t_c_k)
+    s = 0.5 * (1.0 - ufunc(np.tanh, 0.5 * x))          # 1 / (1 + e^x)
     ds_dx = -s * (1.0 - s)                       # d/dx [1 / (1 + e^x)]
     return s, ds_dx
 
@@ -53,7 +87,7 @@ def hydrogel_radius_slope_m_per_k(temperature_k, params: NVParameters = DEFAULT_
 
 def dipole_field_t(radius_m, params: NVParameters = DEFAULT_PARAMETERS):
     """Axial dipolar field B0(r) = B_ref (r_ref / r)^3 [T]."""
-    return params.b_ref_t * (params.r_ref_m / np.asarray(radius_m, dtype=float)) ** 3
+    return params.b_ref_t * (params.r_ref_m / as_input(radius_m)) ** 3
 
 
 def bias_field_t(temperature_k, params: NVParameters = DEFAULT_PARAMETERS):
@@ -81,7 +115,7 @@ def qubit_frequency_slope_rad_s_per_k(temperature_k,
 
 def kappa_rad_s_per_k(temperature_k, params: NVParameters = DEFAULT_PARAMETERS):
     """Transduction slope kappa(T) = |d omega_q / dT| [rad/(s K)]."""
-    return np.abs(qubit_frequency_slope_rad_s_per_k(temperature_k, params))
+    return abs(qubit_frequency_slope_rad_s_per_k(temperature_k, params))
 
 
 def qubit_frequency_and_slope(temperature_k, params: NVParameters = DEFAULT_PARAMETERS):
