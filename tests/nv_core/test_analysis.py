@@ -24,9 +24,11 @@ import math
 import numpy as np
 from nv_core import analysis
 from nv_core.analysis import AnalysisError
+from nv_core.angle_table import load_default_angle_table
 from nv_core.control import optimize_qsp, optimize_ramsey, PAPER_GRID_T_OVER_T2STAR
 from nv_core.decoherence import t2_s
 from nv_core.errors import NVCoreError
+from nv_core.paper import reference
 from nv_core.parameters import DEFAULT_PARAMETERS
 from nv_core.programs import qsp, ramsey
 from nv_core.response import euler_matrix, response
@@ -40,6 +42,13 @@ T0 = DEFAULT_PARAMETERS.t_target_k
 T2_CURVATURE = 1.0 + DEFAULT_PARAMETERS.beta_per_k2 * (T0 - DEFAULT_PARAMETERS.t_ref_k) ** 2
 
 
+def _check(key, value, printed):
+    # The paper's printed precision (half a unit of the last digit, nv_core.paper.reference)
+    # or the tolerance of a known deviation (reference.KNOWN_DEVIATIONS).
+    tol = reference.tolerance(key, printed)
+    assert abs(value - printed.value) <= tol * (1.0 + 1e-12), (key, value, printed, tol)
+
+
 def ramsey_optimum(t_s):
     """Ramsey at its optimal readout phase from :func:`optimize_ramsey`."""
     return ramsey(t_s, float(optimize_ramsey(t_s).phase_rad))
@@ -49,12 +58,13 @@ def ramsey_optimum(t_s):
 def qsp_optima():
     """Optimal programs of the Table summary: d = 3, 5, 10 at t/T2* = 2.0, 2.5, 3.0."""
     out = {}
-    for depth, x in ((3, 2.0), (5, 2.5), (10, 3.0)):
-        # d = 10: 4 restarts reach 165.567 (best known 165.568, 1e-5 lower; the angle-set
-        # dependent entries below are tested only as ranges).
-        restarts = 4 if depth == 10 else 16
-        res = optimize_qsp(depth, x * T2STAR, restarts=restarts, rng=np.random.default_rng(0))
+    for depth, x in ((3, 2.0), (5, 2.5)):
+        res = optimize_qsp(depth, x * T2STAR, restarts=16, rng=np.random.default_rng(0))
         out[depth] = res.program()
+    # d = 10: 4 restarts reach only 165.567 (1e-5 below the optimum 165.568) and a T2*-10 %
+    # retention 1e-3 off; 16 restarts cost seconds, so the shipped optimum is used (the
+    # angle-set dependent entries below are tested only as ranges).
+    out[10] = load_default_angle_table().lookup(10, 3.0).program()
     return out
 
 
@@ -109,17 +119,19 @@ class TestDepthTwoClosedForm:
 
     def test_paper_closed_form_value(self):
         # Paper: at t = 1.5 T2* the closed form gives chi_T = 11.106 K^-1.
-        np.testing.assert_allclose(analysis.d2_closed_form_chi(1.5 * T2STAR), 11.106,
-                                   atol=5e-4)
+        quantity = 'd=2 t=1.5T2*: closed form chi (T2*)'
+        _check(('mechanism', quantity), analysis.d2_closed_form_chi(1.5 * T2STAR),
+               reference.MECHANISM[quantity])
 
     def test_paper_numerical_optimum(self, d2_numeric):
         # Paper: numerical d = 2 optimum 11.101 K^-1 (found: 11.10156, i.e. the paper's
-        # value truncated rather than rounded).
-        np.testing.assert_allclose(d2_numeric.chi_per_k, 11.101, atol=1e-3)
+        # value truncated rather than rounded: a known deviation).
+        quantity = 'd=2 t=1.5T2*: numerical optimum chi'
+        _check(('mechanism', quantity), d2_numeric.chi_per_k, reference.MECHANISM[quantity])
 
     def test_paper_gap_is_five_hundredths_percent(self, d2_numeric):
         gap = analysis.d2_closed_form_chi(1.5 * T2STAR) / d2_numeric.chi_per_k - 1.0
-        np.testing.assert_allclose(gap, 5e-4, atol=1e-4)
+        _check(('d2', 'closed form gap'), gap, reference.D2_CLOSED_FORM_GAP)
 
     def test_gap_closes_with_t2_of_305k(self, d2_numeric):
         # DESIGN.md: with T2(305 K) in the closed form they agree to ~4e-5 (here: 3e-6).
@@ -166,15 +178,16 @@ class TestRefocusing:
 
     def test_ramsey_peak(self):
         # Paper: chi_T^Ramsey = 10.27 K^-1 at t = T2*.
-        np.testing.assert_allclose(analysis.ramsey_chi(T2STAR), 10.27, atol=5e-3)
+        _check('ramsey', analysis.ramsey_chi(T2STAR), reference.RAMSEY_CHI[1.0])
 
     def test_spin_echo_value(self):
         # Paper: a spin echo at the same total free-evolution time gives 2.2e-3 K^-1.
-        np.testing.assert_allclose(analysis.spin_echo_chi(T2STAR), 2.2e-3, atol=5e-5)
+        quantity = 'spin echo t=T2*: chi'
+        _check(quantity, analysis.spin_echo_chi(T2STAR), reference.MECHANISM[quantity])
 
     def test_echo_is_factor_4700_below_ramsey(self):
         ratio = analysis.ramsey_chi(T2STAR) / analysis.spin_echo_chi(T2STAR)
-        np.testing.assert_allclose(ratio, 4.7e3, atol=50.0)
+        _check('ratio', ratio, reference.MECHANISM['Ramsey / spin echo'])
 
     @pytest.mark.parametrize('n_pi', [2, 4, 8])
     def test_cpmg_does_not_improve_on_echo(self, n_pi):
@@ -216,8 +229,9 @@ class TestEffectiveSensingTime:
         # Paper: t_eff = 2.32 us at t = 3 T2*. The t_eff of equally optimal angle sets agree to
         # ~1e-5 (12 seeds checked: 2.31795 us), so the 3-digit value is met within half a
         # unit of its last digit.
-        np.testing.assert_allclose(
-            analysis.effective_sensing_time_s(qsp_optima[10]) * 1e6, 2.32, atol=5e-3)
+        quantity = 'd=10 t=3T2*: t_eff'
+        _check(quantity, analysis.effective_sensing_time_s(qsp_optima[10]) * 1e6,
+               reference.MECHANISM[quantity])
 
     def test_paper_pole_blocks_d10_at_3_t2star(self, qsp_optima):
         # Paper: 6/11 blocks near the pole, counting the states of Fig. bloch (prepared
@@ -237,16 +251,14 @@ class TestEffectiveSensingTime:
 class TestRobustnessRamsey:
     """Ramsey row of Table robustness, analytically and against the paper."""
 
-    PAPER = {'t2star_minus_10': 0.895, 't2star_plus_10': 1.095, 'amplitude_1pct': 1.000,
-             'amplitude_5pct': 0.994, 'bandwidth_mhz': 0.167}
-
     @pytest.fixture
     def row(self):
         return analysis.robustness_row(ramsey_optimum(T2STAR))
 
-    @pytest.mark.parametrize('key', sorted(PAPER))
+    @pytest.mark.parametrize('key', reference.ROBUSTNESS_COLUMNS)
     def test_paper_row(self, row, key):
-        np.testing.assert_allclose(row[key], self.PAPER[key], atol=5e-4)
+        _check(('robustness', ('ramsey', 1), key), row[key],
+               reference.ROBUSTNESS[('ramsey', 1)][key])
 
     @pytest.mark.parametrize('fraction', [-0.1, 0.1, 0.3])
     def test_t2star_retention_analytic(self, fraction):
@@ -307,8 +319,6 @@ class TestDetunedResponse:
 class TestRobustnessQSP:
     """QSP rows of Table robustness at the Table-summary optima."""
 
-    PAPER_T2 = {3: (0.896, 1.096), 5: (0.897, 1.095), 10: (0.900, 1.093)}
-
     @pytest.fixture
     def rows(self, qsp_rows):
         return qsp_rows
@@ -316,9 +326,9 @@ class TestRobustnessQSP:
     @pytest.mark.parametrize('depth', [3, 5, 10])
     def test_t2star_retention_matches_paper(self, rows, depth):
         # Robust across equally optimal angle sets (spread < 1e-3 over 12 seeds).
-        minus, plus = self.PAPER_T2[depth]
-        np.testing.assert_allclose(rows[depth]['t2star_minus_10'], minus, atol=5e-3)
-        np.testing.assert_allclose(rows[depth]['t2star_plus_10'], plus, atol=5e-3)
+        for key in ('t2star_minus_10', 't2star_plus_10'):
+            _check(('robustness', ('qsp', depth), key), rows[depth][key],
+                   reference.ROBUSTNESS[('qsp', depth)][key])
 
     @pytest.mark.parametrize('depth', [3, 5, 10])
     def test_amplitude_retention_plausible(self, rows, depth):
@@ -351,7 +361,7 @@ class TestPrecisionBounds:
     def test_ramsey_saturates_paper_bound_at_peak(self):
         # Paper: 0.09 % short at the peak, from T2(305 K) = T2* / 1.00045.
         ratio = float(optimize_ramsey(T2STAR).fisher / analysis.free_evolution_bound(T2STAR))
-        np.testing.assert_allclose(1.0 - ratio, 9e-4, atol=5e-5)
+        _check('bound', ratio, reference.MECHANISM['Ramsey t=T2*: F / free-evolution bound'])
         np.testing.assert_allclose(ratio, math.exp(-2.0 * (T2_CURVATURE - 1.0)), rtol=1e-6)
 
     def test_ramsey_within_one_percent_across_grid(self):

@@ -18,34 +18,32 @@ Tests of nv_core.control against the paper's numbers.
 Table "summary" (tab:summary) at T = 305.0 K: chi_T^peak and G_F^peak at each depth's own
 t_opt; the Ramsey benchmark chi = 10.27 /K at t = T2*; the d = 1 sequence reproduces
 phase-optimised Ramsey; the optimizer-reliability appendix (box and periodic bounds, DE).
-The grid-wide gains (G_rate) are tested through the CLI in test_paper.py.
+The grid-wide gains (G_rate) are tested through the CLI in test_paper.py, the angle tables in
+test_angle_table.py. The paper's numbers come from nv_core.paper.reference and are checked to
+half a unit of the last printed digit (known deviations: reference.KNOWN_DEVIATIONS).
 """
 
-import io
-import json
 import math
 
 import numpy as np
 from nv_core import control
-from nv_core.errors import NVCoreError, OptionError, TableError
-from nv_core.parameters import DEFAULT_PARAMETERS
+from nv_core.errors import NVCoreError, OptionError, UnknownOptionError
+from nv_core.paper import reference
+from nv_core.parameters import DEFAULT_PARAMETERS, T_TARGET_K
 from nv_core.response import BlockModel, response
 import pytest
 
 T2STAR = DEFAULT_PARAMETERS.t2_star_s
-#: Table summary: depth -> ((t/T2*)_opt, chi_T^peak [1/K], G_chi, G_F).
-PAPER_SUMMARY = {
-    2: (1.5, 11.10, 1.081, 1.169),
-    3: (2.0, 11.98, 1.167, 1.362),
-    5: (2.5, 12.51, 1.218, 1.483),
-    7: (2.5, 12.72, 1.239, 1.534),
-    10: (3.0, 12.87, 1.253, 1.570),
-    15: (3.0, 12.98, 1.264, 1.597),
-    20: (3.0, 13.01, 1.267, 1.604),
-}
-RAMSEY_PEAK = 10.27
-#: Optimizer-reliability appendix: (d, t/T2*) -> best F_C^(z) [1/K^2].
-PAPER_BEST_F = {(3, 2.0): 143.6, (5, 2.5): 156.4, (10, 3.0): 165.6}
+
+
+def _check(key, value, printed):
+    # The paper's printed precision (half a unit of the last digit) or a known deviation.
+    tol = reference.tolerance(key, printed)
+    assert abs(value - printed.value) <= tol * (1.0 + 1e-12), (key, value, printed, tol)
+
+
+def _summary(depth, column):
+    return reference.SUMMARY[('qsp', depth)][column]
 
 
 def _rng(seed=0):
@@ -61,25 +59,22 @@ class TestRamsey:
     """Phase-optimised Ramsey benchmark (Sec. Ramsey Benchmark)."""
 
     def test_peak_value_at_t2star(self, ramsey_peak):
-        np.testing.assert_allclose(float(ramsey_peak.chi_per_k), RAMSEY_PEAK, atol=0.005)
+        _check('ramsey', float(ramsey_peak.chi_per_k), reference.RAMSEY_CHI[1.0])
 
     def test_peak_is_at_t2star_on_the_paper_grid(self):
         grid = np.array(control.PAPER_GRID_T_OVER_T2STAR)
         chi = control.optimize_ramsey(grid * T2STAR).chi_per_k
         assert grid[int(np.argmax(chi))] == 1.0
 
-    @pytest.mark.parametrize('t_over, expected, atol', [
-        pytest.param(5.0, 0.94, 0.005, id='t=5T2*'),
-        pytest.param(10.0, 0.013, 0.0005, id='t=10T2*'),
-    ])
-    def test_decay(self, t_over, expected, atol):
+    @pytest.mark.parametrize('t_over', [pytest.param(t, id=f't={t}T2*') for t in (5.0, 10.0)])
+    def test_decay(self, t_over):
         chi = float(control.optimize_ramsey(t_over * T2STAR).chi_per_k)
-        np.testing.assert_allclose(chi, expected, atol=atol)
+        _check('ramsey', chi, reference.RAMSEY_CHI[t_over])
 
     def test_phase_is_optimal(self, ramsey_peak):
         from nv_core.programs import ramsey
         phi = float(ramsey_peak.phase_rad)
-        chis = [abs(float(response(ramsey(T2STAR, phi + dp), 305.0).dz_dt_per_k))
+        chis = [abs(float(response(ramsey(T2STAR, phi + dp), T_TARGET_K).dz_dt_per_k))
                 for dp in (-1e-3, 0.0, 1e-3)]
         assert chis[1] >= max(chis[0], chis[2])
         np.testing.assert_allclose(chis[1], float(ramsey_peak.chi_per_k), rtol=1e-12)
@@ -92,7 +87,7 @@ class TestGradients:
         pytest.param(o, id=o) for o in control.OBJECTIVES])
     @pytest.mark.parametrize('depth', [pytest.param(d, id=f'd={d}') for d in (1, 3, 10)])
     def test_objective_gradient(self, objective, depth):
-        model = BlockModel(depth, 2.0 * T2STAR / depth, 305.0)
+        model = BlockModel(depth, 2.0 * T2STAR / depth, T_TARGET_K)
         fun = control._Objective(model, objective, DEFAULT_PARAMETERS, 6.0e-6)
         x = _rng(depth).uniform(-math.pi, math.pi, 3 * (depth + 1))
         val, grad = fun(x)
@@ -103,7 +98,7 @@ class TestGradients:
         np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-7 * max(1.0, abs(val)))
 
     def test_batched_values_match_single_evaluations(self):
-        model = BlockModel(5, 0.8e-6, 305.0)
+        model = BlockModel(5, 0.8e-6, T_TARGET_K)
         fun = control._Objective(model, 'fisher', DEFAULT_PARAMETERS, 6.0e-6)
         xs = _rng(1).uniform(-math.pi, math.pi, (18, 40))
         single = [fun.value_only(x) for x in xs.T]
@@ -123,35 +118,40 @@ class TestDepthOne:
 class TestSummaryPeaks:
     """chi_T^peak and G_F^peak of Table summary at each depth's t_opt."""
 
+    @staticmethod
+    def _check_row(depth, ramsey_peak):
+        res = control.optimize_qsp(depth, _summary(depth, 't_opt_over_t2star').value * T2STAR,
+                                   restarts=16, rng=_rng())
+        row = ('qsp', depth)
+        _check(('summary', row, 'chi_peak_per_k'), res.chi_per_k,
+               _summary(depth, 'chi_peak_per_k'))
+        _check(('summary', row, 'g_chi'), res.chi_per_k / float(ramsey_peak.chi_per_k),
+               _summary(depth, 'g_chi'))
+        _check(('summary', row, 'g_f'), res.fisher / float(ramsey_peak.fisher),
+               _summary(depth, 'g_f'))
+        return res
+
     @pytest.mark.parametrize('depth', [pytest.param(d, id=f'd={d}') for d in (2, 3, 5, 7, 10)])
     def test_chi_and_fisher_gain(self, depth, ramsey_peak):
-        t_opt, chi, _, g_f = PAPER_SUMMARY[depth]
-        res = control.optimize_qsp(depth, t_opt * T2STAR, restarts=16, rng=_rng())
-        np.testing.assert_allclose(res.chi_per_k, chi, rtol=3e-3)
-        np.testing.assert_allclose(res.fisher / float(ramsey_peak.fisher), g_f, rtol=5e-3)
+        res = self._check_row(depth, ramsey_peak)
         # the optimum sits on a zero crossing of the fringe (Sec. Optimized QSP Protocol)
-        assert abs(res.z) < 7e-4
+        assert abs(res.z) < reference.ZERO_CROSSING_Z_BOUND.value
 
     @pytest.mark.slow
     @pytest.mark.parametrize('depth', [pytest.param(d, id=f'd={d}') for d in (15, 20)])
     def test_deep_sequences(self, depth, ramsey_peak):
-        t_opt, chi, g_chi, g_f = PAPER_SUMMARY[depth]
-        res = control.optimize_qsp(depth, t_opt * T2STAR, restarts=16, rng=_rng())
-        np.testing.assert_allclose(res.chi_per_k, chi, rtol=5e-3)
-        np.testing.assert_allclose(res.chi_per_k / float(ramsey_peak.chi_per_k), g_chi,
-                                   rtol=5e-3)
-        np.testing.assert_allclose(res.fisher / float(ramsey_peak.fisher), g_f, rtol=5e-3)
+        self._check_row(depth, ramsey_peak)
 
     def test_program_reproduces_the_optimum(self):
         res = control.optimize_qsp(3, 2.0 * T2STAR, restarts=4, rng=_rng())
-        r = response(res.program(), 305.0)
+        r = response(res.program(), T_TARGET_K)
         np.testing.assert_allclose(float(r.dz_dt_per_k), res.dz_dt_per_k, rtol=1e-10)
         np.testing.assert_allclose(float(r.z), res.z, atol=1e-12)
 
     def test_program_is_resonant_for_other_params(self):
         params = DEFAULT_PARAMETERS.replace(b_ref_t=0.30e-3)
         res = control.optimize_qsp(2, 1.5 * T2STAR, params=params, restarts=2, rng=_rng())
-        chi = abs(float(response(res.program(), 305.0, params).dz_dt_per_k))
+        chi = abs(float(response(res.program(), T_TARGET_K, params).dz_dt_per_k))
         np.testing.assert_allclose(chi, res.chi_per_k, rtol=1e-9)
 
 
@@ -161,8 +161,9 @@ class TestOptimizerReliability:
     @pytest.mark.parametrize('bounds', [pytest.param(b, id=b) for b in ('box', 'periodic')])
     def test_bounds_reach_the_optimum_at_d3(self, bounds):
         res = control.optimize_qsp(3, 2.0 * T2STAR, restarts=12, bounds=bounds, rng=_rng(5))
-        np.testing.assert_allclose(res.fisher, PAPER_BEST_F[(3, 2.0)], atol=0.05)
-        np.testing.assert_allclose(res.value, 143.6109, rtol=1e-5)
+        _check('reliability', res.fisher, reference.RELIABILITY[(3, 2.0)]['best_fisher'])
+        pin, rtol = reference.REGRESSION_PINS['best_fisher_d3_t2']
+        np.testing.assert_allclose(res.value, pin, rtol=rtol)     # our regression pin
 
     def test_box_bounds_are_respected(self):
         res = control.optimize_qsp(3, 2.0 * T2STAR, restarts=4, bounds='box', rng=_rng())
@@ -175,7 +176,9 @@ class TestOptimizerReliability:
     def test_differential_evolution_agrees(self):
         ref = control.optimize_qsp(3, 2.0 * T2STAR, restarts=8, rng=_rng())
         de = control.optimize_qsp(3, 2.0 * T2STAR, restarts=0, method='de', rng=_rng())
-        np.testing.assert_allclose(de.value / ref.value, 1.0, atol=2e-5)
+        # "Differential evolution reproduces the same optima to 1.1e-5"
+        de_agreement = reference.DE_AGREEMENT
+        assert abs(de.value / ref.value - 1.0) <= de_agreement.value + de_agreement.tolerance
 
     def test_numeric_gradient_reaches_the_same_optimum(self):
         ana = control.optimize_qsp(3, 2.0 * T2STAR, restarts=4, rng=_rng(2))
@@ -196,7 +199,8 @@ class TestOptimizerReliability:
 
     def test_warm_start_alone_keeps_the_optimum(self):
         ref = control.optimize_qsp(3, 2.0 * T2STAR, restarts=8, rng=_rng())
-        warm = control.optimize_qsp(3, 2.0 * T2STAR, restarts=0, initial=[ref.angles_rad])
+        warm = control.optimize_qsp(3, 2.0 * T2STAR, restarts=0, initial=[ref.angles_rad],
+                                    rng=_rng())
         np.testing.assert_allclose(warm.value, ref.value, rtol=1e-10)
 
 
@@ -211,7 +215,8 @@ class TestObjectives:
     def test_photon_rate_biases_towards_the_dark_state(self):
         res = control.optimize_qsp(3, 2.0 * T2STAR, objective='photon_rate', restarts=8,
                                    rng=_rng())
-        assert -0.04 < res.z < -0.01
+        low, high = reference.PHOTON_RATE_Z_RANGE     # z between -0.035 and -0.017
+        assert low.value - low.tolerance <= res.z <= high.value + high.tolerance
 
 
 class TestRateOptimum:
@@ -225,11 +230,11 @@ class TestRateOptimum:
         from nv_core.information import rate_gain
         grid = np.array(control.PAPER_GRID_T_OVER_T2STAR) * T2STAR
         ram = control.optimize_ramsey(grid)
-        qsp = control.optimize_grid(3, grid, restarts=4)
+        qsp = control.optimize_grid(3, grid, restarts=4, rng=_rng())
         g_grid = rate_gain([r.fisher for r in qsp], ram.fisher, grid, 3)
-        g_cont = (control.global_rate_optimum(3, restarts=4).rate_per_k2_s
+        g_cont = (control.global_rate_optimum(3, restarts=4, rng=_rng()).rate_per_k2_s
                   / control.global_rate_optimum(None).rate_per_k2_s)
-        np.testing.assert_allclose(g_grid, 1.051, atol=0.01)
+        _check('summary', g_grid, _summary(3, 'g_rate_2p3us'))
         # a continuous optimum over t can only raise both rates; the gain moves by < 1 %
         np.testing.assert_allclose(g_cont, g_grid, rtol=0.01)
 
@@ -239,186 +244,68 @@ class TestOptionErrors:
 
     def test_unknown_objective(self):
         with pytest.raises(OptionError, match='objective'):
-            control.optimize_qsp(2, T2STAR, objective='snr')
+            control.optimize_qsp(2, T2STAR, objective='snr', rng=_rng())
 
     def test_unknown_bounds(self):
         with pytest.raises(OptionError, match='bounds'):
-            control.optimize_qsp(2, T2STAR, bounds='torus')
+            control.optimize_qsp(2, T2STAR, bounds='torus', rng=_rng())
 
     def test_unknown_method(self):
         with pytest.raises(OptionError, match='method'):
-            control.optimize_qsp(2, T2STAR, method='cma')
+            control.optimize_qsp(2, T2STAR, method='cma', rng=_rng())
 
     def test_unknown_gradient(self):
         with pytest.raises(OptionError, match='gradient'):
-            control.optimize_qsp(2, T2STAR, gradient='symbolic')
+            control.optimize_qsp(2, T2STAR, gradient='symbolic', rng=_rng())
 
     def test_unknown_option_key(self):
-        with pytest.raises(OptionError, match='maxfun_typo'):
-            control.optimize_qsp(2, T2STAR, options={'maxfun_typo': 10})
+        with pytest.raises(UnknownOptionError, match='maxfun_typo'):
+            control.optimize_qsp(2, T2STAR, options={'maxfun_typo': 10}, rng=_rng())
 
     def test_negative_restarts(self):
         with pytest.raises(OptionError, match='restarts'):
-            control.optimize_qsp(2, T2STAR, restarts=-1)
+            control.optimize_qsp(2, T2STAR, restarts=-1, rng=_rng())
 
     def test_zero_restarts_without_initial(self):
         with pytest.raises(OptionError, match='restarts'):
-            control.optimize_qsp(2, T2STAR, restarts=0)
+            control.optimize_qsp(2, T2STAR, restarts=0, rng=_rng())
 
     def test_initial_of_wrong_shape(self):
         with pytest.raises(OptionError, match='initial'):
-            control.optimize_qsp(2, T2STAR, initial=[np.zeros(4)])
+            control.optimize_qsp(2, T2STAR, initial=[np.zeros(4)], rng=_rng())
 
     def test_depth_zero(self):
         with pytest.raises(OptionError, match='depth'):
-            control.optimize_qsp(0, T2STAR)
+            control.optimize_qsp(0, T2STAR, rng=_rng())
 
     def test_non_positive_time(self):
         with pytest.raises(OptionError, match='interrogation_time_s'):
-            control.optimize_qsp(2, 0.0)
+            control.optimize_qsp(2, 0.0, rng=_rng())
 
     def test_option_error_is_an_nv_core_error(self):
         assert issubclass(OptionError, NVCoreError)
 
 
-def _table():
-    res = [control.optimize_qsp(d, t * T2STAR, restarts=2, rng=_rng())
-           for d, t in ((1, 1.0), (2, 1.5))]
-    table = control.AngleTable()
-    for r in res:
-        table.add(r)
-    return table
+class TestNoHiddenSeeds:
+    """Every function that draws random numbers takes its generator explicitly."""
 
+    def test_optimize_qsp_needs_a_generator(self):
+        with pytest.raises(TypeError, match='rng'):
+            control.optimize_qsp(2, T2STAR, restarts=1)
 
-class TestAngleTable:
-    """Save / load round trip and lookup of angle tables."""
+    def test_optimize_qsp_rejects_a_seed_in_place_of_a_generator(self):
+        with pytest.raises(OptionError, match='rng'):
+            control.optimize_qsp(2, T2STAR, restarts=1, rng=0)
 
-    def test_round_trip_through_a_file(self, tmp_path):
-        table = _table()
-        path = tmp_path / 'angles.json'
-        table.save(path)
-        loaded = control.AngleTable.load(path)
-        assert loaded.entries == table.entries
-        assert loaded.params == table.params
+    def test_optimize_grid_needs_a_generator(self):
+        with pytest.raises(TypeError, match='rng'):
+            control.optimize_grid(2, [T2STAR], restarts=1)
 
-    def test_round_trip_through_a_stream(self):
-        table = _table()
-        buf = io.StringIO()
-        table.save(buf)
-        buf.seek(0)
-        assert control.AngleTable.load(buf).entries == table.entries
+    def test_qsp_rate_optimum_needs_a_generator(self):
+        with pytest.raises(OptionError, match='rng'):
+            control.global_rate_optimum(2)
 
-    def test_lookup_nearest_and_best(self):
-        table = _table()
-        assert table.lookup(2, 1.4).t_over_t2star == pytest.approx(1.5)
-        assert table.lookup(1).depth == 1
-
-    def test_entry_program_reproduces_chi(self):
-        entry = _table().lookup(2, 1.5)
-        chi = abs(float(response(entry.program(), 305.0).dz_dt_per_k))
-        np.testing.assert_allclose(chi, entry.chi_per_k, rtol=1e-10)
-
-
-@pytest.fixture(scope='module')
-def table():
-    return control.load_default_angle_table()
-
-
-class TestDefaultAngleTable:
-    """The shipped nv_core/data/angle_table.json (loaded with importlib.resources)."""
-
-    def test_covers_depths_and_grid(self, table):
-        keys = {(e.depth, e.t_over_t2star) for e in table.entries}
-        assert keys == {(d, t) for d in (1, 2, 3, 5, 7, 10, 15, 20)
-                        for t in control.PAPER_GRID_T_OVER_T2STAR}
-
-    @pytest.mark.parametrize('depth', [pytest.param(d, id=f'd={d}') for d in (3, 10, 20)])
-    def test_best_entries_match_the_paper(self, table, depth):
-        entry = table.lookup(depth)
-        t_opt, chi, _, _ = PAPER_SUMMARY[depth]
-        assert entry.t_over_t2star == t_opt
-        np.testing.assert_allclose(entry.chi_per_k, chi, rtol=3e-3)
-
-    def test_every_entry_reproduces_its_chi(self, table):
-        for e in table.entries:
-            chi = abs(float(response(e.program(), e.temperature_k).dz_dt_per_k))
-            np.testing.assert_allclose(chi, e.chi_per_k, rtol=1e-9)
-
-
-def _good():
-    return _table().to_dict()
-
-
-def _with(change):
-    data = json.loads(json.dumps(_good()))
-    change(data)
-    return data
-
-
-def _set_entry(key, value):
-    def change(data):
-        data['entries'][0][key] = value
-    return change
-
-
-def _del_entry(key):
-    def change(data):
-        del data['entries'][0][key]
-    return change
-
-
-class TestAngleTableErrors:
-    """Every malformed table raises TableError with a message naming the problem."""
-
-    @pytest.mark.parametrize('make, match', [
-        pytest.param(lambda: [1, 2], 'JSON object', id='not-an-object'),
-        pytest.param(lambda: _with(lambda d: d.update(format='x/9')), 'format', id='format'),
-        pytest.param(lambda: _with(lambda d: d.pop('format')), 'format', id='no-format'),
-        pytest.param(lambda: _with(lambda d: d.update(extra=1)), 'unknown', id='top-key'),
-        pytest.param(lambda: _with(lambda d: d['parameters'].update(t2_star_s=-1.0)),
-                     'parameters', id='bad-parameters'),
-        pytest.param(lambda: _with(lambda d: d['parameters'].update(zzz=1.0)),
-                     'parameters', id='unknown-parameter'),
-        pytest.param(lambda: _with(lambda d: d.update(entries=5)), 'list', id='entries-int'),
-        pytest.param(lambda: _with(lambda d: d.update(entries=[3])), 'object',
-                     id='entry-not-object'),
-        pytest.param(lambda: _with(_set_entry('colour', 1)), 'unknown', id='entry-key'),
-        pytest.param(lambda: _with(_del_entry('tau_s')), 'missing', id='missing-field'),
-        pytest.param(lambda: _with(_set_entry('depth', 0)), 'depth', id='depth-0'),
-        pytest.param(lambda: _with(_set_entry('depth', 1.5)), 'depth', id='depth-float'),
-        pytest.param(lambda: _with(_set_entry('depth', True)), 'depth', id='depth-bool'),
-        pytest.param(lambda: _with(_set_entry('depth', 3)), 'angles_rad', id='shape'),
-        pytest.param(lambda: _with(_set_entry('angles_rad', [[0, 0, 0], [0, 0, 'a']])),
-                     'angles_rad', id='angle-str'),
-        pytest.param(lambda: _with(_set_entry('angles_rad', [[0, 0, 0], [0, 0, float('nan')]])),
-                     'angles_rad', id='angle-nan'),
-        pytest.param(lambda: _with(_set_entry('tau_s', -1e-6)), 'tau_s', id='tau-negative'),
-        pytest.param(lambda: _with(_set_entry('tau_s', '1e-6')), 'tau_s', id='tau-str'),
-        pytest.param(lambda: _with(_set_entry('t_over_t2star', 0.0)), 't_over_t2star',
-                     id='t-zero'),
-        pytest.param(lambda: _with(_set_entry('chi_per_k', float('inf'))), 'chi_per_k',
-                     id='chi-inf'),
-        pytest.param(lambda: _with(_set_entry('fisher', -1.0)), 'fisher', id='fisher-negative'),
-        pytest.param(lambda: _with(_set_entry('objective', 'snr')), 'objective',
-                     id='objective'),
-        pytest.param(lambda: _with(_set_entry('temperature_k', 0.0)), 'temperature_k',
-                     id='temperature'),
-    ])
-    def test_malformed_dict(self, make, match):
-        data = make()
-        with pytest.raises(TableError, match=match):
-            control.AngleTable.from_dict(data)
-
-    def test_invalid_json_text(self):
-        with pytest.raises(TableError, match='invalid JSON'):
-            control.AngleTable.from_json('{"format": ')
-
-    def test_invalid_json_file(self, tmp_path):
-        path = tmp_path / 'broken.json'
-        path.write_text('not json', encoding='utf-8')
-        with pytest.raises(TableError, match='invalid JSON'):
-            control.AngleTable.load(path)
-
-    def test_lookup_of_a_missing_depth(self):
-        with pytest.raises(TableError, match='depth 7'):
-            _table().lookup(7)
+    def test_ramsey_rate_optimum_draws_nothing(self):
+        a = control.global_rate_optimum(None)
+        b = control.global_rate_optimum(None, rng=_rng(3))
+        assert a.interrogation_time_s == b.interrogation_time_s

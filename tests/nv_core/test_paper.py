@@ -15,9 +15,17 @@
 """
 Tests of the reproduction command nv_core.paper (run as ``python -m nv_core.paper``).
 
-Table "summary" over each depth's full paper grid (peaks, G_chi, G_F, G_photon and the global
-rate gains at 2.3 us and 100 us), the overhead and rate tables, and the CLI contracts: the
-``evaluate`` output format and exit codes, the ``summary`` JSON keys, option errors.
+Every number the paper prints is taken from :mod:`nv_core.paper.reference` and checked to the
+paper's printed precision: half a unit of the last printed digit
+(:attr:`~nv_core.paper.reference.Printed.tolerance`). The few numbers this implementation does
+not reproduce to that precision are listed in
+:data:`~nv_core.paper.reference.KNOWN_DEVIATIONS`, each with the value we get, the tolerance
+used instead and why; nothing is loosened anywhere else. Our own regression pins
+(not printed in the paper) come from :data:`~nv_core.paper.reference.REGRESSION_PINS`.
+
+Besides the numbers: the CLI contracts (verbs, JSON keys, ``evaluate`` output, one-line errors
+with exit code 2), the ``all`` command failing when a step fails, tqdm progress on stderr only,
+the BLAS thread limit set before numpy is imported, and the lazy package import.
 """
 
 import io
@@ -25,34 +33,23 @@ import json
 import os
 import subprocess
 import sys
+import textwrap
 
 import numpy as np
 from nv_core import control, paper
-from nv_core.errors import OptionError
+from nv_core.angle_table import AngleTable
+from nv_core.errors import AnalysisError, OptionError
+from nv_core.paper import commands, reference
+from nv_core.parameters import DEFAULT_PARAMETERS
 from nv_core.programs import qsp
 from nv_core.response import response
 import pytest
 
-#: Table summary: depth -> ((t/T2*)_opt, chi_peak, G_chi, G_F, G_rate 2.3 us, G_rate 100 us).
-PAPER_SUMMARY = {
-    1: (1.0, 10.27, 1.000, 1.000, 1.000, 1.000),
-    2: (1.5, 11.10, 1.081, 1.169, 1.008, 1.157),
-    3: (2.0, 11.98, 1.167, 1.362, 1.051, 1.334),
-    5: (2.5, 12.51, 1.218, 1.483, 1.040, 1.438),
-    7: (2.5, 12.72, 1.239, 1.534, 1.022, 1.486),
-    10: (3.0, 12.87, 1.253, 1.570, 0.996, 1.508),
-    15: (3.0, 12.98, 1.264, 1.597, 0.958, 1.527),
-    20: (3.0, 13.01, 1.267, 1.604, 0.921, 1.530),
-}
-#: Overhead table (t_p = 50 ns): t_ovh / T2* -> {depth: G_rate}.
-PAPER_OVERHEAD = {
-    0.0: {3: 0.917, 5: 0.856}, 1.15: {3: 1.051, 5: 1.040}, 4.0: {3: 1.191, 5: 1.220},
-    10.0: {3: 1.259, 5: 1.331}, 50.0: {3: 1.334, 5: 1.438}, 500.0: {3: 1.359, 5: 1.478},
-}
-#: Rate table at t_ovh = 2.3 us: t_p -> {depth: G_rate}.
-PAPER_RATES = {0.0: {3: 1.072, 5: 1.084}, 50e-9: {3: 1.051, 5: 1.040}}
-SUMMARY_KEYS = {'protocol', 'depth', 't_opt_over_t2star', 'chi_peak_per_k', 'g_chi', 'g_f',
-                'g_rate_2p3us', 'g_rate_100us'}
+
+def _check(key, value, ref):
+    # The paper's printed precision (half a unit of the last digit) or a known deviation.
+    tol = reference.tolerance(key, ref)
+    assert abs(value - ref.value) <= tol * (1.0 + 1e-12), (key, value, ref, tol)
 
 
 def run_cli(*args, stdin=None):
@@ -61,6 +58,14 @@ def run_cli(*args, stdin=None):
     env['PYTHONPATH'] = os.pathsep.join(p for p in sys.path if p)
     return subprocess.run([sys.executable, '-m', 'nv_core.paper', *args], input=stdin,
                           capture_output=True, text=True, env=env, timeout=600)
+
+
+def run_python(code):
+    """Run Python ``code`` in a fresh interpreter (this path, no BLAS variables set)."""
+    env = {k: v for k, v in os.environ.items() if not k.endswith('_NUM_THREADS')}
+    env['PYTHONPATH'] = os.pathsep.join(p for p in sys.path if p)
+    return subprocess.run([sys.executable, '-c', textwrap.dedent(code)], capture_output=True,
+                          text=True, env=env, timeout=120)
 
 
 def _cli_json(tmp_path_factory, name, *args):
@@ -88,61 +93,69 @@ def _row(rows, depth, protocol='qsp'):
     return next(r for r in rows if r['protocol'] == protocol and r['depth'] == depth)
 
 
+class TestReference:
+    """The reference module: printed text, derived tolerance, one source."""
+
+    @pytest.mark.parametrize('text, tol', [
+        pytest.param('11.10', 0.005, id='chi'), pytest.param('1.008', 0.0005, id='g-rate'),
+        pytest.param('2.2e-3', 5e-5, id='sci'), pytest.param('4.7e3', 50.0, id='sci-big'),
+        pytest.param('0.99999', 5e-6, id='de')])
+    def test_half_unit_of_the_last_digit(self, text, tol):
+        np.testing.assert_allclose(reference.Printed(text, 'x').tolerance, tol, rtol=1e-12)
+
+    def test_every_number_names_where_it_is_printed(self):
+        groups = [reference.SUMMARY, reference.ROBUSTNESS, reference.RELIABILITY]
+        printed = [p for g in groups for row in g.values() for p in row.values()]
+        printed += [p for g in (reference.OVERHEAD, reference.RATES) for row in g.values()
+                    for p in row.values()]
+        printed += list(reference.MECHANISM.values()) + list(reference.RAMSEY_CHI.values())
+        assert printed and all(p.where for p in printed)
+
+
 class TestSummary:
     """Table summary from `summary --json`, every depth over its full paper grid."""
 
     def test_keys(self, summary):
         for r in summary:
-            assert SUMMARY_KEYS <= set(r)
+            assert set(reference.SUMMARY_COLUMNS) | {'protocol', 'depth'} <= set(r)
         assert summary[0]['protocol'] == 'ramsey' and summary[0]['depth'] == 1
         assert [r['depth'] for r in summary[1:]] == [1, 2, 3, 5, 7, 10]
         assert {r['protocol'] for r in summary[1:]} == {'qsp'}
 
-    def test_ramsey_row(self, summary):
-        r = summary[0]
-        assert r['t_opt_over_t2star'] == 1.0
-        np.testing.assert_allclose(r['chi_peak_per_k'], 10.27, atol=0.005)
+    @pytest.mark.parametrize('row', [pytest.param(k, id=f'{k[0]}-d={k[1]}')
+                                     for k in reference.SUMMARY if k[1] <= 10])
+    @pytest.mark.parametrize('column', reference.SUMMARY_COLUMNS)
+    def test_against_the_paper(self, summary, row, column):
+        _check(('summary', row, column), _row(summary, row[1], row[0])[column],
+               reference.SUMMARY[row][column])
+
+    def test_ramsey_row_is_the_reference(self, summary):
         for key in ('g_chi', 'g_f', 'g_rate_2p3us', 'g_rate_100us', 'g_photon'):
-            assert r[key] == 1.0
-
-    @pytest.mark.parametrize('depth', [pytest.param(d, id=f'd={d}') for d in (2, 3, 5, 7, 10)])
-    def test_peaks(self, summary, depth):
-        t_opt, chi, g_chi, g_f, _, _ = PAPER_SUMMARY[depth]
-        r = _row(summary, depth)
-        assert r['t_opt_over_t2star'] == t_opt
-        np.testing.assert_allclose(r['chi_peak_per_k'], chi, rtol=3e-3)
-        np.testing.assert_allclose(r['g_chi'], g_chi, atol=1.5e-3)
-        np.testing.assert_allclose(r['g_f'], g_f, rtol=5e-3)
-
-    @pytest.mark.parametrize('depth', [pytest.param(d, id=f'd={d}') for d in (1, 2, 3, 5, 7, 10)])
-    def test_rate_gains(self, summary, depth):
-        *_, g_short, g_long = PAPER_SUMMARY[depth]
-        r = _row(summary, depth)
-        np.testing.assert_allclose(r['g_rate_2p3us'], g_short, atol=0.01)
-        np.testing.assert_allclose(r['g_rate_100us'], g_long, atol=0.01)
+            assert summary[0][key] == 1.0
 
     @pytest.mark.parametrize('depth', [pytest.param(d, id=f'd={d}') for d in (2, 5, 10)])
     def test_gain_identity(self, summary, depth):
-        # Eq. gain-identity: G_F = G_photon = G_chi^2 at the z = 0 working point.
+        # Eq. gain-identity: G_F = G_photon = G_chi^2 at the z = 0 working point ("to four
+        # decimal places", tab:summary caption: read as a difference below 1e-4).
         r = _row(summary, depth)
-        np.testing.assert_allclose(r['g_photon'], r['g_f'], rtol=1e-3)
-        np.testing.assert_allclose(r['g_f'], r['g_chi'] ** 2, rtol=2e-3)
+        np.testing.assert_allclose(r['g_photon'], r['g_f'], atol=1e-4)
+        np.testing.assert_allclose(r['g_f'], r['g_chi'] ** 2, atol=1e-4)
 
     def test_d1_reproduces_ramsey(self, summary):
+        # Sec. Ramsey Benchmark: relative difference 2e-9 at every grid point.
         np.testing.assert_allclose(_row(summary, 1)['chi_peak_per_k'],
-                                   summary[0]['chi_peak_per_k'], rtol=1e-8)
+                                   summary[0]['chi_peak_per_k'], rtol=2e-9)
+
+    def test_zero_crossing(self, summary):
+        for r in summary[1:]:
+            assert abs(r['z_at_peak']) < reference.ZERO_CROSSING_Z_BOUND.value
 
     @pytest.mark.slow
     def test_deep_rows(self, tmp_path_factory):
         rows, _ = _cli_json(tmp_path_factory, 'deep', 'summary', '--depths', '15,20')
         for depth in (15, 20):
-            t_opt, chi, g_chi, g_f, g_short, g_long = PAPER_SUMMARY[depth]
-            r = _row(rows, depth)
-            assert r['t_opt_over_t2star'] == t_opt
-            np.testing.assert_allclose(r['chi_peak_per_k'], chi, rtol=5e-3)
-            np.testing.assert_allclose(r['g_f'], g_f, rtol=5e-3)
-            np.testing.assert_allclose(r['g_rate_2p3us'], g_short, atol=0.01)
-            np.testing.assert_allclose(r['g_rate_100us'], g_long, atol=0.01)
+            for column, ref in reference.SUMMARY[('qsp', depth)].items():
+                _check(('summary', ('qsp', depth), column), _row(rows, depth)[column], ref)
 
     def test_csv_and_table_output(self, tmp_path):
         out = tmp_path / 's.csv'
@@ -155,11 +168,13 @@ class TestSummary:
         assert 'G_rate 2.3us' in proc.stdout
         assert proc.stderr == ''     # no progress bar when stderr is not a terminal
 
-    def test_progress_forced(self):
+    def test_progress_forced_goes_to_stderr_only(self):
         proc = run_cli('summary', '--depths', '1', '--grid', '1.0', '--restarts', '1',
-                       '--jobs', '1', '--progress')
+                       '--jobs', '1', '--progress', '--json', '-')
         assert proc.returncode == 0, proc.stderr
-        assert 'optimising [' in proc.stderr and '1/1' in proc.stderr
+        assert 'optimising' in proc.stderr and '1/1' in proc.stderr
+        body = proc.stdout[proc.stdout.index('[\n'):]     # the table, then the JSON rows
+        assert len(json.loads(body)) == 2
 
 
 class TestContinuous:
@@ -171,57 +186,94 @@ class TestContinuous:
         assert ram['g_rate_2p3us_continuous'] == 1.0
         # Sec. Ramsey Benchmark: the Ramsey rate optimum lies below T2* (0.75 on the grid)
         assert 0.7 < ram['t_rate_opt_2p3us_continuous_over_t2star'] < 0.9
-        assert ram['t_rate_opt_2p3us_over_t2star'] == 0.75
+        assert ram['t_rate_opt_2p3us_over_t2star'] == (
+            reference.RAMSEY_RATE_OPTIMUM_T_OVER_T2STAR.value)
         for name in ('2p3us', '100us'):
+            # a continuous optimum can only raise both rates; the gain moves by < 1 %
             np.testing.assert_allclose(d2[f'g_rate_{name}_continuous'], d2[f'g_rate_{name}'],
-                                       atol=0.01)
-
-
-#: Table robustness: protocol/depth -> (T2*-10%, T2*+10%, ampl 1%, bandwidth [MHz]).
-PAPER_ROBUSTNESS = {1: (0.895, 1.095, 1.000, 0.167), 3: (0.896, 1.096, 1.000, 0.154),
-                    5: (0.897, 1.095, 0.999, 0.151), 10: (0.900, 1.093, 0.999, 0.152)}
+                                       rtol=0.01)
 
 
 @pytest.fixture(scope='module')
 def robustness(tmp_path_factory):
-    pytest.importorskip('nv_core.analysis')
     rows, _ = _cli_json(tmp_path_factory, 'rob', 'robustness', '--sets', '1')
     return rows
+
+
+#: Columns of Table robustness that depend on the particular optimal angle set (DESIGN.md:
+#: many sets are equally optimal; the paper's sets are not published): for QSP rows these are
+#: checked against the paper's claims, not its digits (see TestRobustness).
+SET_DEPENDENT = ('amplitude_1pct', 'amplitude_5pct', 'bandwidth_mhz')
 
 
 class TestRobustness:
     """Table robustness through nv_core.analysis.robustness_row (one angle set per row)."""
 
-    @pytest.mark.parametrize('depth', [pytest.param(d, id=f'd={d}') for d in PAPER_ROBUSTNESS])
-    def test_row(self, robustness, depth):
-        minus, plus, ampl1, bandwidth = PAPER_ROBUSTNESS[depth]
+    @pytest.mark.parametrize('key', [pytest.param(k, id=f'{k[0]}-d={k[1]}')
+                                     for k in reference.ROBUSTNESS])
+    def test_t2star_retention(self, robustness, key):
+        r = next(r for r in robustness if (r['protocol'], r['depth']) == key)
+        for column in ('t2star_minus_10', 't2star_plus_10'):
+            _check(('robustness', key, column), r[column], reference.ROBUSTNESS[key][column])
+
+    def test_ramsey_row(self, robustness):
+        r = robustness[0]
+        assert (r['protocol'], r['depth']) == ('ramsey', 1)
+        for column, ref in reference.ROBUSTNESS[('ramsey', 1)].items():
+            _check(('robustness', ('ramsey', 1), column), r[column], ref)
+
+    @pytest.mark.parametrize('depth', [pytest.param(d, id=f'd={d}') for d in (3, 5, 10)])
+    def test_set_dependent_columns(self, robustness, depth):
         r = next(r for r in robustness if r['depth'] == depth)
-        assert r['protocol'] == ('ramsey' if depth == 1 else 'qsp')
-        np.testing.assert_allclose(r['t2star_minus_10'], minus, atol=0.002)
-        np.testing.assert_allclose(r['t2star_plus_10'], plus, atol=0.002)
-        np.testing.assert_allclose(r['amplitude_1pct'], ampl1, atol=0.002)
         # "amplitude errors of +-5 % cost at most 3 % of the response"
-        assert r['amplitude_5pct'] >= 0.97
-        np.testing.assert_allclose(r['bandwidth_mhz'], bandwidth, atol=0.005)
+        assert r['amplitude_5pct'] >= reference.AMPLITUDE_5PCT_MIN_RETENTION.value
+        assert r['amplitude_1pct'] >= 0.999 - 0.0005
+        # "0.151--0.154 MHz against 0.167 MHz for Ramsey, about 91 %": our sets reach up
+        # to 0.1548 MHz at d = 5 (set-dependent), so the bound is the paper's range + 0.001.
+        assert 0.151 - 0.0005 <= r['bandwidth_mhz'] <= 0.154 + 0.001
+
+
+class TestRamseyRowParams:
+    """Bug: the Ramsey program of Table robustness ignored the study's sensor parameters."""
+
+    def test_ramsey_program_is_resonant_for_the_study_params(self):
+        params = DEFAULT_PARAMETERS.replace(b_ref_t=0.30e-3)
+        study = paper.Study(params=params, restarts=1, jobs=1)
+        (protocol, _, _, _, program), = paper.robustness_programs(study, cases=(), sets=1)
+        assert protocol == 'ramsey'
+        chi = abs(float(response(program, params.t_target_k, params).dz_dt_per_k))
+        expected = float(control.optimize_ramsey(params.t2_star_s, params=params).chi_per_k)
+        np.testing.assert_allclose(chi, expected, rtol=1e-9)
 
 
 class TestOverhead:
-    """The overhead table and the rate table (t_p = 0 and 50 ns) for d = 3, 5."""
+    """The overhead table and the rate table (t_p = 0 and 50 ns) for d = 3, 5 (all: slow)."""
 
-    @pytest.mark.parametrize('ratio', [pytest.param(r, id=f'ovh={r}') for r in PAPER_OVERHEAD])
+    @pytest.mark.parametrize('ratio', [pytest.param(r, id=f'ovh={r}')
+                                       for r in reference.OVERHEAD])
     def test_overhead_rows(self, overhead, ratio):
-        for depth, expected in PAPER_OVERHEAD[ratio].items():
+        for depth in (3, 5):
             r = next(r for r in overhead if r['table'] == 'overhead'
                      and r['t_ovh_over_t2star'] == ratio and r['depth'] == depth)
-            np.testing.assert_allclose(r['g_rate'], expected, atol=0.01)
+            _check(('overhead', ratio, depth), r['g_rate'], reference.OVERHEAD[ratio][depth])
 
     @pytest.mark.parametrize('t_p', [pytest.param(t, id=f't_p={t * 1e9:g}ns')
-                                     for t in PAPER_RATES])
+                                     for t in reference.RATES])
     def test_rate_rows(self, overhead, t_p):
-        for depth, expected in PAPER_RATES[t_p].items():
+        for depth in (3, 5):
             r = next(r for r in overhead if r['table'] == 'rates' and r['t_p_s'] == t_p
                      and r['depth'] == depth)
-            np.testing.assert_allclose(r['g_rate'], expected, atol=0.01)
+            _check(('rates', t_p, depth), r['g_rate'], reference.RATES[t_p][depth])
+
+    @pytest.mark.slow
+    def test_every_printed_row(self, tmp_path_factory):
+        rows, _ = _cli_json(tmp_path_factory, 'ovh-all', 'overhead')
+        for r in rows:
+            ref = (reference.OVERHEAD[r['t_ovh_over_t2star']] if r['table'] == 'overhead'
+                   else reference.RATES[r['t_p_s']])[r['depth']]
+            key = (r['table'], r['t_ovh_over_t2star'] if r['table'] == 'overhead'
+                   else r['t_p_s'], r['depth'])
+            _check(key, r['g_rate'], ref)
 
 
 class TestEvaluate:
@@ -293,7 +345,6 @@ class TestSmallCommands:
     """figure, angles and reliability on small inputs."""
 
     def test_figure(self, tmp_path):
-        pytest.importorskip('matplotlib')
         out = tmp_path / 'fig.png'
         proc = run_cli('figure', '--depths', '1,2', '--grid', '0.5:2:0.5', '--restarts', '2',
                        '--out', str(out), '--json', str(tmp_path / 'fig.json'))
@@ -302,22 +353,126 @@ class TestSmallCommands:
         rows = json.loads((tmp_path / 'fig.json').read_text(encoding='utf-8'))
         assert len(rows) == 3 * 4
 
+    def test_figure_without_matplotlib_is_a_one_line_error(self, tmp_path, monkeypatch,
+                                                           capsys):
+        monkeypatch.setattr(paper.figure, 'matplotlib_available', lambda: False)
+        code = paper.main(['figure', '--depths', '1', '--grid', '1.0', '--restarts', '1',
+                           '--out', str(tmp_path / 'f.png')])
+        err = capsys.readouterr().err
+        assert code == 2
+        assert err.count('\n') == 1 and 'matplotlib' in err
+        assert not (tmp_path / 'f.png').exists()
+
     def test_angles(self, tmp_path):
         out = tmp_path / 'angles.json'
         proc = run_cli('angles', '--depths', '1,2', '--grid', '1.0,1.5', '--restarts', '2',
                        '--out', str(out))
         assert proc.returncode == 0, proc.stderr
-        table = control.AngleTable.load(out)
+        table = AngleTable.load(out)
         assert sorted((e.depth, e.t_over_t2star) for e in table.entries) == [
             (1, 1.0), (1, 1.5), (2, 1.0), (2, 1.5)]
 
     def test_reliability(self):
         rows = paper.reliability_table(cases=((3, 2.0, 10),), jobs=1)
         assert [r['bounds'] for r in rows] == ['box', 'periodic']
+        pin, rtol = reference.REGRESSION_PINS['best_fisher_d3_t2']
         for r in rows:
-            np.testing.assert_allclose(r['best_fisher'], 143.6109, rtol=1e-5)
-            np.testing.assert_allclose(r['de_ratio'], 1.0, atol=2e-5)
+            _check(('reliability', (3, 2.0), 'best_fisher'), r['best_fisher'],
+                   reference.RELIABILITY[(3, 2.0)]['best_fisher'])
+            np.testing.assert_allclose(r['best_fisher'], pin, rtol=rtol)     # our pin
+            # "Differential evolution reproduces the same optima to 1.1e-5"
+            de = reference.DE_AGREEMENT
+            assert abs(r['de_ratio'] - 1.0) <= de.value + de.tolerance
         assert rows[1]['fraction_within_1e-4'] >= 0.9
+
+
+class TestAll:
+    """`all` runs its registered steps in order and fails when any step fails."""
+
+    def test_every_table_is_a_step(self):
+        assert [name for name, _ in commands.ALL_STEPS] == [
+            'optimise', 'summary', 'overhead', 'angles', 'figure', 'reliability',
+            'mechanism', 'robustness']
+
+    @staticmethod
+    def _fake_steps(monkeypatch, fail):
+        def summary(run):
+            run.save_rows('summary', [{'protocol': 'ramsey', 'depth': 1}])
+
+        def robustness(run):
+            if fail:
+                raise AnalysisError('bandwidth: no crossing of 1/2 in the scan')
+            run.save_rows('robustness', [])
+
+        monkeypatch.setattr(commands, 'ALL_STEPS', (('summary', summary),
+                                                    ('robustness', robustness)))
+
+    def test_a_failing_step_fails_the_run(self, tmp_path, monkeypatch, capsys):
+        # Bug: `all` logged "robustness skipped" and exited 0 when robustness failed.
+        self._fake_steps(monkeypatch, fail=True)
+        code = paper.main(['all', '--out-dir', str(tmp_path), '--jobs', '1'])
+        err = capsys.readouterr().err
+        assert code == 2
+        assert err.count('\n') == 1 and "step 'robustness' failed" in err
+        assert 'no crossing' in err
+        record = json.loads((tmp_path / 'run.json').read_text(encoding='utf-8'))
+        assert record['failed_step'] == 'robustness'
+        assert (tmp_path / 'summary.json').exists()
+
+    def test_a_clean_run_succeeds(self, tmp_path, monkeypatch, capsys):
+        self._fake_steps(monkeypatch, fail=False)
+        assert paper.main(['all', '--out-dir', str(tmp_path), '--jobs', '1']) == 0
+        record = json.loads((tmp_path / 'run.json').read_text(encoding='utf-8'))
+        assert 'failed_step' not in record
+        assert set(record['timings_s']) == {'summary', 'robustness', 'total'}
+
+
+class TestStartup:
+    """Thread limits before numpy; the package imports without numpy."""
+
+    def test_package_import_loads_no_numpy(self):
+        proc = run_python("""
+            import sys
+            import nv_core.paper
+            import nv_core.paper.cli
+            print('numpy' in sys.modules)
+        """)
+        assert proc.returncode == 0, proc.stderr
+        assert proc.stdout.strip() == 'False'
+
+    def test_main_limits_blas_threads_before_numpy_is_imported(self):
+        # A finder that records OPENBLAS_NUM_THREADS when numpy is first imported.
+        proc = run_python("""
+            import os, sys
+            seen = []
+
+            class Spy:
+                @staticmethod
+                def find_spec(name, path=None, target=None):
+                    if name == 'numpy' and not seen:
+                        seen.append(os.environ.get('OPENBLAS_NUM_THREADS'))
+                    return None
+
+            sys.meta_path.insert(0, Spy)
+            from nv_core.paper.cli import main
+            code = main(['evaluate', '--program', '-', '--temperatures', 'x'])
+            print(code, seen, os.environ['OMP_NUM_THREADS'], os.environ['MKL_NUM_THREADS'])
+        """)
+        assert proc.returncode == 0, proc.stderr
+        assert proc.stdout.split() == ['2', "['1']", '1', '1']
+
+    def test_an_explicit_setting_wins(self):
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p),
+                   OPENBLAS_NUM_THREADS='3')
+        code = ('import os; from nv_core.paper.cli import limit_blas_threads; '
+                'print(limit_blas_threads(), os.environ["OPENBLAS_NUM_THREADS"])')
+        proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                              env=env, timeout=60)
+        assert proc.stdout.split() == ['True', '3']
+
+    def test_console_script_entry_point_is_the_cli_main(self):
+        from nv_core.paper import cli
+        assert paper.main is cli.main
 
 
 class TestWorkers:
@@ -337,10 +492,32 @@ class TestWorkers:
         np.testing.assert_array_equal(a, b)
         assert not np.array_equal(a, c)
 
+    def test_seed_changes_the_starts(self):
+        a = paper.optimize_point(paper.PointTask(depth=2, t_over_t2star=1.5, restarts=1))
+        b = paper.optimize_point(paper.PointTask(depth=2, t_over_t2star=1.5, restarts=1,
+                                                 seed=1))
+        assert not np.array_equal(a.angles_rad, b.angles_rad)
+
     def test_study_caches_points(self):
         study = paper.Study(restarts=1, jobs=1)
         first = study.qsp([1], [1.0])[1][0]
         assert study.qsp([1], [1.0])[1][0] is first
+
+
+class TestProgress:
+    """tqdm progress bars: off on a non-terminal stream, forced on with enabled=True."""
+
+    def test_off_without_a_terminal(self):
+        buf = io.StringIO()
+        with paper.progress_bar(3, 'x', stream=buf) as bar:
+            bar.update(3)
+        assert buf.getvalue() == ''
+
+    def test_forced(self):
+        buf = io.StringIO()
+        with paper.progress_bar(2, 'x', stream=buf, enabled=True) as bar:
+            bar.update(2)
+        assert 'x' in buf.getvalue() and '2/2' in buf.getvalue()
 
 
 class TestParsing:
@@ -356,18 +533,6 @@ class TestParsing:
 
     def test_depths(self):
         assert paper.parse_depths('3,1,2') == (1, 2, 3)
-
-    def test_progress_bar_off_without_tty(self):
-        buf = io.StringIO()
-        with paper.Progress(3, 'x', stream=buf) as bar:
-            bar.update(3)
-        assert buf.getvalue() == ''
-
-    def test_progress_bar_forced(self):
-        buf = io.StringIO()
-        with paper.Progress(2, 'x', stream=buf, enabled=True) as bar:
-            bar.update(2)
-        assert '2/2' in buf.getvalue() and buf.getvalue().endswith('\n')
 
 
 class TestOptionErrors:
@@ -395,6 +560,7 @@ class TestOptionErrors:
     def test_cli_bad_grid_exit_code(self):
         proc = run_cli('summary', '--grid', '1:0:1')
         assert proc.returncode == 2 and 'grid' in proc.stderr
+        assert proc.stderr.count('\n') == 1
 
     def test_cli_unknown_subcommand(self):
         proc = run_cli('tables')
@@ -405,48 +571,45 @@ class TestOptionErrors:
         assert proc.returncode == 2 and 'cases' in proc.stderr
 
 
+@pytest.fixture(scope='module')
+def mechanism_rows():
+    study = paper.Study(restarts=6, seed=0, jobs=1)
+    return {r['quantity']: r for r in paper.mechanism_table(study)}
+
+
 class TestMechanism:
     """The paper's physics checks, each at the paper's precision (`mechanism` subcommand)."""
 
-    @pytest.fixture(scope='class')
-    def rows(self):
-        study = paper.Study(restarts=6, seed=0, jobs=1)
-        return {r['quantity']: r for r in paper.mechanism_table(study)}
+    @pytest.mark.parametrize('quantity', [
+        pytest.param(q, id=q) for q in reference.MECHANISM
+        if 'pole' not in q and 'frozen' not in q])
+    def test_against_the_paper(self, mechanism_rows, quantity):
+        _check(('mechanism', quantity), mechanism_rows[quantity]['value'],
+               reference.MECHANISM[quantity])
 
-    @pytest.mark.parametrize('quantity, tol', [
-        pytest.param('d=2 t=1.5T2*: numerical optimum chi', 1e-3, id='d2-numeric'),
-        pytest.param('d=2 t=1.5T2*: closed form chi (T2*)', 5e-4, id='d2-closed'),
-        pytest.param('Ramsey t=T2*: chi', 5e-3, id='ramsey'),
-        pytest.param('spin echo t=T2*: chi', 5e-5, id='echo'),
-        pytest.param('Ramsey / spin echo', 50.0, id='echo-ratio'),
-        pytest.param('d=10 t=1T2*: t_eff', 0.01, id='teff-1'),
-        pytest.param('d=10 t=3T2*: t_eff', 0.01, id='teff-3'),
-        pytest.param('d=10 t=5T2*: t_eff', 0.01, id='teff-5'),
-        pytest.param('d=10 t=10T2*: t_eff', 0.01, id='teff-10'),
-        pytest.param('Ramsey t=T2*: F / free-evolution bound', 1e-4, id='bound'),
-        pytest.param('Ramsey t=T2*/2: (F/t) / (kappa^2 / 2 gamma)', 1e-3, id='one-over-e'),
-    ])
-    def test_against_the_paper(self, rows, quantity, tol):
-        row = rows[quantity]
-        assert abs(row['value'] - row['paper']) <= tol, row
+    def test_rows_carry_the_reference_values(self, mechanism_rows):
+        for quantity, ref in reference.MECHANISM.items():
+            assert mechanism_rows[quantity]['paper'] == ref.value
 
     @pytest.mark.parametrize('t_over', [1, 3, 5, 10])
-    def test_states_near_the_pole(self, rows, t_over):
-        row = rows[f'd=10 t={t_over}T2*: states near the pole (of 11)']
-        assert row['value'] == row['paper']
+    def test_states_near_the_pole(self, mechanism_rows, t_over):
+        quantity = f'd=10 t={t_over}T2*: states near the pole (of 11)'
+        assert mechanism_rows[quantity]['value'] == reference.MECHANISM[quantity].value
 
-    def test_closed_form_with_t2_of_t_matches_the_optimum(self, rows):
+    def test_closed_form_with_t2_of_t_matches_the_optimum(self, mechanism_rows):
         # DESIGN.md: with T2(305 K) in Eq. d2-closed the gap to the numerical optimum is ~4e-5.
-        closed = rows['d=2 t=1.5T2*: closed form chi (T2(305 K))']['value']
-        numeric = rows['d=2 t=1.5T2*: numerical optimum chi']['value']
-        assert abs(closed / numeric - 1.0) < 4e-5
+        _, bound = reference.REGRESSION_PINS['d2_closed_form_t2_of_t_gap']
+        closed = mechanism_rows['d=2 t=1.5T2*: closed form chi (T2(305 K))']['value']
+        numeric = mechanism_rows['d=2 t=1.5T2*: numerical optimum chi']['value']
+        assert abs(closed / numeric - 1.0) < bound
 
-    def test_refocusing_removes_the_signal(self, rows):
-        echo = rows['spin echo t=T2*: chi']['value']
+    def test_refocusing_removes_the_signal(self, mechanism_rows):
+        echo = mechanism_rows['spin echo t=T2*: chi']['value']
         for n_pi in (2, 4, 8):
-            np.testing.assert_allclose(rows[f'CPMG-{n_pi} t=T2*: chi']['value'], echo,
-                                       rtol=1e-9)
-        assert rows['spin echo, rates frozen: chi']['value'] < 1e-15
+            np.testing.assert_allclose(mechanism_rows[f'CPMG-{n_pi} t=T2*: chi']['value'],
+                                       echo, rtol=1e-9)
+        # "exactly zero response when the rates are held fixed"
+        assert mechanism_rows['spin echo, rates frozen: chi']['value'] < 1e-15
 
     def test_cli_prints_the_table(self):
         proc = run_cli('mechanism', '--restarts', '2', '--json', '-')

@@ -21,14 +21,15 @@ package_name = 'nv_core'
 setup(
     name=package_name,
     version='0.1.0',
-    packages=find_packages(exclude=['test', 'test.*']),
+    # nv_core and its subpackage nv_core.paper (the reproduction command)
+    packages=find_packages(include=['nv_core', 'nv_core.*']),
     package_data={package_name: ['data/*.json']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
     ],
     python_requires='>=3.10',
-    install_requires=['numpy', 'scipy'],
+    install_requires=['numpy', 'scipy', 'tqdm'],
     extras_require={'plot': ['matplotlib'], 'test': ['pytest', 'qutip']},
     zip_safe=True,
     maintainer='NV thermometry suite maintainers',
@@ -38,7 +39,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'nv-core-paper = nv_core.paper:main',
+            'nv-core-paper = nv_core.paper.cli:main',
         ],
     },
 )

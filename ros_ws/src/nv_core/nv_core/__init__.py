@@ -20,8 +20,13 @@ Modules, one idea each: :mod:`~nv_core.parameters` (sensor parameters),
 (Lindblad model and exact free-evolution maps), :mod:`~nv_core.programs` (pulse programs),
 :mod:`~nv_core.response` (z(T), dz/dT), :mod:`~nv_core.information` (Fisher information,
 cycle times, gains), :mod:`~nv_core.photons` (photon-count readout),
-:mod:`~nv_core.control` (optimal angles), :mod:`~nv_core.analysis` (robustness and the
-paper's physics checks), :mod:`~nv_core.paper` (reproduction command).
+:mod:`~nv_core.control` (optimal angles), :mod:`~nv_core.angle_table` (storage and lookup
+of optimal angles, the shipped table), :mod:`~nv_core.analysis` (robustness and the paper's
+physics checks), :mod:`~nv_core.paper` (package: reproduction of the paper's tables, the
+``nv-core-paper`` command).
+
+Importing :mod:`nv_core` loads no numpy (the submodules do), so that the command line can limit
+the BLAS threads first.
 """
 
 __version__ = '0.1.0'

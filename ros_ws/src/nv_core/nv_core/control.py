@@ -35,19 +35,18 @@ The Ramsey baseline is optimised over its readout phase in closed form: with
 dz/dT(phi) = a sin(phi) + b cos(phi), the optimum is |dz/dT| = hypot(a, b).
 """
 
-from dataclasses import asdict, dataclass, field
-import importlib.resources
-import json
+from dataclasses import dataclass, field
 import math
 import numbers
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
-from nv_core.errors import OptionError, ParameterError, TableError
+from nv_core.errors import OptionError, UnknownOptionError
 from nv_core.information import cycle_time_s, fisher_binary
-from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
+from nv_core.parameters import (DEFAULT_OVERHEAD_S, DEFAULT_PARAMETERS, DEFAULT_T_P_S,
+                                NVParameters)
 from nv_core.programs import PulseProgram, qsp, ramsey
-from nv_core.response import BlockModel, euler_stack, response
+from nv_core.response import BlockModel, propagate_free, response
 import scipy.optimize
 
 OBJECTIVES = ('fisher', 'chi', 'photon_rate')
@@ -124,7 +123,7 @@ class _Objective:
             return dz * dz / max(1.0 - z * z, _SAT)
         if self.objective == 'chi':
             return dz * dz
-        nbar0 = self.params.mean_photons
+        nbar0 = self.params.nbar0_photons
         c = self.params.contrast
         return (nbar0 * c * dz) ** 2 / (nbar0 * (1.0 + c * z)) / self.cycle_time
 
@@ -139,7 +138,7 @@ class _Objective:
             val = dz * dz
             grad = 2.0 * dz * gdz
         else:
-            nbar0 = self.params.mean_photons
+            nbar0 = self.params.nbar0_photons
             c = self.params.contrast
             nbar = nbar0 * (1.0 + c * z)
             k = (nbar0 * c) ** 2 / self.cycle_time
@@ -162,7 +161,7 @@ class _Objective:
             return -dz * dz / np.maximum(1.0 - z * z, _SAT)
         if self.objective == 'chi':
             return -dz * dz
-        nbar0 = self.params.mean_photons
+        nbar0 = self.params.nbar0_photons
         c = self.params.contrast
         return -(nbar0 * c * dz) ** 2 / (nbar0 * (1.0 + c * z)) / self.cycle_time
 
@@ -171,24 +170,14 @@ def _batch_response(model: BlockModel, angle_sets: np.ndarray) -> Tuple[np.ndarr
     """
     Evaluate z and dz/dT of many angle sets at once (batched forward pass of BlockModel).
 
-    ``angle_sets`` has shape (S, 3(d+1)); returns two arrays of shape (S,). The state of each
-    set is the 7-vector v = (r, dr/dT, 1) of :class:`BlockModel`; every block costs two
-    batched products instead of one small product per set.
+    ``angle_sets`` has shape (S, 3(d+1)); returns two arrays of shape (S,). The propagation
+    engine :func:`nv_core.response.propagate_free` with the model's free-evolution map and
+    the S angle sets as its batch axis.
     """
-    n = model.depth + 1
     n_sets = angle_sets.shape[0]
-    rot, _ = euler_stack(angle_sets.reshape(n_sets * n, 3))
-    rot = rot.reshape(n_sets, n, 3, 3)
-    e_t = model.free_matrix.T
-    v = np.zeros((n_sets, 7))
-    v[:, 2] = 1.0
-    v[:, 6] = 1.0
-    for k in range(n):
-        if k:
-            v = v @ e_t
-        pair = v[:, :6].reshape(n_sets, 2, 3)
-        v[:, :6] = np.einsum('sij,scj->sci', rot[:, k], pair).reshape(n_sets, 6)
-    return v[:, 2], v[:, 5]
+    res = propagate_free(np.asarray(angle_sets, dtype=float).reshape(n_sets, model.depth + 1, 3),
+                         model.free)
+    return res.z, res.dz_dt_per_k
 
 
 _LBFGS_OPTIONS = {'maxiter': 5000, 'ftol': 1e-15, 'gtol': 1e-10, 'maxcor': 20}
@@ -198,11 +187,11 @@ def optimize_qsp(depth: int, interrogation_time_s: float, *,
                  temperature_k: Optional[float] = None,
                  params: NVParameters = DEFAULT_PARAMETERS,
                  objective: str = 'fisher', restarts: int = 16,
-                 rng: Optional[np.random.Generator] = None,
+                 rng: np.random.Generator,
                  bounds: str = 'periodic', method: str = 'lbfgsb',
                  gradient: str = 'analytic',
                  initial: Optional[Sequence[np.ndarray]] = None,
-                 t_p_s: float = 50e-9, overhead_s: float = 2.3e-6,
+                 t_p_s: float = DEFAULT_T_P_S, overhead_s: float = DEFAULT_OVERHEAD_S,
                  options: Optional[Dict[str, Any]] = None) -> ControlResult:
     """
     Maximise an objective over the Euler angles of a depth-d sequence at fixed t = d tau.
@@ -222,8 +211,8 @@ def optimize_qsp(depth: int, interrogation_time_s: float, *,
         Number of uniformly random starts. Ignored by ``method='de'``, whose population
         replaces them.
     rng
-        Generator of the random starts and of the DE seed (default
-        ``numpy.random.default_rng(0)``).
+        Generator of the random starts and of the DE seed (required: no hidden default
+        seed; pass ``numpy.random.default_rng(seed)``).
     bounds
         ``'periodic'`` (unbounded, wrapped) or ``'box'`` ([-pi, pi] as in the paper).
     method
@@ -251,8 +240,8 @@ def optimize_qsp(depth: int, interrogation_time_s: float, *,
     if options:
         unknown = sorted(set(options) - set(_LBFGS_OPTIONS))
         if unknown:
-            raise OptionError(f'unknown L-BFGS-B option(s) {unknown}; '
-                              f'allowed {sorted(_LBFGS_OPTIONS)}')
+            raise UnknownOptionError(f'unknown L-BFGS-B option(s) {unknown}; '
+                                     f'allowed {sorted(_LBFGS_OPTIONS)}')
         opts.update(options)
     depth = int(depth)
     if depth < 1:
@@ -262,8 +251,8 @@ def optimize_qsp(depth: int, interrogation_time_s: float, *,
     if (isinstance(restarts, bool) or not isinstance(restarts, numbers.Integral)
             or restarts < 0):
         raise OptionError(f'restarts must be an integer >= 0, got {restarts!r}')
-    if rng is None:
-        rng = np.random.default_rng(0)
+    if not isinstance(rng, np.random.Generator):
+        raise OptionError(f'rng must be a numpy.random.Generator, got {type(rng).__name__}')
     temp = params.t_target_k if temperature_k is None else float(temperature_k)
     tau = interrogation_time_s / depth
     model = BlockModel(depth, tau, temp, params)
@@ -373,16 +362,15 @@ PAPER_GRID_T_OVER_T2STAR = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 
 
 
 def optimize_grid(depth: int, times_s: Sequence[float], *, restarts: int = 16,
-                  rng: Optional[np.random.Generator] = None, warm_start: bool = True,
+                  rng: np.random.Generator, warm_start: bool = True,
                   progress=None, **kwargs: Any) -> List[ControlResult]:
     """
     Optimise a depth-d sequence at each interrogation time of a grid.
 
     With ``warm_start`` the optimum of the previous grid point (angles unchanged, tau rescaled)
     is tried first, beside the random restarts. ``progress`` is called once per point.
+    ``rng`` (required) draws the random starts of every point, in order.
     """
-    if rng is None:
-        rng = np.random.default_rng(0)
     out: List[ControlResult] = []
     for t in times_s:
         init = [out[-1].angles_rad] if (warm_start and out) else None
@@ -405,8 +393,8 @@ class RateOptimum:
     angles_rad: Optional[np.ndarray] = field(default=None)
 
 
-def global_rate_optimum(depth: Optional[int], *, overhead_s: float = 2.3e-6,
-                        t_p_s: float = 50e-9, t_dose_s: float = 0.0,
+def global_rate_optimum(depth: Optional[int], *, overhead_s: float = DEFAULT_OVERHEAD_S,
+                        t_p_s: float = DEFAULT_T_P_S, t_dose_s: float = 0.0,
                         params: NVParameters = DEFAULT_PARAMETERS,
                         t_bounds_s: Tuple[float, float] = (0.05e-6, 12e-6),
                         restarts: int = 8, rng: Optional[np.random.Generator] = None,
@@ -429,15 +417,17 @@ def global_rate_optimum(depth: Optional[int], *, overhead_s: float = 2.3e-6,
     t_bounds_s
         Search interval of the interrogation time t [s].
     restarts, rng
-        Random starts per scan point and their generator (default seed 0).
+        Random starts per scan point and their generator: required for QSP (no hidden
+        default seed; :class:`~nv_core.errors.OptionError` without it); Ramsey
+        (``depth=None``) draws nothing and needs none.
     params
         Sensor parameters (default: the paper's).
     xatol_s
         Absolute tolerance of the Brent search on t [s].
 
     """
-    if rng is None:
-        rng = np.random.default_rng(0)
+    if depth is not None and not isinstance(rng, np.random.Generator):
+        raise OptionError(f'rng must be a numpy.random.Generator, got {type(rng).__name__}')
     n_p = 2 if depth is None else depth + 1
     cache: Dict[float, Tuple[float, Optional[np.ndarray]]] = {}
     phase = {'scan': True}
@@ -478,191 +468,3 @@ def global_rate_optimum(depth: Optional[int], *, overhead_s: float = 2.3e-6,
     return RateOptimum(protocol='ramsey' if depth is None else 'qsp',
                        depth=1 if depth is None else depth, interrogation_time_s=t_opt,
                        rate_per_k2_s=-neg_rate(t_opt), fisher=f, angles_rad=ang)
-
-
-# --------------------------------------------------------------------- angle tables
-@dataclass(frozen=True)
-class AngleEntry:
-    """One tabulated optimum: depth, t/T2*, tau, angles and the figures it reached."""
-
-    depth: int
-    t_over_t2star: float
-    tau_s: float
-    angles_rad: Tuple[Tuple[float, float, float], ...]
-    chi_per_k: float
-    fisher: float
-    objective: str = 'fisher'
-    temperature_k: float = 305.0
-
-    def program(self, **timing: Any) -> PulseProgram:
-        """Return the entry as a QSP pulse program."""
-        timing.setdefault('operating_temperature_k', self.temperature_k)
-        return qsp([list(r) for r in self.angles_rad], self.tau_s, **timing)
-
-
-class AngleTable:
-    """
-    A set of optimal-angle entries that can be saved to / loaded from JSON.
-
-    The JSON form is ``{"format": "nv_core.angle_table/1", "parameters": {...},
-    "entries": [{"depth": ..., "t_over_t2star": ..., "tau_s": ..., "angles_rad": [[...]],
-    "chi_per_k": ..., "fisher": ..., "objective": ..., "temperature_k": ...}, ...]}``.
-    """
-
-    FORMAT = 'nv_core.angle_table/1'
-
-    def __init__(self, entries: Sequence[AngleEntry] = (),
-                 params: NVParameters = DEFAULT_PARAMETERS) -> None:
-        self.entries: List[AngleEntry] = list(entries)
-        self.params = params
-
-    def add(self, result: ControlResult) -> AngleEntry:
-        """Append an optimisation result."""
-        entry = AngleEntry(depth=result.depth,
-                           t_over_t2star=result.interrogation_time_s / self.params.t2_star_s,
-                           tau_s=result.tau_s,
-                           angles_rad=tuple(tuple(float(a) for a in row)
-                                            for row in result.angles_rad),
-                           chi_per_k=result.chi_per_k, fisher=result.fisher,
-                           objective=result.objective, temperature_k=result.temperature_k)
-        self.entries.append(entry)
-        return entry
-
-    def lookup(self, depth: int, t_over_t2star: Optional[float] = None) -> AngleEntry:
-        """Entry of a depth at t/T2* (nearest), or the one of largest Fisher information."""
-        cands = [e for e in self.entries if e.depth == depth]
-        if not cands:
-            raise TableError(f'no entry of depth {depth}; depths present: '
-                             f'{sorted({e.depth for e in self.entries})}')
-        if t_over_t2star is None:
-            return max(cands, key=lambda e: e.fisher)
-        return min(cands, key=lambda e: abs(e.t_over_t2star - t_over_t2star))
-
-    def to_dict(self) -> Dict[str, Any]:
-        """JSON-serialisable form."""
-        return {'format': self.FORMAT, 'parameters': self.params.to_dict(),
-                'entries': [dict(asdict(e), angles_rad=[list(r) for r in e.angles_rad])
-                            for e in self.entries]}
-
-    @classmethod
-    def from_dict(cls, data: Dict[str, Any]) -> 'AngleTable':
-        """
-        Validate and build from the JSON form.
-
-        Raises :class:`~nv_core.errors.TableError` naming what is wrong: not an object, wrong
-        ``format``, unknown top-level or entry keys, bad ``parameters``, ``entries`` not a
-        list, an entry that is not an object or misses a field, a depth that is not an
-        integer >= 1, non-positive t/T2*, tau or temperature, angles that are not a finite
-        (d+1, 3) array, a non-finite or negative chi/F, an unknown objective.
-        """
-        if not isinstance(data, dict):
-            raise TableError(f'angle table: expected a JSON object, got {type(data).__name__}')
-        if data.get('format') != cls.FORMAT:
-            raise TableError(f'angle table: expected format {cls.FORMAT!r}, '
-                             f'got {data.get("format")!r}')
-        unknown = sorted(set(data) - {'format', 'parameters', 'entries'})
-        if unknown:
-            raise TableError(f'angle table: unknown key(s) {unknown}')
-        try:
-            params = NVParameters.from_dict(data.get('parameters', {}))
-        except (ParameterError, TypeError) as exc:
-            raise TableError(f'angle table: bad parameters ({exc})') from exc
-        raw_entries = data.get('entries', [])
-        if not isinstance(raw_entries, list):
-            raise TableError(f'angle table: entries must be a list, '
-                             f'got {type(raw_entries).__name__}')
-        return cls([_entry_from_dict(i, raw) for i, raw in enumerate(raw_entries)], params)
-
-    def save(self, path) -> None:
-        """Write the table as JSON to a path or a writable text stream."""
-        if hasattr(path, 'write'):
-            json.dump(self.to_dict(), path, indent=1)
-            return
-        with open(path, 'w', encoding='utf-8') as fh:
-            json.dump(self.to_dict(), fh, indent=1)
-
-    @classmethod
-    def load(cls, path) -> 'AngleTable':
-        """Read a table written by :meth:`save` from a path or a readable text stream."""
-        if hasattr(path, 'read'):
-            return cls.from_json(path.read(), source='stream')
-        with open(path, encoding='utf-8') as fh:
-            return cls.from_json(fh.read(), source=str(path))
-
-    @classmethod
-    def from_json(cls, text: str, *, source: str = 'text') -> 'AngleTable':
-        """Parse and validate the JSON text form."""
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise TableError(f'angle table {source}: invalid JSON ({exc})') from exc
-        return cls.from_dict(data)
-
-
-_ENTRY_KEYS = ('depth', 't_over_t2star', 'tau_s', 'angles_rad', 'chi_per_k', 'fisher',
-               'objective', 'temperature_k')
-
-
-def _entry_from_dict(i: int, raw: Any) -> AngleEntry:
-    if not isinstance(raw, dict):
-        raise TableError(f'entry {i}: expected an object, got {type(raw).__name__}')
-    unknown = sorted(set(raw) - set(_ENTRY_KEYS))
-    if unknown:
-        raise TableError(f'entry {i}: unknown key(s) {unknown}; expected {list(_ENTRY_KEYS)}')
-    missing = [k for k in _ENTRY_KEYS[:6] if k not in raw]
-    if missing:
-        raise TableError(f'entry {i}: missing field(s) {missing}')
-
-    def number(key: str, positive: bool) -> float:
-        value = raw[key]
-        if isinstance(value, bool) or not isinstance(value, numbers.Real):
-            raise TableError(f'entry {i}: {key} must be a number, got {value!r}')
-        value = float(value)
-        if not math.isfinite(value) or (value <= 0.0 if positive else value < 0.0):
-            raise TableError(f'entry {i}: {key} must be finite and '
-                             f'{"> 0" if positive else ">= 0"}, got {value!r}')
-        return value
-
-    depth = raw['depth']
-    if isinstance(depth, bool) or not isinstance(depth, numbers.Integral) or depth < 1:
-        raise TableError(f'entry {i}: depth must be an integer >= 1, got {depth!r}')
-    depth = int(depth)
-    try:
-        ang = np.asarray(raw['angles_rad'], dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise TableError(f'entry {i}: angles_rad must be a finite ({depth + 1}, 3) array '
-                         f'({exc})') from exc
-    if ang.shape != (depth + 1, 3) or not np.all(np.isfinite(ang)):
-        raise TableError(f'entry {i}: angles_rad must be a finite ({depth + 1}, 3) array, '
-                         f'got shape {ang.shape}')
-    objective = raw.get('objective', 'fisher')
-    if objective not in OBJECTIVES:
-        raise TableError(f'entry {i}: objective must be one of {list(OBJECTIVES)}, '
-                         f'got {objective!r}')
-    if 'temperature_k' in raw:
-        temperature = number('temperature_k', True)
-    else:
-        temperature = 305.0
-    return AngleEntry(depth=depth, t_over_t2star=number('t_over_t2star', True),
-                      tau_s=number('tau_s', True),
-                      angles_rad=tuple(tuple(float(a) for a in row) for row in ang),
-                      chi_per_k=number('chi_per_k', False), fisher=number('fisher', False),
-                      objective=objective, temperature_k=temperature)
-
-
-#: Resource name of the shipped angle table (inside the ``nv_core`` package).
-DEFAULT_ANGLE_TABLE_RESOURCE = 'data/angle_table.json'
-
-
-def load_default_angle_table() -> AngleTable:
-    """
-    Load the shipped table of optimal angles (``nv_core/data/angle_table.json``).
-
-    It holds the F_C^(z)-optimal angles at T_target = 305.0 K of the default parameters for
-    d in {1, 2, 3, 5, 7, 10, 15, 20} at every t/T2* of :data:`PAPER_GRID_T_OVER_T2STAR`,
-    produced by ``nv-core-paper angles``. Loaded with :mod:`importlib.resources`, so it works
-    from an installed package, a wheel or a source tree.
-    """
-    resource = importlib.resources.files('nv_core').joinpath(DEFAULT_ANGLE_TABLE_RESOURCE)
-    return AngleTable.from_json(resource.read_text(encoding='utf-8'),
-                                source=f'nv_core/{DEFAULT_ANGLE_TABLE_RESOURCE}')
