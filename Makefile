@@ -38,7 +38,8 @@ all: test
 
 setup: $(VENV_STAMP)
 
-$(VENV_STAMP): requirements/dev.txt requirements/constraints.txt scripts/setup_venv.sh
+$(VENV_STAMP): requirements/dev.txt requirements/constraints.txt scripts/setup_venv.sh \
+              scripts/check_prereqs.sh
 	PYTHON=$(PYTHON) bash scripts/setup_venv.sh
 
 build: $(BUILD_STAMP)

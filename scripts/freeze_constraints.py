@@ -18,16 +18,25 @@ Print a pip constraints file pinning every distribution installed in this Python
 
 Unlike ``pip freeze``, it leaves out pip itself and the metadata directories that some ROS wheels
 carry inside them (e.g. a second ``rclpy`` next to ``ros-rclpy``): those were not installed by
-pip (no INSTALLER file) and do not exist on PyPI. Used by ``make constraints``.
+pip (no INSTALLER file) and do not exist on PyPI. It records the Python version the pins were
+resolved with as a line ``# python X.Y``, which ``scripts/check_prereqs.sh`` requires of the
+interpreter that creates the virtual environment. Used by ``make constraints``.
 """
 
 import importlib.metadata
+import sys
 
 
 HEADER = """\
 # Every version of the development environment, pinned (pip constraints file).
 # Used as: pip install -r requirements/dev.txt -c requirements/constraints.txt
-# Regenerate after changing dev.txt: make constraints (then review the diff)."""
+# Regenerate after changing dev.txt: make constraints (then review the diff).
+# The Python version the pins were resolved with (scripts/check_prereqs.sh requires it):"""
+
+
+def python_line() -> str:
+    """Return the line that records this interpreter's version, '# python X.Y'."""
+    return '# python %d.%d' % sys.version_info[:2]
 
 
 def main() -> None:
@@ -38,6 +47,7 @@ def main() -> None:
             continue
         pins[name.lower()] = f'{name}=={dist.version}'
     print(HEADER)
+    print(python_line())
     for key in sorted(pins):
         print(pins[key])
 

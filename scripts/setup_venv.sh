@@ -15,13 +15,32 @@
 
 # Create .venv when missing (or broken) and install requirements/dev.txt with the pinned versions
 # of requirements/constraints.txt. Does nothing when the installed set matches the files.
+# First checks the prerequisites (scripts/check_prereqs.sh: the Python version the pins were
+# resolved for, cmake, C and C++ compilers) and stops with one line naming what is missing.
+#   bash scripts/setup_venv.sh [--check-only]     (PYTHON=python3.11 to choose the interpreter)
 set -euo pipefail
 
-root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+here="${BASH_SOURCE[0]}"
+case "$here" in */*) here="${here%/*}" ;; *) here=. ;; esac
+root="$(cd "$here/.." && pwd)"
 cd "$root"
 python="${PYTHON:-python3}"
 venv=.venv
 stamp="$venv/.nv-requirements.sha256"
+
+# The interpreter that matters: the venv's when it works, else the one that will create it.
+check_python="$python"
+if [ -x "$venv/bin/python" ] && "$venv/bin/python" -c 'pass' 2>/dev/null; then
+  check_python="$root/$venv/bin/python"
+fi
+PYTHON="$check_python" bash "$root/scripts/check_prereqs.sh" || exit 1
+if [ "${1:-}" = --check-only ]; then
+  exit 0
+elif [ $# -gt 0 ]; then
+  echo "setup: unknown argument $1 (usage: setup_venv.sh [--check-only])" >&2
+  exit 2
+fi
+
 wanted="$(cat requirements/dev.txt requirements/constraints.txt | sha256sum | cut -d' ' -f1)"
 
 if [ -x "$venv/bin/python" ] && ! "$venv/bin/python" -c 'pass' 2>/dev/null; then

@@ -15,12 +15,9 @@
 """
 flake8 with the ROS 2 settings (ament_flake8: 99 columns, google import order, quotes).
 
-nv_core is owned by the physics lead. While its code has findings, this test is reported as
-XFAIL with the number and the first findings (``pytest -ra`` prints them); set
-``NV_STRICT_CORE_LINT=1`` to make the findings fail the run.
+Any finding fails the test; there is no switch to tolerate findings.
 """
 
-import os
 from pathlib import Path
 
 from ament_flake8.main import main_with_errors
@@ -33,8 +30,5 @@ PACKAGE_DIR = Path(__file__).resolve().parents[1]
 @pytest.mark.linter
 def test_flake8():
     rc, errors = main_with_errors(argv=[str(PACKAGE_DIR)])
-    message = 'Found %d code style errors / warnings:\n' % len(errors) + '\n'.join(errors)
-    if rc != 0 and os.environ.get('NV_STRICT_CORE_LINT') != '1':
-        first = '; '.join(e.replace(str(PACKAGE_DIR) + '/', '') for e in errors[:3])
-        pytest.xfail(f'nv_core lint debt: {len(errors)} flake8 findings, first: {first}')
-    assert rc == 0, message
+    assert rc == 0, \
+        'Found %d code style errors / warnings:\n' % len(errors) + '\n'.join(errors)

@@ -15,12 +15,9 @@
 """
 Docstring style with the ROS 2 settings (ament_pep257).
 
-nv_core is owned by the physics lead. While its code has findings, this test is reported as
-XFAIL with the number and the first findings (``pytest -ra`` prints them); set
-``NV_STRICT_CORE_LINT=1`` to make the findings fail the run.
+Any finding fails the test; there is no switch to tolerate findings.
 """
 
-import os
 from pathlib import Path
 
 from ament_pep257.main import main
@@ -35,7 +32,4 @@ def test_pep257(capsys):
     rc = main(argv=[str(PACKAGE_DIR), str(PACKAGE_DIR / 'test')])
     findings = [line.replace(str(PACKAGE_DIR) + '/', '')
                 for line in capsys.readouterr().err.splitlines() if ': D' in line]
-    if rc != 0 and os.environ.get('NV_STRICT_CORE_LINT') != '1':
-        pytest.xfail(f'nv_core lint debt: {len(findings)} pep257 findings, first: '
-                     + '; '.join(findings[:3]))
     assert rc == 0, 'Found code style errors / warnings:\n' + '\n'.join(findings)
