@@ -33,6 +33,9 @@ Fixtures:
     spin until a condition holds or a timeout expires (no fixed sleeps).
 ``ros_probe_factory``
     A probe in another domain.
+``ros_context``
+    An initialised ``rclpy.Context`` in the test's domain, to make a node in-process (e.g. to
+    call its callbacks directly).
 """
 
 import fcntl
@@ -410,6 +413,17 @@ def ros_probe_factory():
 @pytest.fixture
 def ros_probe(ros_probe_factory, ros_domain) -> Probe:
     return ros_probe_factory(ros_domain)
+
+
+@pytest.fixture
+def ros_context(ros_domain):
+    """Yield an initialised ``rclpy.Context`` in the test's domain (for in-process nodes)."""
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_domain.domain_id)
+    yield context
+    context.try_shutdown()
 
 
 @pytest.fixture

@@ -23,10 +23,10 @@ from pathlib import Path
 import re
 
 from ament_index_python.packages import get_package_share_directory
+from nv_bridge.conversions import program_to_msg
 from nv_core.programs import qsp, ramsey
 from nv_msgs_py.msg import (FisherDiagnostics, PhotonCounts, ProgramStatus, PulseProgram,
                             TemperatureEstimate)
-from nv_sequencer.conversions import program_to_msg
 import pytest
 
 SOURCE_MSG_DIR = Path(__file__).resolve().parents[2] / 'ros_ws' / 'src' / 'nv_msgs_py' / 'msg'

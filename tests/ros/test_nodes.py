@@ -23,10 +23,10 @@ import signal
 import subprocess
 
 from diagnostic_msgs.msg import DiagnosticArray
+from nv_bridge.conversions import program_msg_to_dict, program_to_msg
 from nv_core.programs import PulseProgram, ramsey
 from nv_msgs_py.msg import PhotonCounts, ProgramStatus
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
-from nv_sequencer.conversions import program_msg_to_dict, program_to_msg
 import pytest
 from rcl_interfaces.srv import GetParameters, ListParameters
 
@@ -133,3 +133,20 @@ def test_namespace_remap(ros_processes, ros_probe):
     assert programs.messages[0].header.frame_id == 'sensor2'
     ros_probe.wait_for_node('/sensor2/nv_sequencer')
     assert '/nv/nv_sequencer' not in ros_probe.node_names()
+
+
+@pytest.mark.parametrize('change, field', [
+    pytest.param({'protocol': 'bogus'}, 'protocol', id='bogus-protocol-all-else-default'),
+    pytest.param({'t_init_s': 0.0}, 't_init_s', id='unset-t_init'),
+])
+def test_backend_names_the_field_the_sender_got_wrong(change, field, ros_processes, ros_probe):
+    statuses = ros_probe.subscribe(ProgramStatus, '/nv/program_status')
+    publisher = ros_probe.publisher(PulseProgramMsg, '/nv/program')
+    ros_processes.start('nv_sim_backend', 'sim_backend')
+    ros_probe.wait_for_subscribers(publisher)
+    msg = PulseProgramMsg() if 'protocol' in change else program_to_msg(ramsey(1e-6))
+    for name, value in change.items():
+        setattr(msg, name, value)
+    verdict = ros_probe.publish_until_received(publisher, msg, statuses)[0]
+    assert (verdict.accepted, verdict.field) == (False, field)
+    assert verdict.reason.startswith(f'{field}: ')

@@ -21,13 +21,12 @@ compared (padding bytes are undefined); the deserialised messages and dicts are.
 
 import math
 
+from nv_bridge.conversions import (ConversionError, program_dict_to_msg, program_from_msg,
+                                   program_msg_to_dict, program_to_msg)
 from nv_core.errors import ProgramError
-from nv_core.programs import PulseProgram, qsp, ramsey
+from nv_core.programs import PROGRAM_FIELDS, PulseProgram, qsp, ramsey
 from nv_msgs_py.msg import PhotonCounts
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
-from nv_sequencer.conversions import (ConversionError, error_field, program_dict_to_msg,
-                                      program_from_msg, PROGRAM_KEYS, program_msg_to_dict,
-                                      program_to_msg)
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 
@@ -88,7 +87,7 @@ class TestPlainDictRoundTrip:
 
     def test_dict_keys_are_the_documented_ones(self):
         msg = program_dict_to_msg(_plain())
-        assert tuple(program_msg_to_dict(msg)) == PROGRAM_KEYS
+        assert tuple(program_msg_to_dict(msg)) == PROGRAM_FIELDS
 
     def test_fills_a_given_message_in_place(self):
         counts = PhotonCounts()
@@ -188,19 +187,16 @@ class TestMsgToProgramErrors:
         msg.tau_s = -1e-6
         with pytest.raises(ProgramError, match='tau_s') as info:
             program_from_msg(msg)
-        assert error_field(info.value) == 'tau_s'
+        assert info.value.field == 'tau_s'
 
     def test_empty_message(self):
-        with pytest.raises(ValueError):
+        with pytest.raises(ProgramError) as info:
             program_from_msg(PulseProgramMsg())
+        assert info.value.field == 'protocol'
 
-
-@pytest.mark.parametrize('text, field', [
-    pytest.param('tau_s: expected a positive number', 'tau_s', id='field'),
-    pytest.param('euler_rad[2][0]: expected a real number', 'euler_rad', id='indexed'),
-    pytest.param('program: unknown field(s)', 'program', id='program'),
-    pytest.param('something went wrong', '', id='no-field'),
-    pytest.param('bad value: x', '', id='not-a-name'),
-])
-def test_error_field(text, field):
-    assert error_field(ValueError(text)) == field
+    def test_conversion_errors_are_program_errors_with_the_field(self):
+        with pytest.raises(ProgramError) as info:
+            program_dict_to_msg(_plain(tau_s='1e-6'))
+        assert isinstance(info.value, ConversionError)
+        assert info.value.field == 'tau_s'
+        assert info.value.reason.startswith('expected a real number')

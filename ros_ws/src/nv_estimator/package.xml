@@ -11,9 +11,9 @@
   <license>Apache-2.0</license>
 
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>nv_bridge</exec_depend>
   <exec_depend>nv_core</exec_depend>
   <exec_depend>nv_msgs_py</exec_depend>
-  <exec_depend>nv_sequencer</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

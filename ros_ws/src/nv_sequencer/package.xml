@@ -4,18 +4,22 @@
   <name>nv_sequencer</name>
   <version>0.1.0</version>
   <description>
-    Sequencer node of the NV thermometry suite (chooses the pulse program to run next), the
-    conversions between pulse programs and their messages, and the suite's launch file.
+    Sequencer node of the NV thermometry suite (chooses the pulse program to run next) and the
+    suite's launch file and parameter file.
   </description>
   <maintainer email="maintainers@nv-suite.invalid">NV thermometry suite maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>nv_bridge</exec_depend>
   <exec_depend>nv_core</exec_depend>
   <exec_depend>nv_msgs_py</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <!-- Used by launch/nv_suite.launch.py only (not on the pip-only set-up). -->
+  <!-- Used by launch/nv_suite.launch.py only: the nodes it starts (never imported), and the
+       launch packages (not on the pip-only set-up). -->
+  <exec_depend>nv_estimator</exec_depend>
+  <exec_depend>nv_sim_backend</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

@@ -34,7 +34,7 @@ setup(
     zip_safe=True,
     maintainer='NV thermometry suite maintainers',
     maintainer_email='maintainers@nv-suite.invalid',
-    description='Sequencer node of the NV thermometry suite and its message conversions.',
+    description='Sequencer node of the NV thermometry suite, its launch and parameter files.',
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

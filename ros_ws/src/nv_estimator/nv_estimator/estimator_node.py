@@ -28,15 +28,15 @@ Topics (relative to the node's namespace, default ``/nv``):
 """
 
 import sys
-from typing import List, Optional
+from typing import Any, Dict, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from nv_bridge.conversions import photon_counts_from_msg
+from nv_bridge.node_runtime import declare_parameters, health, InvalidParameterError, \
+    ParameterSpec, run_node
+from nv_core.errors import NVCoreError
 from nv_msgs_py.msg import FisherDiagnostics, PhotonCounts, TemperatureEstimate
-from nv_sequencer.conversions import program_from_msg
-from nv_sequencer.node_runtime import declare_parameters, health, run_node
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import Temperature
 
 #: Name of the executable (console script).
@@ -44,54 +44,62 @@ PROGRAM = 'estimator'
 #: What the executable does (its ``--help``).
 DESCRIPTION = 'NV thermometry estimator node: <ns>/counts in, <ns>/estimate out.'
 
-#: Parameters: name -> (default, description, (low, high)).
+#: Parameters of the node.
 PARAMETERS = {
-    'prior_low_k': (295.0, 'Lower end of the uniform temperature prior [K].', (200.0, 400.0)),
-    'prior_high_k': (315.0, 'Upper end of the uniform temperature prior [K].', (200.0, 400.0)),
-    'credible_level': (0.95, 'Probability mass of the reported credible interval.',
-                       (0.5, 0.9999)),
+    'prior_low_k': ParameterSpec(295.0, 'Lower end of the uniform temperature prior [K].',
+                                 (200.0, 400.0)),
+    'prior_high_k': ParameterSpec(315.0, 'Upper end of the uniform temperature prior [K].',
+                                  (200.0, 400.0)),
+    'credible_level': ParameterSpec(0.95, 'Probability mass of the reported credible interval.',
+                                    (0.5, 0.9999)),
 }
+
+
+def check_parameters(values: Dict[str, Any]) -> None:
+    """Check the parameter values together (start-up and set-parameters alike)."""
+    if not values['prior_low_k'] < values['prior_high_k']:
+        raise InvalidParameterError(
+            'prior_low_k', f'the prior needs prior_low_k < prior_high_k, got '
+            f'[{values["prior_low_k"]}, {values["prior_high_k"]}] K')
 
 
 class EstimatorNode(Node):
     """Receives count batches (the temperature filter comes in a later version)."""
 
-    def __init__(self) -> None:
-        super().__init__('nv_estimator', namespace='nv')
-        declare_parameters(self, PARAMETERS)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__('nv_estimator', namespace='nv', **node_options)
+        declare_parameters(self, PARAMETERS, check=check_parameters)
         self._estimate_pub = self.create_publisher(TemperatureEstimate, 'estimate', 10)
         self._temperature_pub = self.create_publisher(Temperature, 'temperature', 10)
         self._fisher_pub = self.create_publisher(FisherDiagnostics, 'fisher', 10)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._counts_sub = self.create_subscription(PhotonCounts, 'counts', self._on_counts, 10)
         self._batches = 0
+        self._ignored = 0
         self._shots = 0
         self.get_logger().info(
             f'estimator started: listening on {self._counts_sub.topic_name}, prior '
             f'[{self.get_parameter("prior_low_k").value}, '
             f'{self.get_parameter("prior_high_k").value}] K')
 
-    def _on_set_parameters(self, parameters: List[Parameter]) -> SetParametersResult:
-        values = {name: self.get_parameter(name).value for name in PARAMETERS}
-        values.update({p.name: p.value for p in parameters})
-        if values['prior_low_k'] >= values['prior_high_k']:
-            return SetParametersResult(successful=False,
-                                       reason='prior_low_k must be below prior_high_k')
-        return SetParametersResult(successful=True)
-
     def _on_counts(self, msg: PhotonCounts) -> None:
+        # Only the suite's own errors mean a bad batch; anything else is a bug and propagates.
         try:
-            program_from_msg(msg.program)
-        except ValueError as error:
-            self.get_logger().warning(f'ignored batch {msg.batch_seq}: bad program: {error}')
+            batch = photon_counts_from_msg(msg)
+        except NVCoreError as error:
+            self._ignored += 1
+            self.get_logger().warning(f'ignored batch {msg.batch_seq}: {error}')
+            self._publish_diagnostics(DiagnosticStatus.WARN, f'batch {msg.batch_seq} ignored: '
+                                                             f'{error}')
             return
         self._batches += 1
-        self._shots += msg.shots
-        self.get_logger().info(f'batch {msg.batch_seq}: {msg.shots} shots')
-        self._diagnostics_pub.publish(health(
-            self, DiagnosticStatus.OK, f'{self._batches} batches, {self._shots} shots received',
-            'nv_estimator'))
+        self._shots += int(batch.histogram.sum())
+        self.get_logger().info(f'batch {batch.batch_seq}: {msg.shots} shots')
+        self._publish_diagnostics(DiagnosticStatus.OK, f'{self._batches} batches, '
+                                  f'{self._shots} shots received, {self._ignored} ignored')
+
+    def _publish_diagnostics(self, level: bytes, message: str) -> None:
+        self._diagnostics_pub.publish(health(self, level, message, 'nv_estimator'))
 
 
 def main(args: Optional[List[str]] = None) -> int:

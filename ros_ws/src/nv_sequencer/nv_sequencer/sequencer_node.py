@@ -25,41 +25,54 @@ Topics (relative to the node's namespace, default ``/nv``):
 """
 
 import sys
-from typing import List, Optional
+from typing import Any, Dict, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from nv_core.errors import ProgramError
-from nv_core.programs import ramsey
+from nv_bridge.conversions import program_to_msg
+from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, run_node
+from nv_core.errors import NVCoreError
+from nv_core.programs import PulseProgram, ramsey
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
-from nv_sequencer.conversions import program_to_msg
-from nv_sequencer.node_runtime import declare_parameters, health, run_node
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 
 #: Name of the executable (console script).
 PROGRAM = 'sequencer'
 #: What the executable does (its ``--help``).
 DESCRIPTION = 'NV thermometry sequencer node: publishes pulse programs on <ns>/program.'
 
-#: Parameters: name -> (default, description, (low, high)).
+#: Parameters of the node.
 PARAMETERS = {
-    'period_s': (1.0, 'Seconds between two published programs.', (0.01, 3600.0)),
-    'tau_s': (1.0e-6, 'Free-evolution time of the Ramsey program [s].', (1.0e-9, 1.0e-3)),
-    'phase_rad': (0.0, 'Readout phase of the Ramsey program [rad].', (-10.0, 10.0)),
-    'operating_temperature_k': (305.0, 'Operating temperature of the program [K].',
-                                (200.0, 400.0)),
-    'shots': (1000, 'Shots per program.', (1, 10_000_000)),
+    'period_s': ParameterSpec(1.0, 'Seconds between two published programs.', (0.01, 3600.0),
+                              read_only=True),
+    'tau_s': ParameterSpec(1.0e-6, 'Free-evolution time of the Ramsey program [s].',
+                           (1.0e-9, 1.0e-3)),
+    'phase_rad': ParameterSpec(0.0, 'Readout phase of the Ramsey program [rad].',
+                               (-10.0, 10.0)),
+    'operating_temperature_k': ParameterSpec(305.0, 'Operating temperature of the program [K].',
+                                             (200.0, 400.0)),
+    'shots': ParameterSpec(1000, 'Shots per program.', (1, 10_000_000)),
 }
+
+
+def build_program(values: Dict[str, Any]) -> PulseProgram:
+    """
+    Return the Ramsey program of the parameter values ``values``.
+
+    Also the node's parameter check (start-up and set-parameters alike): a combination of
+    values that makes no valid program raises :class:`nv_core.errors.ProgramError` naming the
+    field, and is refused.
+    """
+    return ramsey(values['tau_s'], values['phase_rad'],
+                  operating_temperature_k=values['operating_temperature_k'],
+                  shots=values['shots'])
 
 
 class SequencerNode(Node):
     """Publishes the pulse program the sensor should run."""
 
-    def __init__(self) -> None:
-        super().__init__('nv_sequencer', namespace='nv')
-        declare_parameters(self, PARAMETERS)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__('nv_sequencer', namespace='nv', **node_options)
+        declare_parameters(self, PARAMETERS, check=build_program)
         self._program_pub = self.create_publisher(PulseProgramMsg, 'program', 10)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._published = 0
@@ -68,20 +81,8 @@ class SequencerNode(Node):
             f'sequencer started: publishing on {self._program_pub.topic_name} every '
             f'{self.get_parameter("period_s").value} s')
 
-    def _on_set_parameters(self, parameters: List[Parameter]
-                           ) -> SetParametersResult:
-        for parameter in parameters:
-            if parameter.name == 'period_s':
-                return SetParametersResult(successful=False,
-                                           reason='period_s is read at start-up only')
-        return SetParametersResult(successful=True)
-
     def _build_program(self) -> PulseProgramMsg:
-        program = ramsey(
-            self.get_parameter('tau_s').value,
-            self.get_parameter('phase_rad').value,
-            operating_temperature_k=self.get_parameter('operating_temperature_k').value,
-            shots=self.get_parameter('shots').value)
+        program = build_program({name: self.get_parameter(name).value for name in PARAMETERS})
         msg = program_to_msg(program, program_id=f'ramsey/{self._published}')
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = self.get_namespace().strip('/')
@@ -90,7 +91,7 @@ class SequencerNode(Node):
     def _on_timer(self) -> None:
         try:
             msg = self._build_program()
-        except ProgramError as error:
+        except NVCoreError as error:
             self.get_logger().error(f'cannot build the program: {error}')
             self._publish_diagnostics(DiagnosticStatus.ERROR, str(error))
             return

@@ -27,37 +27,35 @@ Topics (relative to the node's namespace, default ``/nv``):
 """
 
 import sys
-from typing import List, Optional
+from typing import Any, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from nv_bridge.conversions import judge_program, program_status_to_msg
+from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, run_node
 from nv_msgs_py.msg import PhotonCounts, ProgramStatus
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
-from nv_sequencer.conversions import error_field, program_from_msg
-from nv_sequencer.node_runtime import declare_parameters, health, run_node
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 
 #: Name of the executable (console script).
 PROGRAM = 'sim_backend'
 #: What the executable does (its ``--help``).
 DESCRIPTION = 'NV thermometry simulated backend node: <ns>/program in, <ns>/counts out.'
 
-#: Parameters: name -> (default, description, (low, high)).
+#: Parameters of the node.
 PARAMETERS = {
-    'true_temperature_k': (305.0, 'Simulated true temperature of the sensor [K].',
-                           (200.0, 400.0)),
-    'seed': (0, 'Seed of the random generator of the simulated counts.', (0, 2 ** 31 - 1)),
+    'true_temperature_k': ParameterSpec(305.0, 'Simulated true temperature of the sensor [K].',
+                                        (200.0, 400.0)),
+    'seed': ParameterSpec(0, 'Seed of the random generator of the simulated counts.',
+                          (0, 2 ** 31 - 1), read_only=True),
 }
 
 
 class SimBackendNode(Node):
     """Receives pulse programs and judges them (counts are simulated in a later version)."""
 
-    def __init__(self) -> None:
-        super().__init__('nv_sim_backend', namespace='nv')
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__('nv_sim_backend', namespace='nv', **node_options)
         declare_parameters(self, PARAMETERS)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
         self._status_pub = self.create_publisher(ProgramStatus, 'program_status', 10)
         self._counts_pub = self.create_publisher(PhotonCounts, 'counts', 10)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -69,28 +67,17 @@ class SimBackendNode(Node):
             f'sim_backend started: listening on {self._program_sub.topic_name}, true '
             f'temperature {self.get_parameter("true_temperature_k").value} K')
 
-    def _on_set_parameters(self, parameters: List[Parameter]) -> SetParametersResult:
-        for parameter in parameters:
-            if parameter.name == 'seed':
-                return SetParametersResult(successful=False, reason='seed is read at start-up')
-        return SetParametersResult(successful=True)
-
     def _on_program(self, msg: PulseProgramMsg) -> None:
-        status = ProgramStatus(program_id=msg.program_id, content_hash=msg.content_hash)
+        # Only the suite's own errors are a rejection; anything else is a bug and propagates.
+        verdict = judge_program(msg)
+        status = program_status_to_msg(msg, verdict)
         status.header.stamp = self.get_clock().now().to_msg()
-        status.header.frame_id = msg.header.frame_id
-        try:
-            program_from_msg(msg)
-        except ValueError as error:
-            status.accepted = False
-            status.field = error_field(error)
-            status.reason = str(error)
-            self._rejected += 1
-            self.get_logger().warning(f'rejected program {msg.program_id!r}: {error}')
-        else:
-            status.accepted = True
+        if verdict.accepted:
             self._accepted += 1
             self.get_logger().info(f'accepted program {msg.program_id!r}')
+        else:
+            self._rejected += 1
+            self.get_logger().warning(f'rejected program {msg.program_id!r}: {verdict.error}')
         self._status_pub.publish(status)
         self._publish_diagnostics()
 

@@ -1,0 +1,221 @@
+# Copyright 2026 The NV Thermometry Suite Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+ROS plumbing shared by the suite's nodes: parameters, ``--help``, health, the main loop.
+
+A node declares its parameters from a table ``name -> ParameterSpec(default, description,
+bounds, read_only)`` with :func:`declare_parameters`: one ``ParameterDescriptor`` each (with
+the description, the integer or floating-point range and the read-only flag), and an optional
+check of the values together (``check(values)`` raises an :class:`nv_core.errors.FieldError`
+naming the parameter, e.g. "prior_low_k must be below prior_high_k"). The same rules apply to
+the start-up values (``--ros-args -p``, a parameter file) and to every later set-parameters
+request: rclpy checks type, range and read-only, then ``check`` sees the values as they would
+be after the change. A bad start-up value (wrong type, out of range, failing ``check``) raises
+:class:`InvalidParameterError`, which :func:`run_node` reports as one line and exit code 2.
+
+An executable's ``main`` is one call to :func:`run_node`, which implements the Jazzy idiom:
+SIGINT and SIGTERM both raise ``KeyboardInterrupt`` in the main thread (rclpy's own handlers
+shut the context down from another thread, which races with the executor), the executor waits
+at most :data:`SPIN_PERIOD_S` so that the exception is acted upon promptly, and the node is
+destroyed and rclpy shut down whatever happened.
+"""
+
+import argparse
+import signal
+import sys
+from typing import Any, Callable, Dict, List, Mapping, NamedTuple, Optional, Tuple
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from nv_core.errors import FieldError
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
+
+#: Longest wait of the executor [s]: how soon a SIGINT or SIGTERM is acted upon.
+SPIN_PERIOD_S = 0.1
+#: Exit code of a node started with an invalid parameter (as argparse's for a bad option).
+EXIT_INVALID_PARAMETER = 2
+
+
+class ParameterSpec(NamedTuple):
+    """One declared parameter: its default (which fixes its type), description and range."""
+
+    default: Any
+    description: str
+    bounds: Optional[Tuple[float, float]] = None
+    read_only: bool = False
+
+
+#: A node's parameters: name -> spec (a plain ``(default, description, bounds)`` tuple too).
+ParameterTable = Mapping[str, ParameterSpec]
+#: A check of a node's parameter values together; raises ``FieldError(name, reason)``.
+ParameterCheck = Callable[[Dict[str, Any]], None]
+
+
+class InvalidParameterError(FieldError):
+    """A parameter value is refused (``field`` is the parameter's name)."""
+
+
+def _spec(spec: Any) -> ParameterSpec:
+    return spec if isinstance(spec, ParameterSpec) else ParameterSpec(*spec)
+
+
+def parameter_type_name(default: Any) -> str:
+    """ROS name of the parameter type fixed by ``default`` (``integer``, ``double``, ...)."""
+    return Parameter.Type.from_parameter_value(default).name.lower()
+
+
+def parameter_descriptor(spec: Any) -> ParameterDescriptor:
+    """Return a descriptor with the description, the range and the read-only flag."""
+    spec = _spec(spec)
+    descriptor = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
+    if spec.bounds is not None:
+        low, high = spec.bounds
+        if isinstance(spec.default, int) and not isinstance(spec.default, bool):
+            descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high),
+                                                     step=1)]
+        else:
+            descriptor.floating_point_range = [
+                FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
+    return descriptor
+
+
+def _rclpy_text(error: Exception, name: str) -> str:
+    # rclpy's ParameterException appends ': <name>' to its message; drop the repetition.
+    text = str(error)
+    return text[:-len(f': {name}')] if text.endswith(f': {name}') else text
+
+
+def parameter_values(node: Node, table: ParameterTable) -> Dict[str, Any]:
+    """Return the current values of the parameters of ``table``."""
+    return {name: node.get_parameter(name).value for name in table}
+
+
+def declare_parameters(node: Node, table: ParameterTable,
+                       check: Optional[ParameterCheck] = None) -> Dict[str, Any]:
+    """
+    Declare every parameter of ``table`` once, check the start-up values, guard later changes.
+
+    Returns the start-up values. Raises :class:`InvalidParameterError` naming the parameter
+    if a start-up value has the wrong type, is out of range, or fails ``check``.
+    """
+    for name, spec in table.items():
+        spec = _spec(spec)
+        try:
+            node.declare_parameter(name, spec.default, parameter_descriptor(spec))
+        except InvalidParameterTypeException as error:
+            raise InvalidParameterError(
+                name, f'expected a value of type {parameter_type_name(spec.default)} '
+                f'(e.g. {name}:={spec.default!r}); {_rclpy_text(error, name)}') from None
+        except InvalidParameterValueException as error:
+            raise InvalidParameterError(
+                name, f'expected a value in {list(spec.bounds or ())}; '
+                f'{_rclpy_text(error, name)}') from None
+    values = parameter_values(node, table)
+    if check is not None:
+        try:
+            check(dict(values))
+        except FieldError as error:
+            raise InvalidParameterError(error.field, error.reason) from None
+    node.add_on_set_parameters_callback(
+        lambda parameters: check_new_values(node, table, check, parameters))
+    return values
+
+
+def check_new_values(node: Node, table: ParameterTable, check: Optional[ParameterCheck],
+                     parameters: List[Parameter]) -> SetParametersResult:
+    """Set-parameters callback: ``check`` the values as they would be after the change."""
+    if check is None:
+        return SetParametersResult(successful=True)
+    values = parameter_values(node, table)
+    values.update({p.name: p.value for p in parameters if p.name in table})
+    try:
+        check(values)
+    except FieldError as error:
+        return SetParametersResult(successful=False, reason=str(error))
+    return SetParametersResult(successful=True)
+
+
+def health(node: Node, level: bytes, message: str, hardware_id: str) -> DiagnosticArray:
+    """Return a one-status ``DiagnosticArray`` describing ``node`` (for ``/diagnostics``)."""
+    array = DiagnosticArray()
+    array.header.stamp = node.get_clock().now().to_msg()
+    array.status = [DiagnosticStatus(level=level, name=node.get_fully_qualified_name(),
+                                     message=message, hardware_id=hardware_id)]
+    return array
+
+
+def parameter_help(table: ParameterTable) -> str:
+    """One line per parameter: name, type, default, range, read-only, description."""
+    lines = ['parameters (set with --ros-args -p name:=value):']
+    for name, spec in table.items():
+        spec = _spec(spec)
+        facts = [parameter_type_name(spec.default), f'default {spec.default!r}']
+        if spec.bounds is not None:
+            facts.append(f'range [{spec.bounds[0]!r}, {spec.bounds[1]!r}]')
+        if spec.read_only:
+            facts.append('read at start-up only')
+        lines.append(f'  {name} ({", ".join(facts)}): {spec.description}')
+    return '\n'.join(lines)
+
+
+def parse_help(program: str, description: str, table: ParameterTable,
+               argv: List[str]) -> argparse.Namespace:
+    """Parse the non-ROS arguments: ``--help`` lists the parameters, one per line."""
+    parser = argparse.ArgumentParser(prog=program, description=description,
+                                     epilog=parameter_help(table),
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    return parser.parse_args(argv)
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt(f'signal {signum}')
+
+
+def run_node(node_factory: Callable[[], Node], *, program: str, description: str,
+             parameters: ParameterTable, args: Optional[List[str]] = None) -> int:
+    """Run one node until SIGINT or SIGTERM; return the process exit code."""
+    argv = sys.argv if args is None else args
+    parse_help(program, description, parameters, remove_ros_args(argv)[1:])
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _interrupt)
+    node = None
+    exit_code = 0
+    try:
+        node = node_factory()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_PERIOD_S)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except InvalidParameterError as error:
+        rclpy.logging.get_logger(program).fatal(f'invalid parameter {error}')
+        exit_code = EXIT_INVALID_PARAMETER
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if node is not None:
+            node.get_logger().info('shutting down')
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return exit_code
