@@ -12,7 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Shared helpers of the benchmarks: single-threaded BLAS, import path, timing, machine info."""
+"""Shared helpers of the benchmarks: single-threaded BLAS, import path, timing, JSON output."""
 
 import os
 
@@ -20,26 +20,44 @@ import os
 for _var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
     os.environ.setdefault(_var, '1')
 
-import platform  # noqa: E402, I100, I202
+import datetime  # noqa: E402, I100, I202
+import json  # noqa: E402
+import platform  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
-_SRC = os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'ros_ws', 'src',
-                    'nv_core')
+_HERE = os.path.dirname(os.path.abspath(__file__))
+_ROOT = os.path.dirname(_HERE)
+#: nv_core source tree to benchmark (``NV_BENCH_SRC`` selects another, e.g. an old copy).
+_SRC = os.environ.get('NV_BENCH_SRC', os.path.join(_ROOT, 'ros_ws', 'src', 'nv_core'))
 if _SRC not in sys.path:
     sys.path.insert(0, _SRC)
 
 
-def best_of(func, repeats=5, number=1):
-    """Best wall time [s] of number calls of func, over repeats runs."""
-    best = float('inf')
-    for _ in range(repeats):
+#: Runs of every timing (after one warm-up run): the statistic is their median.
+REPEATS = 5
+
+
+def median_time(func, repeats=REPEATS, number=1, warmup=1):
+    """
+    Median wall time [s] per call of ``func``: ``warmup`` untimed runs, then ``repeats`` runs.
+
+    Each run calls ``func`` ``number`` times; the run's time is divided by ``number``. Both
+    sides of every comparison are timed with this function (same statistic).
+    """
+    for _ in range(warmup):
+        for _ in range(number):
+            func()
+    runs = []
+    for _ in range(max(int(repeats), 1)):
         t0 = time.perf_counter()
         for _ in range(number):
             func()
-        best = min(best, (time.perf_counter() - t0) / number)
-    return best
+        runs.append((time.perf_counter() - t0) / number)
+    runs.sort()
+    mid = len(runs) // 2
+    return runs[mid] if len(runs) % 2 else 0.5 * (runs[mid - 1] + runs[mid])
 
 
 def timed(func):
@@ -49,26 +67,70 @@ def timed(func):
     return out, time.perf_counter() - t0
 
 
-def machine():
-    """Describe the machine in a few lines (lscpu | head, nproc, load, versions)."""
-    lines = []
+def _run(cmd):
     try:
-        out = subprocess.run(['lscpu'], capture_output=True, text=True, check=False).stdout
-        lines += [ln for ln in out.splitlines() if ln.split(':')[0].strip() in (
-            'Architecture', 'CPU(s)', 'Model name', 'Thread(s) per core', 'Core(s) per socket',
-            'Hypervisor vendor')]
+        return subprocess.run(cmd, capture_output=True, text=True, check=False,
+                              cwd=_ROOT).stdout
     except OSError:
-        pass
-    lines.append(f'nproc: {os.cpu_count()}')
+        return ''
+
+
+def git_info():
+    """Return the commit (``git rev-parse HEAD``) and whether the work tree is dirty."""
+    commit = _run(['git', 'rev-parse', 'HEAD']).strip() or None
+    status = _run(['git', 'status', '--porcelain', '--untracked-files=no'])
+    return {'commit': commit, 'dirty': bool(status.strip()) if commit else None}
+
+
+def machine_info():
+    """Return the machine as a dict: lscpu model name, CPU(s), cores, load, versions."""
+    info = {}
+    for line in _run(['lscpu']).splitlines():
+        key, _, value = line.partition(':')
+        key = key.strip()
+        if key in ('Model name', 'CPU(s)', 'Core(s) per socket', 'Socket(s)',
+                   'Thread(s) per core', 'Architecture', 'Hypervisor vendor'):
+            info.setdefault(key, value.strip())
+    info['nproc'] = os.cpu_count()
     try:
-        lines.append('load average: ' + ' '.join(f'{v:.2f}' for v in os.getloadavg()))
+        info['load_average'] = [round(v, 2) for v in os.getloadavg()]
     except OSError:
         pass
     import numpy
     import scipy
-    lines.append(f'python {platform.python_version()}, numpy {numpy.__version__}, '
-                 f'scipy {scipy.__version__}')
-    return lines
+    info['python'] = platform.python_version()
+    info['numpy'] = numpy.__version__
+    info['scipy'] = scipy.__version__
+    info['blas_threads'] = os.environ.get('OPENBLAS_NUM_THREADS')
+    return info
+
+
+def machine():
+    """Describe the machine in a few lines (lscpu model, cores, load, versions)."""
+    info = machine_info()
+    return [f'{k}: {v}' for k, v in info.items()]
+
+
+def write_json(name, results, path=None):
+    """
+    Write ``results`` of benchmark ``name`` as JSON with commit, dirty flag, date, machine.
+
+    Default path: ``bench/results/<name>.json`` (directory ``NV_BENCH_RESULTS`` if set).
+    Returns the path written.
+    """
+    if path is None:
+        folder = os.environ.get('NV_BENCH_RESULTS', os.path.join(_HERE, 'results'))
+        os.makedirs(folder, exist_ok=True)
+        path = os.path.join(folder, f'{name}.json')
+    payload = {'benchmark': name,
+               'date_utc': datetime.datetime.now(datetime.timezone.utc).isoformat(
+                   timespec='seconds'),
+               **git_info(), 'machine': machine_info(), 'statistic':
+               f'median of {REPEATS} runs after a warm-up run', 'results': results}
+    with open(path, 'w', encoding='utf-8') as fh:
+        json.dump(payload, fh, indent=1)
+    print(f'results written to {path}')
+    return path
 
 
 def header(title):

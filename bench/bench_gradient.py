@@ -16,7 +16,9 @@
 (c) One (d = 10, t = 3 T2*) optimisation with 32 restarts: analytic vs finite-difference gradient.
 
 Both runs use the same seeded starts and L-BFGS-B options; the baseline is scipy's
-finite-difference gradient (gradient='numeric'). Aim: analytic >= 5x faster, same optimum.
+finite-difference gradient (gradient='numeric'). Both are timed with the same statistic (a
+warm-up run, then the median of ``repeats`` runs, 5 by default). Aim: analytic >= 5x faster,
+same optimum. Results also go to ``bench/results/bench_gradient.json``.
 """
 
 import _common  # noqa: F401  (single-threaded BLAS, import path)
@@ -29,14 +31,17 @@ RESTARTS = 32
 AIM = 5.0
 
 
-def main():
-    """Run the benchmark and print the ratio."""
+def main(repeats=_common.REPEATS):
+    """Run the benchmark, print the ratio and write the JSON."""
     _common.header('(c) d = 10, t = 3 T2*, 32 restarts: analytic vs finite-difference gradient')
     t = 3.0 * DEFAULT_PARAMETERS.t2_star_s
-    res_a, t_a = _common.timed(lambda: control.optimize_qsp(
-        10, t, restarts=RESTARTS, rng=np.random.default_rng(0), gradient='analytic'))
-    res_n, t_n = _common.timed(lambda: control.optimize_qsp(
-        10, t, restarts=RESTARTS, rng=np.random.default_rng(0), gradient='numeric'))
+
+    def run(gradient):
+        return control.optimize_qsp(10, t, restarts=RESTARTS, rng=np.random.default_rng(0),
+                                    gradient=gradient)
+    res_a, res_n = run('analytic'), run('numeric')       # also the warm-up runs
+    t_a = _common.median_time(lambda: run('analytic'), repeats=repeats, warmup=0)
+    t_n = _common.median_time(lambda: run('numeric'), repeats=repeats, warmup=0)
     print(f'analytic (adjoint): {t_a:7.2f} s, {res_a.n_evaluations:7d} evaluations, '
           f'best F = {res_a.value:.6f} /K^2, chi = {res_a.chi_per_k:.5f} /K')
     print(f'numeric (scipy FD): {t_n:7.2f} s, {res_n.n_evaluations:7d} evaluations, '
@@ -44,7 +49,10 @@ def main():
     ratio = t_n / t_a
     print(f'speed-up {ratio:.1f}x (aim >= {AIM:.0f}x: {"met" if ratio >= AIM else "MISSED"}); '
           f'optima differ by {abs(res_a.value - res_n.value) / res_a.value:.1e} relative')
-    return {'ratio': ratio, 'f_analytic': res_a.value, 'f_numeric': res_n.value}
+    out = {'analytic_s': t_a, 'numeric_s': t_n, 'ratio': ratio, 'f_analytic': res_a.value,
+           'f_numeric': res_n.value, 'repeats': repeats}
+    _common.write_json('bench_gradient', out)
+    return out
 
 
 if __name__ == '__main__':

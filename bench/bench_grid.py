@@ -15,13 +15,18 @@
 """
 (b) z and dz/dT of a d = 10 program on a 4096-point temperature grid (aim <= 5 ms).
 
-Baseline in the same process: the same grid evaluated one temperature at a time.
+Baselines in the same process, timed with the same statistic (a warm-up run, then the median
+of 5 runs): the same grid one temperature at a time with nv_core, and the fair QuTiP baseline
+(exact superoperator propagator per temperature, :class:`bench_qutip.QutipSuperoperator`,
+z only) -- the strongest a user would pick without nv_core. Results also go to
+``bench/results/bench_grid.json``.
 """
 
 import _common  # noqa: F401  (single-threaded BLAS, import path)
 
-import numpy as np  # noqa: I100, I202
-from nv_core import control
+import bench_qutip  # noqa: I100, I202
+import numpy as np
+from nv_core import angle_table
 from nv_core.response import response
 
 N_POINTS = 4096
@@ -29,17 +34,24 @@ AIM_S = 5e-3
 
 
 def main():
-    """Run the benchmark and print the ratio."""
+    """Run the benchmark, print the ratios and write the JSON."""
     _common.header('(b) z and dz/dT on a 4096-point temperature grid, d = 10')
-    program = control.load_default_angle_table().lookup(10, 3.0).program()
+    program = angle_table.load_default_angle_table().lookup(10, 3.0).program()
     temps = np.linspace(300.0, 310.0, N_POINTS)
-    t_vec = _common.best_of(lambda: response(program, temps), repeats=30)
-    t_loop = _common.best_of(lambda: [response(program, float(t)) for t in temps], repeats=1)
+    t_vec = _common.median_time(lambda: response(program, temps), number=20)
+    t_loop = _common.median_time(lambda: [response(program, float(t)) for t in temps])
+    superop = bench_qutip.QutipSuperoperator(program)
+    t_qutip = _common.median_time(lambda: superop(temps))
     print(f'vectorised over {N_POINTS} temperatures: {t_vec * 1e3:.2f} ms '
           f'(aim <= {AIM_S * 1e3:.0f} ms: {"met" if t_vec <= AIM_S else "MISSED"})')
-    print(f'baseline, one temperature at a time:  {t_loop * 1e3:.1f} ms '
+    print(f'nv_core one temperature at a time:    {t_loop * 1e3:.1f} ms '
           f'-> vectorisation gains {t_loop / t_vec:.0f}x')
-    return {'time_s': t_vec, 'loop_ratio': t_loop / t_vec}
+    print(f'QuTiP superoperator, per temperature:  {t_qutip * 1e3:.1f} ms '
+          f'-> {t_qutip / t_vec:.0f}x (the strongest baseline)')
+    out = {'n_points': N_POINTS, 'time_s': t_vec, 'loop_s': t_loop, 'qutip_superop_s': t_qutip,
+           'loop_ratio': t_loop / t_vec, 'speedup_vs_superop': t_qutip / t_vec}
+    _common.write_json('bench_grid', out)
+    return out
 
 
 if __name__ == '__main__':

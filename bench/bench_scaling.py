@@ -15,8 +15,9 @@
 """
 (e) Scaling of z + dz/dT (nv_core.response) with depth d = 1..20 and grid size 256..65536.
 
-Prints the time per call and the exponent p of a least-squares fit time ~ size^p (linear
-scaling: p = 1; p < 1 where a fixed per-call cost still dominates).
+Prints the time per call (a warm-up run, then the median of 5 runs) and the exponent p of a
+least-squares fit time ~ size^p (linear scaling: p = 1; p < 1 where a fixed per-call cost
+still dominates). Results also go to ``bench/results/bench_scaling.json``.
 """
 
 import _common  # noqa: F401  (single-threaded BLAS, import path)
@@ -47,8 +48,8 @@ def main():
     _common.header('(e) scaling of z + dz/dT with depth and grid size')
     temps = np.linspace(300.0, 310.0, 4096)
     depths = np.arange(1, 21)
-    t_d = np.array([_common.best_of(lambda p=_program(int(d)): response(p, temps), repeats=15)
-                    for d in depths])
+    t_d = np.array([_common.median_time(lambda p=_program(int(d)): response(p, temps),
+                                        number=10) for d in depths])
     print('depth  ' + ' '.join(f'{d:6d}' for d in depths[::3]))
     print('ms     ' + ' '.join(f'{t * 1e3:6.2f}' for t in t_d[::3]))
     p_d = _fit(depths, t_d)
@@ -60,16 +61,22 @@ def main():
           f'{resid:.0%}); exponent of the depth-dependent part t - {a * 1e3:.3f} ms: {p_inc:.2f}')
     sizes = 2 ** np.arange(8, 17)
     prog = _program(10)
-    t_n = np.array([_common.best_of(lambda t=np.linspace(300.0, 310.0, int(n)):
-                                    response(prog, t), repeats=10) for n in sizes])
+    t_n = np.array([_common.median_time(lambda t=np.linspace(300.0, 310.0, int(n)):
+                                        response(prog, t), number=max(1, 8192 // int(n)))
+                    for n in sizes])
     print('points ' + ' '.join(f'{n:7d}' for n in sizes))
     print('ms     ' + ' '.join(f'{t * 1e3:7.2f}' for t in t_n))
     p_n = _fit(sizes, t_n)
     p_n_tail = _fit(sizes[4:], t_n[4:])
     print(f'exponent vs grid size (d = 10): {p_n:.2f} over 256..65536, '
           f'{p_n_tail:.2f} over 4096..65536')
-    return {'exponent_depth': p_d, 'exponent_depth_increment': p_inc, 'exponent_size': p_n,
-            'exponent_size_tail': p_n_tail}
+    out = {'depths': depths.tolist(), 'depth_times_s': t_d.tolist(),
+           'sizes': sizes.tolist(), 'size_times_s': t_n.tolist(),
+           'affine_fixed_s': a, 'affine_per_depth_s': b,
+           'exponent_depth': p_d, 'exponent_depth_increment': p_inc, 'exponent_size': p_n,
+           'exponent_size_tail': p_n_tail}
+    _common.write_json('bench_scaling', out)
+    return out
 
 
 if __name__ == '__main__':

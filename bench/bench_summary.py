@@ -16,7 +16,9 @@
 (d) The whole Table "summary" for d <= 10 (paper grid, 16 restarts) with --jobs 2.
 
 Uses the paper CLI's function (nv_core.paper.summary_table). Baseline in the same process:
-the same table with one job. Aim: <= 120 s with two jobs.
+the same table with one job. Both timed with the same statistic (a warm-up run, then the
+median of ``repeats`` runs, 5 by default). Aim: <= 120 s with two jobs. Results also go to
+``bench/results/bench_summary.json``.
 """
 
 import _common  # noqa: F401  (single-threaded BLAS, import path)
@@ -27,17 +29,21 @@ DEPTHS = (1, 2, 3, 5, 7, 10)
 AIM_S = 120.0
 
 
-def main(baseline=True):
-    """Run the benchmark and print the ratio."""
+def main(baseline=True, repeats=_common.REPEATS):
+    """Run the benchmark, print the ratio and write the JSON."""
     _common.header('(d) Table summary, d <= 10, --jobs 2')
-    rows, t2 = _common.timed(lambda: paper.summary_table(paper.Study(jobs=2), DEPTHS))
+    rows = paper.summary_table(paper.Study(jobs=2), DEPTHS)          # also the warm-up
     print(paper.format_table(rows, paper._SUMMARY_COLUMNS))
+    t2 = _common.median_time(lambda: paper.summary_table(paper.Study(jobs=2), DEPTHS),
+                             repeats=repeats, warmup=0)
     print(f'--jobs 2: {t2:.1f} s (aim <= {AIM_S:.0f} s: {"met" if t2 <= AIM_S else "MISSED"})')
-    out = {'time_s': t2}
+    out = {'time_s': t2, 'repeats': repeats}
     if baseline:
-        _, t1 = _common.timed(lambda: paper.summary_table(paper.Study(jobs=1), DEPTHS))
+        t1 = _common.median_time(lambda: paper.summary_table(paper.Study(jobs=1), DEPTHS),
+                                 repeats=repeats, warmup=0)
         print(f'--jobs 1: {t1:.1f} s -> two jobs {t1 / t2:.2f}x faster')
         out['jobs1_s'] = t1
+    _common.write_json('bench_summary', out)
     return out
 
 

@@ -30,7 +30,8 @@ def main():
     """Print the machine and every benchmark's results."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument('--quick', action='store_true',
-                        help='skip the one-job baseline of the summary benchmark')
+                        help='skip the one-job baseline of the summary benchmark and time (c), '
+                             '(d) once after the warm-up (not the median of 5)')
     args = parser.parse_args()
     print(f'nv_core benchmarks, {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} '
           'UTC')
@@ -38,8 +39,9 @@ def main():
         print('  ' + line)
     bench_qutip.main()
     bench_grid.main()
-    bench_gradient.main()
-    bench_summary.main(baseline=not args.quick)
+    repeats = 1 if args.quick else _common.REPEATS
+    bench_gradient.main(repeats=repeats)
+    bench_summary.main(baseline=not args.quick, repeats=repeats)
     bench_scaling.main()
 
 
