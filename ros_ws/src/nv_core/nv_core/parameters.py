@@ -133,6 +133,12 @@ class NVParameters:
             raise ParameterError(
                 'n0_photons', f'(bright) must exceed n1_photons ({self.n1_photons!r}), '
                 f'got {self.n0_photons!r}')
+        # The hash of the (immutable) values, computed once: parameters key the caches of
+        # the rates, which a single-temperature evaluation looks up several times.
+        object.__setattr__(self, '_hash', hash(tuple(getattr(self, f.name) for f in fields(self))))
+
+    def __hash__(self) -> int:
+        return self._hash
 
     @property
     def contrast(self) -> float:

@@ -156,7 +156,7 @@ def _scalar_rates(temperature_k: float, params: NVParameters,
                   frozen_rates_k: Optional[float]) -> Tuple[float, ...]:
     # The rates of one temperature as Python floats (for the math path), cached per
     # (T, params, frozen): the repeated evaluations of one sensor state cost a lookup.
-    return tuple(float(v) for v in _rates(temperature_k, params, frozen_rates_k))
+    return tuple(map(float, _rates(temperature_k, params, frozen_rates_k)))
 
 
 def _rates(temps, params: NVParameters, frozen_rates_k: Optional[float]):
@@ -255,16 +255,21 @@ METHODS = ('auto', 'matrix', 'elementwise')
 
 def _matrix_chain(pulses: np.ndarray, free: np.ndarray, keep: bool = False):
     # v_d = P_d E ... P_1 E P_0 v_0, v_0 = (0, 0, 1, 0, 0, 0, 1); pulses (..., d+1, 7, 7), free
-    # (..., 7, 7). With keep (one sequence, one E) also the states before every rotation.
+    # (..., 7, 7). With keep (one sequence, one E) also the states before every rotation and
+    # the block products G_k = P_k E (k = 1..d), which the adjoint pass reuses.
     v = pulses[..., 0, :, 2] + pulses[..., 0, :, 6]
     if keep:
         n = pulses.shape[0]
+        g = pulses[1:] @ free
+        after = np.empty((n, 7))
+        after[0] = v
+        for k in range(1, n):
+            v = g[k - 1].dot(v)
+            after[k] = v
         before = np.empty((n, 7))
         before[0] = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
-        for k in range(1, n):
-            before[k] = free @ v
-            v = pulses[k] @ before[k]
-        return v, before
+        before[1:] = after[:-1] @ free.T
+        return v, before, g
     if pulses.ndim == 3 and free.ndim == 2:
         # One sequence, one map: the fewest numpy calls (the single-temperature path).
         for g in pulses[1:] @ free:
@@ -492,22 +497,25 @@ class BlockModel:
         rot, d_rot = euler_stack(ang, derivatives=True)
         pulses = _pulse_matrices(rot)
         n = self.depth + 1
-        v, before = _matrix_chain(pulses, e, keep=True)
+        v, before, pe = _matrix_chain(pulses, e, keep=True)
         z, dz = v[2], v[5]
-        # adj[k]: adjoints of (z, dz/dT) with respect to the state right after rotation k.
+        # adj[k]: adjoints of (z, dz/dT) with respect to the state right after rotation k,
+        # a_{k-1} = a_k P_k E (pe[k - 1] = P_k E from the forward pass).
         adj = np.empty((n, 2, 7))
         a = np.zeros((2, 7))
         a[0, 2] = 1.0
         a[1, 5] = 1.0
-        for k in range(n - 1, -1, -1):
-            adj[k] = a
-            if k:
-                a = (a @ pulses[k]) @ e
-        # u[k, c, i]: (value, d/dT) x component before rotation k; d_rot[k, j] = dR_k/dphi_j.
-        u = before[:, :6].reshape(n, 2, 3)
-        w = np.einsum('kjil,kcl->kjci', d_rot, u)
-        g = np.einsum('kpci,kjci->kjp', adj[:, :, :6].reshape(n, 2, 2, 3), w)
-        return z, dz, g[:, :, 0].reshape(-1), g[:, :, 1].reshape(-1)
+        adj[n - 1] = a
+        for k in range(n - 1, 0, -1):
+            a = a @ pe[k - 1]
+            adj[k - 1] = a
+        # u[k, l, c]: component l of (value, d/dT) = c before rotation k; d_rot[k, j] =
+        # dR_k/dphi_j. w[k, j, c, i] = sum_l d_rot[k, j, i, l] u[k, l, c], and the gradient
+        # g[k, p, j] = sum_{c, i} adj[k, p, (c, i)] w[k, j, c, i], as two batched products.
+        u = before[:, :6].reshape(n, 2, 3).transpose(0, 2, 1)[:, None]
+        w = (d_rot @ u).transpose(0, 1, 3, 2).reshape(n, 3, 6)
+        g = adj[:, :, :6] @ w.transpose(0, 2, 1)
+        return z, dz, g[:, 0].reshape(-1), g[:, 1].reshape(-1)
 
 
 def euler_stack(angles: np.ndarray, derivatives: bool = False):
