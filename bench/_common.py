@@ -76,9 +76,15 @@ def _run(cmd):
 
 
 def git_info():
-    """Return the commit (``git rev-parse HEAD``) and whether the work tree is dirty."""
+    """
+    Return the commit (``git rev-parse HEAD``) and whether the work tree is dirty.
+
+    Dirty means uncommitted changes to tracked files other than the results themselves
+    (``bench/results/``, which every run rewrites).
+    """
     commit = _run(['git', 'rev-parse', 'HEAD']).strip() or None
-    status = _run(['git', 'status', '--porcelain', '--untracked-files=no'])
+    status = _run(['git', 'status', '--porcelain', '--untracked-files=no', '--', '.',
+                   ':(exclude)bench/results'])
     return {'commit': commit, 'dirty': bool(status.strip()) if commit else None}
 
 
