@@ -59,6 +59,8 @@ LOCK_DIR = Path(tempfile.gettempdir()) / 'nv-ros-test-domains'
 GRACE_S = 10.0
 #: Default timeout of every wait, in seconds.
 TIMEOUT_S = 20.0
+#: A service request without a reply after this long is sent again (see Probe.call).
+RESEND_S = 2.0
 
 ENVIRONMENT = {
     'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
@@ -370,14 +372,32 @@ class Probe:
         self.spin_until(lambda: self.node.count_publishers(topic) >= count, timeout,
                         f'{count} publisher(s) of {topic}')
 
-    def call(self, srv_type, name: str, request, timeout: float = TIMEOUT_S):
-        """Call service ``name`` once it is available; return the response."""
+    def call(self, srv_type, name: str, request, timeout: float = TIMEOUT_S,
+             resend_s: float = RESEND_S):
+        """
+        Call service ``name`` once it is available; return the response.
+
+        ``service_is_ready()`` only says that the server's request reader is matched: a request
+        sent before the server has also matched the client's reply reader can have its reply
+        dropped (a known race of ROS 2 services on a fresh client). The request is therefore
+        sent again every ``resend_s`` seconds until a reply arrives or ``timeout`` expires;
+        use it for idempotent services only (parameters, state queries).
+        """
         client = self.node.create_client(srv_type, name)
         try:
             self.spin_until(client.service_is_ready, timeout, f'service {name}')
-            future = client.call_async(request)
-            self.spin_until(future.done, timeout, f'the response of {name}')
-            return future.result()
+            deadline = time.monotonic() + timeout
+            while True:
+                future = client.call_async(request)
+                window = min(resend_s, max(0.0, deadline - time.monotonic()))
+                try:
+                    self.spin_until(future.done, window, f'the response of {name}')
+                    return future.result()
+                except AssertionError:
+                    client.remove_pending_request(future)
+                    if time.monotonic() >= deadline:
+                        raise AssertionError(f'timed out after {timeout} s waiting for the '
+                                             f'response of {name}') from None
         finally:
             self.node.destroy_client(client)
 
