@@ -56,7 +56,8 @@ def _program_msg():
 
 def _counts_msg():
     msg = photon_counts_to_msg(ramsey(1e-6, shots=10), [7, 2, 1], batch_seq=3,
-                               lab_time_start_s=1.5, lab_time_end_s=1.75, program_id='r/3')
+                               backend_instance_id='sim-1a2b', lab_time_start_s=1.5,
+                               lab_time_end_s=1.75, program_id='r/3')
     _stamp(msg.program, sec=5)
     return _stamp(msg)
 
@@ -208,6 +209,7 @@ class TestCountBatches:
         assert batch.program.to_dict() == ramsey(1e-6, shots=10).to_dict()
         np.testing.assert_array_equal(batch.histogram, [7, 2, 1])
         assert batch.batch_seq == 3
+        assert batch.backend_instance_id == 'sim-1a2b'
 
     @pytest.mark.parametrize('field, value', [
         pytest.param('shots', 11, id='shots'),
@@ -260,7 +262,7 @@ ROS_FREE_SCRIPT = textwrap.dedent("""
                  1.5707963267948966], gamma_rad=(0.0, 0.0), mw_frequency_hz=2.87e9,
                  operating_temperature_k=305.0, t_init_s=2e-6, t_read_s=3e-7, t_dead_s=0.0,
                  t_dose_s=0.0, shots=3)
-    counts = ns(header=header, program=program, batch_seq=0, shots=3,
+    counts = ns(header=header, program=program, backend_instance_id='b1', batch_seq=0, shots=3,
                 count_histogram=[2, 1], total_photons=1, lab_time_start_s=0.0,
                 lab_time_end_s=1e-5)
     out = {name: records.msg_to_dict(name, msg) for name, msg in (

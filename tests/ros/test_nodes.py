@@ -24,6 +24,7 @@ import subprocess
 
 from diagnostic_msgs.msg import DiagnosticArray
 from nv_bridge.conversions import program_msg_to_dict, program_to_msg
+from nv_bridge.qos import PROGRAM_QOS
 from nv_core.programs import PulseProgram, ramsey
 from nv_msgs_py.msg import PhotonCounts, ProgramStatus
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
@@ -100,7 +101,7 @@ def test_sequencer_programs_are_accepted_by_the_backend(ros_processes, ros_probe
 
 def test_backend_rejects_a_bad_program_with_the_field(ros_processes, ros_probe):
     statuses = ros_probe.subscribe(ProgramStatus, '/nv/program_status')
-    publisher = ros_probe.publisher(PulseProgramMsg, '/nv/program')
+    publisher = ros_probe.publisher(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)
     backend = ros_processes.start('nv_sim_backend', 'sim_backend')
     ros_probe.wait_for_subscribers(publisher)
     bad = program_to_msg(ramsey(1e-6), program_id='bad/1')
@@ -141,7 +142,7 @@ def test_namespace_remap(ros_processes, ros_probe):
 ])
 def test_backend_names_the_field_the_sender_got_wrong(change, field, ros_processes, ros_probe):
     statuses = ros_probe.subscribe(ProgramStatus, '/nv/program_status')
-    publisher = ros_probe.publisher(PulseProgramMsg, '/nv/program')
+    publisher = ros_probe.publisher(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)
     ros_processes.start('nv_sim_backend', 'sim_backend')
     ros_probe.wait_for_subscribers(publisher)
     msg = PulseProgramMsg() if 'protocol' in change else program_to_msg(ramsey(1e-6))
@@ -150,3 +151,17 @@ def test_backend_names_the_field_the_sender_got_wrong(change, field, ros_process
     verdict = ros_probe.publish_until_received(publisher, msg, statuses)[0]
     assert (verdict.accepted, verdict.field) == (False, field)
     assert verdict.reason.startswith(f'{field}: ')
+
+
+def test_a_late_backend_receives_the_latched_program(ros_processes, ros_probe):
+    # The sequencer publishes its program once at start-up (period 1 h); the backend starts
+    # afterwards and must still judge that program: `program` is transient-local (latched).
+    sequencer = ros_processes.start('nv_sequencer', 'sequencer', '-p', 'period_s:=3600.0')
+    sequencer.wait_for_log('published program ramsey/0')
+    backend = ros_processes.start('nv_sim_backend', 'sim_backend')
+    backend.wait_for_log("accepted program 'ramsey/0'")
+    # A late subscriber that asks for transient-local durability gets it too.
+    inbox = ros_probe.subscribe(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)
+    ros_probe.wait_for_messages(inbox, 1)
+    assert inbox.messages[0].program_id == 'ramsey/0'
+    assert sequencer.returncode is None and backend.returncode is None

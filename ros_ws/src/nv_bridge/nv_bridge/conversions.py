@@ -262,6 +262,7 @@ def dict_to_msg(type_name: str, data: Mapping[str, Any]) -> Any:
 
 
 def photon_counts_to_msg(program: PulseProgram, histogram: Any, *, batch_seq: int,
+                         backend_instance_id: str = '',
                          lab_time_start_s: float = 0.0, lab_time_end_s: float = 0.0,
                          program_id: str = '',
                          msg: Optional[PhotonCounts] = None) -> PhotonCounts:
@@ -274,6 +275,7 @@ def photon_counts_to_msg(program: PulseProgram, histogram: Any, *, batch_seq: in
     hist = validate_histogram(histogram)
     msg = PhotonCounts() if msg is None else msg
     program_to_msg(program, program_id=program_id, msg=msg.program)
+    msg.backend_instance_id = read_value('backend_instance_id', backend_instance_id, 'string')
     msg.batch_seq = read_value('batch_seq', batch_seq, 'uint64')
     msg.count_histogram = [int(n) for n in hist]
     msg.shots = int(hist.sum())

@@ -82,9 +82,9 @@ MESSAGE_FIELDS: Dict[str, Tuple[Tuple[str, str], ...]] = {
         ('t_dead_s', 'double'), ('t_dose_s', 'double'), ('shots', 'uint32')),
     PHOTON_COUNTS: (
         ('header', 'std_msgs/Header'), ('program', 'nv_msgs_py/PulseProgram'),
-        ('batch_seq', 'uint64'), ('shots', 'uint64'), ('count_histogram', 'sequence<uint64>'),
-        ('total_photons', 'uint64'), ('lab_time_start_s', 'double'),
-        ('lab_time_end_s', 'double')),
+        ('backend_instance_id', 'string'), ('batch_seq', 'uint64'), ('shots', 'uint64'),
+        ('count_histogram', 'sequence<uint64>'), ('total_photons', 'uint64'),
+        ('lab_time_start_s', 'double'), ('lab_time_end_s', 'double')),
     TEMPERATURE_ESTIMATE: (
         ('header', 'std_msgs/Header'), ('mean_k', 'double'), ('std_k', 'double'),
         ('mode_k', 'double'), ('credible_level', 'double'), ('credible_low_k', 'double'),
@@ -380,6 +380,7 @@ class CountBatch(NamedTuple):
     program: PulseProgram
     histogram: np.ndarray
     batch_seq: int
+    backend_instance_id: str = ''
 
 
 def photon_counts_from_msg(msg: Any, *,
@@ -408,4 +409,4 @@ def photon_counts_from_msg(msg: Any, *,
     if photons != record['total_photons']:
         raise ConversionError('total_photons', f'the histogram holds {photons} photons, the '
                                                f'message says {record["total_photons"]}')
-    return CountBatch(program, histogram, record['batch_seq'])
+    return CountBatch(program, histogram, record['batch_seq'], record['backend_instance_id'])

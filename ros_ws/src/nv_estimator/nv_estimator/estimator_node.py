@@ -34,6 +34,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nv_bridge.conversions import photon_counts_from_msg
 from nv_bridge.node_runtime import declare_parameters, health, InvalidParameterError, \
     ParameterSpec, run_node
+from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, RESULTS_QOS
 from nv_core.errors import NVCoreError
 from nv_msgs_py.msg import FisherDiagnostics, PhotonCounts, TemperatureEstimate
 from rclpy.node import Node
@@ -69,11 +70,13 @@ class EstimatorNode(Node):
     def __init__(self, **node_options: Any) -> None:
         super().__init__('nv_estimator', namespace='nv', **node_options)
         declare_parameters(self, PARAMETERS, check=check_parameters)
-        self._estimate_pub = self.create_publisher(TemperatureEstimate, 'estimate', 10)
-        self._temperature_pub = self.create_publisher(Temperature, 'temperature', 10)
-        self._fisher_pub = self.create_publisher(FisherDiagnostics, 'fisher', 10)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self._counts_sub = self.create_subscription(PhotonCounts, 'counts', self._on_counts, 10)
+        self._estimate_pub = self.create_publisher(TemperatureEstimate, 'estimate', RESULTS_QOS)
+        self._temperature_pub = self.create_publisher(Temperature, 'temperature', DEFAULT_QOS)
+        self._fisher_pub = self.create_publisher(FisherDiagnostics, 'fisher', RESULTS_QOS)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                                      DEFAULT_QOS)
+        self._counts_sub = self.create_subscription(PhotonCounts, 'counts', self._on_counts,
+                                                    COUNTS_QOS)
         self._batches = 0
         self._ignored = 0
         self._shots = 0

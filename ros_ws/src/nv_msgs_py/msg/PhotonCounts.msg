@@ -5,7 +5,12 @@
 std_msgs/Header header
 # The pulse program that produced this batch (a copy of the program as received).
 PulseProgram program
-# Sequence number of this batch on its topic, starting at 0 and increasing by one per batch.
+# Identifier of the backend process that produced the batch, new at every start of the backend
+# (e.g. a UUID). With batch_seq it tells a restart (new id, batch_seq from 0 again) from lost
+# batches (same id, a gap in batch_seq).
+string backend_instance_id
+# Sequence number of this batch from this backend instance, starting at 0 and increasing by one
+# per batch.
 uint64 batch_seq
 # Number of shots in the batch; equals the sum of count_histogram.
 uint64 shots

@@ -30,6 +30,7 @@ from typing import Any, Dict, List, Optional
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nv_bridge.conversions import program_to_msg
 from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, run_node
+from nv_bridge.qos import DEFAULT_QOS, PROGRAM_QOS
 from nv_core.errors import NVCoreError
 from nv_core.programs import PulseProgram, ramsey
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
@@ -73,13 +74,16 @@ class SequencerNode(Node):
     def __init__(self, **node_options: Any) -> None:
         super().__init__('nv_sequencer', namespace='nv', **node_options)
         declare_parameters(self, PARAMETERS, check=build_program)
-        self._program_pub = self.create_publisher(PulseProgramMsg, 'program', 10)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        # Latched (transient-local, depth 1): a backend started later gets the current program.
+        self._program_pub = self.create_publisher(PulseProgramMsg, 'program', PROGRAM_QOS)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                                      DEFAULT_QOS)
         self._published = 0
         self._timer = self.create_timer(self.get_parameter('period_s').value, self._on_timer)
         self.get_logger().info(
-            f'sequencer started: publishing on {self._program_pub.topic_name} every '
+            f'sequencer started: publishing on {self._program_pub.topic_name} now and every '
             f'{self.get_parameter("period_s").value} s')
+        self._on_timer()
 
     def _build_program(self) -> PulseProgramMsg:
         program = build_program({name: self.get_parameter(name).value for name in PARAMETERS})

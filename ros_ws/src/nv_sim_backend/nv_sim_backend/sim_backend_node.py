@@ -32,6 +32,7 @@ from typing import Any, List, Optional
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nv_bridge.conversions import judge_program, program_status_to_msg
 from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, run_node
+from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, PROGRAM_QOS, STATUS_QOS
 from nv_msgs_py.msg import PhotonCounts, ProgramStatus
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 from rclpy.node import Node
@@ -56,11 +57,13 @@ class SimBackendNode(Node):
     def __init__(self, **node_options: Any) -> None:
         super().__init__('nv_sim_backend', namespace='nv', **node_options)
         declare_parameters(self, PARAMETERS)
-        self._status_pub = self.create_publisher(ProgramStatus, 'program_status', 10)
-        self._counts_pub = self.create_publisher(PhotonCounts, 'counts', 10)
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._status_pub = self.create_publisher(ProgramStatus, 'program_status', STATUS_QOS)
+        self._counts_pub = self.create_publisher(PhotonCounts, 'counts', COUNTS_QOS)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                                      DEFAULT_QOS)
+        # Transient-local: a backend started after the sequencer receives the latched program.
         self._program_sub = self.create_subscription(PulseProgramMsg, 'program',
-                                                     self._on_program, 10)
+                                                     self._on_program, PROGRAM_QOS)
         self._accepted = 0
         self._rejected = 0
         self.get_logger().info(

@@ -1,0 +1,58 @@
+# Copyright 2026 The NV Thermometry Suite Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+Quality of service of every topic of the suite, defined once and used by every node.
+
+========================  ==========================================================  =========
+topic                     QoS                                                         why
+========================  ==========================================================  =========
+``program``               reliable, transient-local, keep last 1                      latched
+``program_status``        reliable, volatile, keep last 50                            verdicts
+``counts``                reliable, volatile, keep last 100                           data
+``sim/true_temperature``  reliable, volatile, keep last 100                           data
+``estimate``, ``fisher``  reliable, volatile, keep last 50                            results
+``temperature``           the ROS default (reliable, volatile, keep last 10)          any tool
+``/diagnostics``          the ROS default (reliable, volatile, keep last 10)          any tool
+========================  ==========================================================  =========
+
+``program`` is *latched*: the sequencer's publisher keeps its current program (depth 1,
+transient-local durability), so a backend that starts, or restarts after a crash, later than the
+sequencer receives the running program at once. A subscriber must ask for transient-local
+durability too to get it (a volatile subscriber still receives new programs). ``counts`` and the
+results are reliable with bounded queues: a subscriber that falls behind by more than the queue
+loses the oldest messages, which ``PhotonCounts.batch_seq`` makes visible.
+"""
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+#: ``program``: reliable, transient-local, keep last 1 (the sequencer latches its program).
+PROGRAM_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: ``program_status``: reliable, keep last 50.
+STATUS_QOS = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+#: ``counts`` and ``sim/true_temperature``: reliable, keep last 100.
+COUNTS_QOS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+#: ``estimate`` and ``fisher``: reliable, keep last 50.
+RESULTS_QOS = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+#: ``temperature`` and ``/diagnostics``: the ROS default that every ROS tool subscribes with.
+DEFAULT_QOS = 10
