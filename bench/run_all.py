@@ -22,6 +22,7 @@ import _common  # noqa: I100
 import bench_gradient  # noqa: I100, I202
 import bench_grid
 import bench_qutip
+import bench_sampler
 import bench_scaling
 import bench_summary
 
@@ -43,6 +44,7 @@ def main():
     bench_gradient.main(repeats=repeats)
     bench_summary.main(baseline=not args.quick, repeats=repeats)
     bench_scaling.main()
+    bench_sampler.main()
 
 
 if __name__ == '__main__':

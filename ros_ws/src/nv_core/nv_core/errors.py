@@ -87,3 +87,30 @@ class ReadoutError(FieldError):
 
 class AnalysisError(NVCoreError, ValueError):
     """An analysis (fringe fit, bandwidth, closed form) cannot be carried out for its input."""
+
+
+class LimitError(ProgramError):
+    """
+    A program or a run request exceeds a resource limit of a backend.
+
+    :attr:`field` is the program field or request argument over the limit (``'depth'``,
+    ``'shots'``) or ``'program'`` for the rate of programs
+    (:class:`~nv_core.simulation.BackendLimits`).
+    """
+
+
+class InterlockError(ProgramError):
+    """
+    A program exceeds a safety ceiling of a backend's interlock.
+
+    :attr:`field` is ``'optical_duty'`` (laser-on time (t_init + t_read) over the cycle) or
+    ``'microwave_duty'`` (pulse time over the cycle); see :mod:`nv_core.simulation`.
+    """
+
+
+class SimulationError(FieldError):
+    """A setting of the simulated sensor (trajectory, imperfection, lab time) is out of range."""
+
+
+class NotArmedError(NVCoreError, RuntimeError):
+    """A backend was asked to run shots before a program was armed."""

@@ -1,0 +1,225 @@
+# Copyright 2026 The NV Thermometry Suite Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+r"""
+True-temperature trajectories of the simulated sample, evaluated at lab time.
+
+Each trajectory maps lab time t [s] to the true temperature T(t) [K]; choose one by name with
+:func:`make_trajectory` (the registry :data:`TRAJECTORIES`):
+
+* ``constant`` (temperature_k): T(t) = T_0;
+* ``ramp`` (temperature_k, rate_k_per_s, start_s): T(t) = T_0 + r (t - t_0);
+* ``step`` (temperature_k, step_at_s, step_to_k): T_0 for t < t_s, T_1 for t >= t_s;
+* ``sinusoid`` (temperature_k, amplitude_k, period_s, phase_rad):
+  T(t) = T_0 + A sin(2 pi t / P + phi);
+* ``random_walk`` (temperature_k, diffusion_k2_per_s, rng, start_s): T(t) = T_0 + W(t - t_0),
+  W a Brownian motion with Var W(t) = 2 D t, D [K^2/s];
+* ``external`` (temperature_k, the initial value): the last value set at a lab time <= t.
+
+The random walk draws its increments from the generator passed in (required), W(t') - W(t) ~
+Normal(0, 2 D (t' - t)), and must be evaluated at non-decreasing times (as a lab clock does);
+the same time twice gives the same value. The external trajectory is driven by
+:meth:`ExternalTrajectory.set_temperature` (e.g. from a topic). Every value must stay a finite
+temperature > 0 K, else :class:`~nv_core.errors.SimulationError` (field ``'temperature_k'``).
+"""
+
+import abc
+import bisect
+import math
+import numbers
+from typing import Dict, Type
+
+import numpy as np
+from nv_core.errors import SimulationError, UnknownOptionError
+
+
+def _real(name: str, value, *, positive: bool = False, nonnegative: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise SimulationError(name, f'expected a real number, got {value!r}')
+    value = float(value)
+    if not math.isfinite(value):
+        raise SimulationError(name, f'expected a finite number, got {value!r}')
+    if positive and not value > 0.0:
+        raise SimulationError(name, f'expected > 0, got {value!r}')
+    if nonnegative and value < 0.0:
+        raise SimulationError(name, f'expected >= 0, got {value!r}')
+    return value
+
+
+def _temperature(value: float) -> float:
+    if not (math.isfinite(value) and value > 0.0):
+        raise SimulationError('temperature_k', f'the trajectory reached {value!r} K; expected '
+                              'a finite temperature > 0 K')
+    return value
+
+
+class TemperatureTrajectory(abc.ABC):
+    """A true temperature T(t) [K] as a function of lab time t [s]."""
+
+    #: Registry name of the kind.
+    kind = ''
+
+    def temperature_k(self, lab_time_s: float) -> float:
+        """Return T at lab time ``lab_time_s`` [K] (checked finite and > 0)."""
+        return _temperature(float(self._value(_real('lab_time_s', lab_time_s))))
+
+    @abc.abstractmethod
+    def _value(self, t: float) -> float:
+        """Return T(t) unchecked."""
+
+
+class ConstantTrajectory(TemperatureTrajectory):
+    """T(t) = T_0."""
+
+    kind = 'constant'
+
+    def __init__(self, temperature_k: float) -> None:
+        self.temperature0_k = _temperature(_real('temperature_k', temperature_k, positive=True))
+
+    def _value(self, t: float) -> float:
+        return self.temperature0_k
+
+
+class RampTrajectory(TemperatureTrajectory):
+    """T(t) = T_0 + r (t - t_0), r = ``rate_k_per_s`` [K/s]."""
+
+    kind = 'ramp'
+
+    def __init__(self, temperature_k: float, rate_k_per_s: float, start_s: float = 0.0) -> None:
+        self.temperature0_k = _real('temperature_k', temperature_k, positive=True)
+        self.rate_k_per_s = _real('rate_k_per_s', rate_k_per_s)
+        self.start_s = _real('start_s', start_s)
+
+    def _value(self, t: float) -> float:
+        return self.temperature0_k + self.rate_k_per_s * (t - self.start_s)
+
+
+class StepTrajectory(TemperatureTrajectory):
+    """T(t) = T_0 for t < t_s, T_1 for t >= t_s."""
+
+    kind = 'step'
+
+    def __init__(self, temperature_k: float, step_at_s: float, step_to_k: float) -> None:
+        self.temperature0_k = _real('temperature_k', temperature_k, positive=True)
+        self.step_at_s = _real('step_at_s', step_at_s)
+        self.step_to_k = _real('step_to_k', step_to_k, positive=True)
+
+    def _value(self, t: float) -> float:
+        return self.step_to_k if t >= self.step_at_s else self.temperature0_k
+
+
+class SinusoidTrajectory(TemperatureTrajectory):
+    """T(t) = T_0 + A sin(2 pi t / P + phi), with A < T_0."""
+
+    kind = 'sinusoid'
+
+    def __init__(self, temperature_k: float, amplitude_k: float, period_s: float,
+                 phase_rad: float = 0.0) -> None:
+        self.temperature0_k = _real('temperature_k', temperature_k, positive=True)
+        self.amplitude_k = _real('amplitude_k', amplitude_k, nonnegative=True)
+        if self.amplitude_k >= self.temperature0_k:
+            raise SimulationError('amplitude_k', f'expected < temperature_k '
+                                  f'({self.temperature0_k!r} K), got {self.amplitude_k!r}')
+        self.period_s = _real('period_s', period_s, positive=True)
+        self.phase_rad = _real('phase_rad', phase_rad)
+
+    def _value(self, t: float) -> float:
+        return self.temperature0_k + self.amplitude_k * math.sin(
+            2.0 * math.pi * t / self.period_s + self.phase_rad)
+
+
+class RandomWalkTrajectory(TemperatureTrajectory):
+    """
+    T(t) = T_0 + W(t - t_0), W a Brownian motion with Var W(t) = 2 D t, D [K^2/s].
+
+    Evaluated at non-decreasing lab times from ``start_s`` on; each increment over dt is
+    Normal(0, 2 D dt) from ``rng``.
+    """
+
+    kind = 'random_walk'
+
+    def __init__(self, temperature_k: float, diffusion_k2_per_s: float,
+                 rng: np.random.Generator, start_s: float = 0.0) -> None:
+        self.temperature0_k = _real('temperature_k', temperature_k, positive=True)
+        self.diffusion_k2_per_s = _real('diffusion_k2_per_s', diffusion_k2_per_s,
+                                        nonnegative=True)
+        if not isinstance(rng, np.random.Generator):
+            raise SimulationError('rng', f'expected a numpy.random.Generator, got '
+                                  f'{type(rng).__name__}')
+        self._rng = rng
+        self._t = _real('start_s', start_s)
+        self._value_k = self.temperature0_k
+
+    def _value(self, t: float) -> float:
+        if t < self._t:
+            raise SimulationError('lab_time_s', f'a random walk is evaluated at non-decreasing '
+                                  f'times; got {t!r} s after {self._t!r} s')
+        if t > self._t:
+            sigma = math.sqrt(2.0 * self.diffusion_k2_per_s * (t - self._t))
+            self._value_k += sigma * float(self._rng.standard_normal())
+            self._t = t
+        return self._value_k
+
+
+class ExternalTrajectory(TemperatureTrajectory):
+    """
+    T(t) set from outside: the last value set at a lab time <= t (piecewise constant).
+
+    Start at ``temperature_k``; :meth:`set_temperature` adds a change at a lab time.
+    """
+
+    kind = 'external'
+
+    def __init__(self, temperature_k: float) -> None:
+        self.temperature0_k = _real('temperature_k', temperature_k, positive=True)
+        self._times = [-math.inf]
+        self._values = [self.temperature0_k]
+
+    def set_temperature(self, temperature_k: float, at_lab_time_s: float) -> None:
+        """Set T = ``temperature_k`` [K] from lab time ``at_lab_time_s`` [s] on."""
+        value = _real('temperature_k', temperature_k, positive=True)
+        t = _real('at_lab_time_s', at_lab_time_s)
+        i = bisect.bisect_right(self._times, t)
+        # A later change overrides every change scheduled after it.
+        del self._times[i:], self._values[i:]
+        self._times.append(t)
+        self._values.append(value)
+
+    def _value(self, t: float) -> float:
+        i = max(bisect.bisect_right(self._times, t) - 1, 0)
+        if i > 0:                       # changes before the latest one in force are done
+            del self._times[:i], self._values[:i]
+            i = 0
+        return self._values[i]
+
+
+#: Trajectory kinds by name.
+TRAJECTORIES: Dict[str, Type[TemperatureTrajectory]] = {
+    cls.kind: cls for cls in (ConstantTrajectory, RampTrajectory, StepTrajectory,
+                              SinusoidTrajectory, RandomWalkTrajectory, ExternalTrajectory)}
+
+
+def make_trajectory(kind: str, **parameters) -> TemperatureTrajectory:
+    """
+    Build the trajectory ``kind`` (a key of :data:`TRAJECTORIES`) from its parameters.
+
+    Raises :class:`~nv_core.errors.SimulationError` (field ``'kind'``) for an unknown kind
+    and :class:`~nv_core.errors.UnknownOptionError` for a parameter the kind does not take.
+    """
+    if kind not in TRAJECTORIES:
+        raise SimulationError('kind', f'expected one of {sorted(TRAJECTORIES)}, got {kind!r}')
+    try:
+        return TRAJECTORIES[kind](**parameters)
+    except TypeError as exc:
+        raise UnknownOptionError(f'trajectory {kind!r}: {exc}') from exc
