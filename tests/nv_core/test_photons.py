@@ -647,3 +647,24 @@ class TestReadoutErrors:
         # Photon means come from validated NVParameters (n0 > n1 >= 0).
         with pytest.raises(NVCoreError):
             NVParameters(n0_photons=0.01, n1_photons=0.02)
+
+
+class TestScalarPoissonPmf:
+    """The sampler's per-bin pmf on Python floats is poisson_pmf's formula."""
+
+    @pytest.mark.parametrize('mean', [
+        pytest.param(0.0, id='zero'),
+        pytest.param(0.02, id='dark'),
+        pytest.param(0.03, id='bright'),
+        pytest.param(0.5, id='background'),
+        pytest.param(30.0, id='large'),
+    ])
+    def test_equals_the_array_pmf(self, mean):
+        for k in range(60):
+            expected = float(photons.poisson_pmf(k, mean))
+            # exp() turns a rounding of its argument k log(mean) - mean - log k! into a
+            # relative error of (the size of those terms) x eps.
+            terms = k * abs(math.log(mean)) + mean + math.lgamma(k + 1.0) if mean else 0.0
+            rtol = 1e-15 * (1.0 + terms)
+            np.testing.assert_allclose(photons._scalar_poisson_pmf(k, mean), expected,
+                                       rtol=rtol, atol=1e-300)

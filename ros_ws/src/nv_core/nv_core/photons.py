@@ -249,13 +249,22 @@ def fisher_photon_poisson(z, dz_dt_per_k,
     return fisher_information_z(z, params, model='poisson') * dz ** 2
 
 
+def _scalar_poisson_pmf(k: int, mean: float) -> float:
+    # Pois(k; mean) for one count and one mean, the formula of poisson_pmf on Python floats
+    # (math.lgamma instead of scipy's gammaln on 0-d arrays: the sampler's per-bin cost).
+    if mean == 0.0:
+        return 1.0 if k == 0 else 0.0
+    return math.exp(k * math.log(mean) - mean - math.lgamma(k + 1.0))
+
+
 def _poisson_histogram(shots: int, mean: float, rng: np.random.Generator) -> np.ndarray:
     # Sequential conditional binomials: h_k ~ Bin(remaining, P(k) / P(X >= k)).
     counts = []
     remaining = int(shots)
+    mean = float(mean)
     k = 0
     while remaining > 0:
-        p_k = float(poisson_pmf(k, mean))
+        p_k = _scalar_poisson_pmf(k, mean)
         tail = 1.0 if k == 0 else float(pdtrc(k - 1, mean))     # P(X >= k)
         q = 1.0 if tail <= p_k or tail <= 0.0 else p_k / tail
         h_k = remaining if q >= 1.0 else int(rng.binomial(remaining, q))
