@@ -13,9 +13,11 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>nv_bridge</exec_depend>
   <exec_depend>nv_core</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
   <exec_depend>nv_msgs_py</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
 
   <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>

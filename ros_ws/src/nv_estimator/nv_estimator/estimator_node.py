@@ -28,6 +28,7 @@ Topics (relative to the node's namespace, default ``/nv``):
 """
 
 import sys
+import time
 from typing import Any, Dict, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -44,6 +45,8 @@ from sensor_msgs.msg import Temperature
 PROGRAM = 'estimator'
 #: What the executable does (its ``--help``).
 DESCRIPTION = 'NV thermometry estimator node: <ns>/counts in, <ns>/estimate out.'
+#: Seconds between two health reports on /diagnostics while batches arrive.
+HEALTH_PERIOD_S = 1.0
 
 #: Parameters of the node.
 PARAMETERS = {
@@ -79,6 +82,7 @@ class EstimatorNode(Node):
                                                     COUNTS_QOS)
         self._batches = 0
         self._ignored = 0
+        self._last_health = -HEALTH_PERIOD_S
         self._shots = 0
         self.get_logger().info(
             f'estimator started: listening on {self._counts_sub.topic_name}, prior '
@@ -97,9 +101,14 @@ class EstimatorNode(Node):
             return
         self._batches += 1
         self._shots += int(batch.histogram.sum())
-        self.get_logger().info(f'batch {batch.batch_seq}: {msg.shots} shots')
-        self._publish_diagnostics(DiagnosticStatus.OK, f'{self._batches} batches, '
-                                  f'{self._shots} shots received, {self._ignored} ignored')
+        # Batches arrive at up to ~1000/s: log and report health at most once a second.
+        self.get_logger().info(f'batch {batch.batch_seq}: {msg.shots} shots '
+                               f'({self._batches} batches so far)', throttle_duration_sec=1.0)
+        now = time.monotonic()
+        if now - self._last_health >= HEALTH_PERIOD_S:
+            self._last_health = now
+            self._publish_diagnostics(DiagnosticStatus.OK, f'{self._batches} batches, '
+                                      f'{self._shots} shots received, {self._ignored} ignored')
 
     def _publish_diagnostics(self, level: bytes, message: str) -> None:
         self._diagnostics_pub.publish(health(self, level, message, 'nv_estimator'))

@@ -15,79 +15,252 @@
 """
 The simulated backend node: pulse program in, photon counts out.
 
-In this version it checks every received program (shape, then nv_core's validation) and answers
-on ``program_status``; the simulation of the counts comes with the backend issue.
+A thin node over the ROS-free :class:`nv_core.simulation.SimulatedSensor` (the backend
+interface a hardware driver would also implement). Every received program is checked (shape,
+then nv_core's validation, then the sensor's limits and interlock in ``arm``) and answered on
+``program_status``; an accepted program replaces the running one at the next batch boundary
+(the timer and the subscription share one single-threaded executor, so ``arm`` always runs
+between two batches). The running program repeats, batch after batch, until replaced.
 
 Topics (relative to the node's namespace, default ``/nv``):
 
-- subscribes ``program`` (``nv_msgs_py/msg/PulseProgram``)
+- subscribes ``program`` (``nv_msgs_py/msg/PulseProgram``, latched: ``PROGRAM_QOS``)
 - publishes ``program_status`` (``nv_msgs_py/msg/ProgramStatus``), one per received program
-- publishes ``counts`` (``nv_msgs_py/msg/PhotonCounts``) (declared; filled by the backend issue)
-- publishes ``/diagnostics`` (``diagnostic_msgs/msg/DiagnosticArray``)
+- publishes ``counts`` (``nv_msgs_py/msg/PhotonCounts``), one per batch (``COUNTS_QOS``),
+  stamped with ROS time, carrying the lab-time span, ``batch_seq`` and ``backend_instance_id``
+- publishes ``sim/true_temperature`` (``sensor_msgs/msg/Temperature``, degrees Celsius), one
+  per batch, stamped with the lab time of the batch midpoint (evaluation only)
+- publishes ``/diagnostics`` (``diagnostic_msgs/msg/DiagnosticArray``), once per second
+
+Lab time. A batch of N shots covers N t_cyc of lab time. With ``time_scale`` s > 0 a batch is
+published once s times the wall time since the first program has reached the batch's lab end
+(s = 1: real time); with s = 0 batches run back to back, at most ``MAX_BATCHES_PER_TICK`` or
+``TICK_BUDGET_S`` of work per timer callback so that the executor still serves ``program``.
+
+Trajectory of the true temperature (parameters read at start): constant at
+``true_temperature_k`` unless exactly one of ``ramp_k_per_s``, ``sinusoid_amplitude_k`` (with
+``sinusoid_period_s``) or ``random_walk_k2_per_s`` is non-zero, which selects a ramp, a
+sinusoid or a random walk around ``true_temperature_k``.
 """
 
 import sys
-from typing import Any, List, Optional
+import time
+from typing import Any, Dict, List, Optional
+import uuid
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from nv_bridge.conversions import judge_program, program_status_to_msg
+import numpy as np
+from nv_bridge.conversions import (judge_program, photon_counts_to_msg, program_status_to_msg,
+                                   ProgramVerdict)
 from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, run_node
 from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, PROGRAM_QOS, STATUS_QOS
+from nv_core.errors import FieldError, NVCoreError
+from nv_core.simulation import (Imperfections, make_trajectory, SimulatedSensor,
+                                TemperatureTrajectory)
 from nv_msgs_py.msg import PhotonCounts, ProgramStatus
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 from rclpy.node import Node
+from rclpy.time import Time
+from sensor_msgs.msg import Temperature
 
 #: Name of the executable (console script).
 PROGRAM = 'sim_backend'
 #: What the executable does (its ``--help``).
 DESCRIPTION = 'NV thermometry simulated backend node: <ns>/program in, <ns>/counts out.'
 
+#: Period of the batch timer [s] (wall clock).
+TICK_S = 0.005
+#: At most this many batches per timer callback.
+MAX_BATCHES_PER_TICK = 50
+#: At most this much wall time of batches per timer callback [s].
+TICK_BUDGET_S = 0.02
+#: Period of the ``/diagnostics`` messages [s].
+DIAGNOSTICS_PERIOD_S = 1.0
+#: 0 degrees Celsius in kelvin.
+ZERO_CELSIUS_K = 273.15
+
 #: Parameters of the node.
 PARAMETERS = {
-    'true_temperature_k': ParameterSpec(305.0, 'Simulated true temperature of the sensor [K].',
-                                        (200.0, 400.0)),
+    'true_temperature_k': ParameterSpec(
+        305.0, 'Simulated true temperature of the sensor [K] (the constant trajectory, or the '
+        'start / centre of the others; read at start).', (200.0, 400.0)),
     'seed': ParameterSpec(0, 'Seed of the random generator of the simulated counts.',
                           (0, 2 ** 31 - 1), read_only=True),
+    'ramp_k_per_s': ParameterSpec(0.0, 'Linear ramp of the true temperature [K/s] (0: off).',
+                                  (-100.0, 100.0), read_only=True),
+    'sinusoid_amplitude_k': ParameterSpec(
+        0.0, 'Amplitude of a sinusoidal true temperature [K] (0: off).', (0.0, 100.0),
+        read_only=True),
+    'sinusoid_period_s': ParameterSpec(60.0, 'Period of the sinusoid [s] (lab time).',
+                                       (1e-3, 1e6), read_only=True),
+    'random_walk_k2_per_s': ParameterSpec(
+        0.0, 'Diffusion constant D of a random-walk true temperature, Var = 2 D t [K^2/s] '
+        '(0: off).', (0.0, 100.0), read_only=True),
+    'background_photons': ParameterSpec(
+        0.0, 'Mean background (dark) counts per shot added to both spin states (0: off).',
+        (0.0, 100.0), read_only=True),
+    'time_scale': ParameterSpec(
+        1.0, 'Lab seconds per wall second (1: real time; 0: as fast as possible).',
+        (0.0, 1e6), read_only=True),
+    'shots_per_batch': ParameterSpec(
+        0, "Shots per published batch (0: the program's shots).", (0, 1_000_000_000),
+        read_only=True),
 }
 
 
+def build_trajectory(values: Dict[str, Any],
+                     rng: Optional[np.random.Generator] = None) -> TemperatureTrajectory:
+    """
+    Return the true-temperature trajectory of the parameter values ``values``.
+
+    Also the node's parameter check: two trajectories selected at once, or values that make
+    no valid trajectory, raise :class:`nv_core.errors.FieldError` naming the parameter.
+    """
+    t0 = values['true_temperature_k']
+    chosen = [name for name in ('ramp_k_per_s', 'sinusoid_amplitude_k', 'random_walk_k2_per_s')
+              if values[name] != 0.0]
+    if len(chosen) > 1:
+        raise FieldError(chosen[1], f'expected at most one trajectory parameter non-zero, got '
+                         f'{", ".join(chosen)}')
+    kind = chosen[0] if chosen else ''
+    try:
+        if kind == 'ramp_k_per_s':
+            return make_trajectory('ramp', temperature_k=t0, rate_k_per_s=values[kind])
+        if kind == 'sinusoid_amplitude_k':
+            return make_trajectory('sinusoid', temperature_k=t0, amplitude_k=values[kind],
+                                   period_s=values['sinusoid_period_s'])
+        if kind == 'random_walk_k2_per_s':
+            return make_trajectory('random_walk', temperature_k=t0,
+                                   diffusion_k2_per_s=values[kind],
+                                   rng=rng if rng is not None else np.random.default_rng(0))
+        return make_trajectory('constant', temperature_k=t0)
+    except FieldError as error:
+        raise FieldError(kind or 'true_temperature_k', error.reason) from None
+
+
+def lab_time_msg(lab_s: float) -> Any:
+    """Return lab time ``lab_s`` [s] as a ``builtin_interfaces/msg/Time``."""
+    return Time(nanoseconds=int(round(lab_s * 1e9))).to_msg()
+
+
 class SimBackendNode(Node):
-    """Receives pulse programs and judges them (counts are simulated in a later version)."""
+    """Receives pulse programs, runs them on the simulated sensor, publishes the counts."""
 
     def __init__(self, **node_options: Any) -> None:
         super().__init__('nv_sim_backend', namespace='nv', **node_options)
-        declare_parameters(self, PARAMETERS)
+        values = declare_parameters(self, PARAMETERS, check=build_trajectory)
+        sensor_seed, walk_seed = np.random.SeedSequence(values['seed']).spawn(2)
+        self._sensor = SimulatedSensor(
+            build_trajectory(values, np.random.default_rng(walk_seed)),
+            np.random.default_rng(sensor_seed),
+            imperfections=Imperfections(background_photons=values['background_photons']))
+        self._time_scale = values['time_scale']
+        self._shots_per_batch = values['shots_per_batch']
+        self.instance_id = uuid.uuid4().hex
+        self._frame_id = self.get_namespace().strip('/')
+        self._program_id = ''
+        self._wall_anchor: Optional[float] = None
+        self._lab_anchor = 0.0
+        self._accepted = 0
+        self._rejected = 0
+        self._rejected_kinds: Dict[str, int] = {}
         self._status_pub = self.create_publisher(ProgramStatus, 'program_status', STATUS_QOS)
         self._counts_pub = self.create_publisher(PhotonCounts, 'counts', COUNTS_QOS)
+        self._true_pub = self.create_publisher(Temperature, 'sim/true_temperature', COUNTS_QOS)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                       DEFAULT_QOS)
         # Transient-local: a backend started after the sequencer receives the latched program.
         self._program_sub = self.create_subscription(PulseProgramMsg, 'program',
                                                      self._on_program, PROGRAM_QOS)
-        self._accepted = 0
-        self._rejected = 0
+        self._batch_timer = self.create_timer(TICK_S, self._on_tick)
+        self._diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S,
+                                                    self._publish_diagnostics)
         self.get_logger().info(
-            f'sim_backend started: listening on {self._program_sub.topic_name}, true '
-            f'temperature {self.get_parameter("true_temperature_k").value} K')
+            f'sim_backend started: instance {self.instance_id}, listening on '
+            f'{self._program_sub.topic_name}, trajectory '
+            f'{self._sensor.trajectory.kind} from {values["true_temperature_k"]} K, '
+            f'time_scale {self._time_scale}')
 
     def _on_program(self, msg: PulseProgramMsg) -> None:
         # Only the suite's own errors are a rejection; anything else is a bug and propagates.
         verdict = judge_program(msg)
+        if verdict.accepted:
+            try:
+                self._sensor.arm(verdict.program)
+            except NVCoreError as error:     # limits, rate of programs, interlock
+                verdict = ProgramVerdict(None, error)
         status = program_status_to_msg(msg, verdict)
         status.header.stamp = self.get_clock().now().to_msg()
         if verdict.accepted:
             self._accepted += 1
+            self._program_id = str(msg.program_id)
+            if self._wall_anchor is None:
+                self._wall_anchor = time.monotonic()
+                self._lab_anchor = self._sensor.lab_time_s
             self.get_logger().info(f'accepted program {msg.program_id!r}')
         else:
             self._rejected += 1
-            self.get_logger().warning(f'rejected program {msg.program_id!r}: {verdict.error}')
+            kind = str(getattr(verdict.error, 'field', '')) or type(verdict.error).__name__
+            seen = self._rejected_kinds.get(kind, 0)
+            self._rejected_kinds[kind] = seen + 1
+            if not seen:                     # logged once per kind of error
+                self.get_logger().warning(
+                    f'rejected program {msg.program_id!r}: {verdict.error} (further '
+                    f'rejections for {kind!r} are counted on /diagnostics, not logged)')
         self._status_pub.publish(status)
-        self._publish_diagnostics()
+
+    def _due(self) -> bool:
+        # Whether the next batch's lab end has been reached by the scaled wall clock.
+        if self._time_scale == 0.0:
+            return True
+        report = self._sensor.armed
+        shots = self._shots_per_batch or report.program.shots
+        end = self._sensor.lab_time_s + shots * report.cycle_time_s
+        return (end - self._lab_anchor
+                <= (time.monotonic() - self._wall_anchor) * self._time_scale)
+
+    def _on_tick(self) -> None:
+        if self._sensor.armed is None:
+            return
+        start = time.monotonic()
+        for _ in range(MAX_BATCHES_PER_TICK):
+            if not self._due():
+                break
+            self._publish_batch()
+            if time.monotonic() - start > TICK_BUDGET_S:
+                break
+
+    def _publish_batch(self) -> None:
+        report = self._sensor.armed
+        batch = self._sensor.run(self._shots_per_batch or None)
+        counts = photon_counts_to_msg(
+            report.program, batch.histogram, batch_seq=batch.batch_seq,
+            backend_instance_id=self.instance_id, lab_time_start_s=batch.lab_start_s,
+            lab_time_end_s=batch.lab_end_s, program_id=self._program_id)
+        counts.header.stamp = self.get_clock().now().to_msg()
+        counts.header.frame_id = self._frame_id
+        self._counts_pub.publish(counts)
+        true = Temperature()
+        true.header.stamp = lab_time_msg(0.5 * (batch.lab_start_s + batch.lab_end_s))
+        true.header.frame_id = self._frame_id
+        true.temperature = batch.true_temperature_k - ZERO_CELSIUS_K
+        self._true_pub.publish(true)
 
     def _publish_diagnostics(self) -> None:
-        self._diagnostics_pub.publish(health(
-            self, DiagnosticStatus.OK,
-            f'{self._accepted} programs accepted, {self._rejected} rejected', 'nv_sim_backend'))
+        if self._sensor.armed is None:
+            level, text = DiagnosticStatus.OK, 'idle: no program yet'
+        else:
+            level = DiagnosticStatus.OK
+            text = (f'running program {self._program_id!r}, {self._sensor.batch_seq} batches, '
+                    f'lab time {self._sensor.lab_time_s:.6g} s')
+            if self._time_scale > 0.0:
+                lag_s = (self._lab_anchor + (time.monotonic() - self._wall_anchor)
+                         * self._time_scale - self._sensor.lab_time_s)
+                text += f', {max(lag_s, 0.0):.3g} s of lab time behind the scaled clock'
+        rejected = ', '.join(f'{k}: {n}' for k, n in sorted(self._rejected_kinds.items()))
+        text += (f'; {self._accepted} programs accepted, {self._rejected} rejected'
+                 + (f' ({rejected})' if rejected else ''))
+        self._diagnostics_pub.publish(health(self, level, text, 'nv_sim_backend'))
 
 
 def main(args: Optional[List[str]] = None) -> int:
