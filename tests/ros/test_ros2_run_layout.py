@@ -24,8 +24,10 @@ file starts the same executables as the pip-only supervisor.
 import ast
 from pathlib import Path
 import re
+import signal
 import subprocess
 import sys
+import time
 
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
 import pytest
@@ -86,11 +88,28 @@ def test_launch_file_and_supervisor_start_the_documented_nodes():
         assert f"('{package}', '{executable}')" in launch
 
 
-def test_demo_supervisor_runs_and_stops_the_nodes(ros_domain):
-    done = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'supervisor.py'),
-                           '--duration', '3'], env=ros_domain.env, capture_output=True,
-                          text=True, timeout=120)
-    assert done.returncode == 0, done.stdout + done.stderr
+def test_demo_supervisor_runs_and_stops_the_nodes(ros_domain, tmp_path):
+    # Wait until every node has said it started (no fixed duration: on a loaded machine a node
+    # can take seconds to start), then stop the supervisor as Ctrl-C would.
+    log_path = tmp_path / 'supervisor.log'
+    with open(log_path, 'w') as log:
+        supervisor = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'supervisor.py'),
+                                       '--duration', '300'], env=ros_domain.env, stdout=log,
+                                      stderr=subprocess.STDOUT, text=True)
+        try:
+            deadline = time.monotonic() + 90.0
+            started = ('sequencer started', 'sim_backend started', 'estimator started')
+            while not all(text in log_path.read_text() for text in started):
+                assert supervisor.poll() is None, log_path.read_text()
+                assert time.monotonic() < deadline, log_path.read_text()
+                time.sleep(0.1)
+            supervisor.send_signal(signal.SIGTERM)
+            returncode = supervisor.wait(timeout=60)
+        finally:
+            if supervisor.poll() is None:
+                supervisor.kill()
+                supervisor.wait()
+    out = log_path.read_text()
+    assert returncode == 0, out
     for executable in ('sequencer', 'sim_backend', 'estimator'):
-        assert f'{executable} started' in done.stdout
-        assert f'[supervisor] {executable} exited with code 0' in done.stdout
+        assert f'[supervisor] {executable} exited with code 0' in out
