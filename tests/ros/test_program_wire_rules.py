@@ -26,6 +26,7 @@ What a received ``PulseProgram`` message means, and how the nodes answer a bad o
 
 import itertools
 import math
+import time
 
 from nv_bridge import conversions
 from nv_bridge.conversions import (judge_program, program_from_msg, program_status_to_msg,
@@ -176,6 +177,31 @@ class TestVerdicts:
         monkeypatch.setattr(conversions, 'program_from_msg', broken)
         with pytest.raises(type(bug)):
             judge_program(_good())
+
+
+class TestHugePrograms:
+    """A program far beyond the limits is rejected at once, without reading it block by block."""
+
+    def test_depth_of_a_million_with_matching_arrays(self):
+        # Found by the backend fuzz: 3e6 angles were converted one by one (8-10 s in-process,
+        # the node's executor blocked) before the depth was rejected.
+        msg = _good()
+        msg.depth = 10 ** 6
+        for name in ('alpha_rad', 'beta_rad', 'gamma_rad'):
+            setattr(msg, name, [0.0] * (10 ** 6 + 1))
+        started = time.perf_counter()
+        verdict = judge_program(msg)
+        elapsed = time.perf_counter() - started
+        assert (verdict.accepted, verdict.error.field) == (False, 'depth')
+        assert elapsed < 2.0, f'{elapsed:.2f} s to reject a depth-1e6 program'
+
+    def test_a_wrong_protocol_is_still_named_first(self):
+        msg = _good()
+        msg.protocol = 'bogus'
+        msg.depth = 10 ** 6
+        for name in ('alpha_rad', 'beta_rad', 'gamma_rad'):
+            setattr(msg, name, [0.0] * (10 ** 6 + 1))
+        assert judge_program(msg).error.field == 'protocol'
 
 
 class TestNodesDoNotReportBugsAsRejections:

@@ -42,7 +42,7 @@ Errors are reported in field order (the order of ``PROGRAM_FIELDS``, the message
 the first field named is the first one the sender got wrong.
 """
 
-import math
+import array
 import numbers
 from typing import Any, Callable, Dict, List, NamedTuple, Tuple
 
@@ -194,6 +194,14 @@ def read_value(name: str, value: Any, kind: str, error: type = ConversionError) 
     if kind in UINT_MAX:
         return _uint(name, value, kind, error)
     if kind == 'sequence<double>':
+        typed = isinstance(value, array.array) or (
+            isinstance(value, np.ndarray) and value.ndim == 1)
+        if typed:
+            # What rclpy and numpy hand over: typed buffers, converted in one call (a depth-1e6
+            # program must not cost seconds before its depth is rejected).
+            values = np.asarray(value)
+            if values.dtype.kind in 'fiu':
+                return values.astype(float).tolist()
         return [_real(f'{name}[{k}]', v, error) for k, v in enumerate(
             _sequence(name, value, error))]
     if kind == 'sequence<uint64>':
@@ -303,11 +311,14 @@ def program_from_msg(msg: Any, *, params: NVParameters = DEFAULT_PARAMETERS) -> 
             errors.append(ProgramConversionError(
                 name, f'expected depth + 1 = {depth + 1} angles, got {len(column)}'))
             continue
-        bad = [k for k, angle in enumerate(column) if not math.isfinite(angle)]
-        if bad:
+        bad = np.flatnonzero(~np.isfinite(np.asarray(column, dtype=float)))
+        if bad.size:
+            first = int(bad[0])
             errors.append(ProgramConversionError(
-                name, f'expected finite angles, got {column[bad[0]]!r} at block {bad[0]}'))
-    if errors:        # stand-in angles of a valid shape, so that nv_core checks the rest
+                name, f'expected finite angles, got {column[first]!r} at block {first}'))
+    if errors or not 1 <= depth <= MAX_DEPTH:
+        # Stand-in angles of a valid shape, so that nv_core checks the rest (and rejects an
+        # out-of-range depth without building its rows).
         values['euler_rad'] = [[0.0, 0.0, 0.0]] * (min(depth, MAX_DEPTH) + 1)
     else:
         values['euler_rad'] = [list(row) for row in zip(*columns)]
