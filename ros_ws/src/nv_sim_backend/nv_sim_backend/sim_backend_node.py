@@ -40,8 +40,29 @@ published once s times the wall time since the first program has reached the bat
 Trajectory of the true temperature (parameters read at start): constant at
 ``true_temperature_k`` unless exactly one of ``ramp_k_per_s``, ``sinusoid_amplitude_k`` (with
 ``sinusoid_period_s``) or ``random_walk_k2_per_s`` is non-zero, which selects a ramp, a
-sinusoid or a random walk around ``true_temperature_k``.
+sinusoid or a random walk around ``true_temperature_k``. A message on ``sim/set_temperature``
+(``sensor_msgs/msg/Temperature``, degrees Celsius, reliable) switches the trajectory to the
+external one (:class:`nv_core.simulation.ExternalTrajectory`, starting from the current true
+temperature) and sets the value from the backend's current lab time on, i.e. from the next
+batch; later messages set it again.
+
+Limits and interlock (parameters read at start, :class:`nv_core.simulation.BackendLimits`):
+``max_depth``, ``max_shots_per_batch``, ``max_programs_per_s``, ``optical_duty_max`` and
+``microwave_duty_max`` (1 = off); a program above a duty ceiling is rejected naming
+``optical_duty`` or ``microwave_duty``, or with ``stretch_on_duty_violation:=1`` accepted with
+its idle time (``t_dose_s``) raised to meet the ceilings, the stretch reported in the
+``reason`` of the accepted ``ProgramStatus`` (``accepted; idle stretched: t_dose_s 0 ->
+1.2e-05 s (cycle x 3.52) to meet optical_duty_max 0.2``); the counts then carry the stretched
+program and their lab spans use its cycle time.
+
+Imperfections (read at start, all off by default, :class:`nv_core.simulation.Imperfections`):
+``background_photons``, ``detuning_hz``, ``amplitude_error``, ``true_t2_star_s`` (0: the
+model's T2*) and ``efficiency_drift_per_s`` (linear drift eta = 1 + r t of the collection
+efficiency). If a batch cannot be simulated (the drifted efficiency or the trajectory leaves
+its domain) the backend stops publishing, logs the error once and reports it on
+``/diagnostics`` (level ERROR) until a new program is accepted.
 """
+
 
 import sys
 import time
@@ -55,8 +76,10 @@ from nv_bridge.conversions import (judge_program, photon_counts_to_msg, program_
 from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, run_node
 from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, PROGRAM_QOS, STATUS_QOS
 from nv_core.errors import FieldError, NVCoreError
-from nv_core.simulation import (Imperfections, make_trajectory, SimulatedSensor,
-                                TemperatureTrajectory)
+from nv_core.programs import MAX_DEPTH, MAX_SHOTS
+from nv_core.simulation import (ArmReport, BackendLimits, ExternalTrajectory, Imperfections,
+                                make_trajectory, microwave_duty, optical_duty,
+                                SimulatedSensor, TemperatureTrajectory)
 from nv_msgs_py.msg import PhotonCounts, ProgramStatus
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 from rclpy.node import Node
@@ -99,6 +122,35 @@ PARAMETERS = {
     'background_photons': ParameterSpec(
         0.0, 'Mean background (dark) counts per shot added to both spin states (0: off).',
         (0.0, 100.0), read_only=True),
+    'detuning_hz': ParameterSpec(
+        0.0, 'Static detuning of the true drive from the programmed frequency [Hz] (0: off).',
+        (-1e9, 1e9), read_only=True),
+    'amplitude_error': ParameterSpec(
+        0.0, 'Fractional pulse-amplitude error, every beta_k -> (1 + e) beta_k (0: off).',
+        (-0.9, 1.0), read_only=True),
+    'true_t2_star_s': ParameterSpec(
+        0.0, "True T2* of the simulated sample [s] (0: the model's).", (0.0, 1.0),
+        read_only=True),
+    'efficiency_drift_per_s': ParameterSpec(
+        0.0, 'Linear drift r of the collection efficiency, eta = 1 + r t [1/s] (0: off).',
+        (-1.0, 1.0), read_only=True),
+    'max_depth': ParameterSpec(MAX_DEPTH, 'Largest program depth accepted (backend limit).',
+                               (1, MAX_DEPTH), read_only=True),
+    'max_shots_per_batch': ParameterSpec(
+        MAX_SHOTS, 'Largest shots of a program and of a batch (backend limit).',
+        (1, MAX_SHOTS), read_only=True),
+    'max_programs_per_s': ParameterSpec(
+        100.0, 'Largest number of programs accepted within any 1 s (backend limit).',
+        (1e-3, 1e6), read_only=True),
+    'optical_duty_max': ParameterSpec(
+        1.0, 'Interlock ceiling on the optical duty (t_init + t_read) / t_cyc (1: off).',
+        (1e-6, 1.0), read_only=True),
+    'microwave_duty_max': ParameterSpec(
+        1.0, 'Interlock ceiling on the microwave duty n_p t_p / t_cyc (1: off).',
+        (1e-6, 1.0), read_only=True),
+    'stretch_on_duty_violation': ParameterSpec(
+        0, 'Above a duty ceiling: 0 rejects the program, 1 stretches its idle time (t_dose_s).',
+        (0, 1), read_only=True),
     'time_scale': ParameterSpec(
         1.0, 'Lab seconds per wall second (1: real time; 0: as fast as possible).',
         (0.0, 1e6), read_only=True),
@@ -138,6 +190,53 @@ def build_trajectory(values: Dict[str, Any],
         raise FieldError(kind or 'true_temperature_k', error.reason) from None
 
 
+def build_limits(values: Dict[str, Any]) -> BackendLimits:
+    """Return the backend limits and interlock ceilings of the parameter values ``values``."""
+    return BackendLimits(
+        max_depth=values['max_depth'], max_shots_per_batch=values['max_shots_per_batch'],
+        max_programs_per_s=values['max_programs_per_s'],
+        optical_duty_max=values['optical_duty_max'],
+        microwave_duty_max=values['microwave_duty_max'],
+        on_duty_violation='stretch' if values['stretch_on_duty_violation'] else 'reject')
+
+
+def build_imperfections(values: Dict[str, Any]) -> Imperfections:
+    """Return the simulated lab imperfections of the parameter values ``values``."""
+    drift = values['efficiency_drift_per_s']
+    return Imperfections(
+        background_photons=values['background_photons'],
+        efficiency_drift='linear' if drift != 0.0 else 'none', efficiency_rate_per_s=drift,
+        detuning_hz=values['detuning_hz'], amplitude_error=values['amplitude_error'],
+        t2_star_s=values['true_t2_star_s'] or None)
+
+
+def check_parameters(values: Dict[str, Any]) -> None:
+    """
+    Check the node's parameter values together (the ``declare_parameters`` check).
+
+    Raises :class:`nv_core.errors.FieldError` naming the parameter: two trajectories at once
+    (see :func:`build_trajectory`), or ``shots_per_batch`` above ``max_shots_per_batch``.
+    """
+    build_trajectory(values)
+    if values['shots_per_batch'] > values['max_shots_per_batch']:
+        raise FieldError('shots_per_batch', f'expected at most max_shots_per_batch '
+                         f'({values["max_shots_per_batch"]}), got {values["shots_per_batch"]}')
+
+
+def stretch_text(report: ArmReport, limits: BackendLimits) -> str:
+    """Return the ``reason`` of an accepted status: ``'accepted'``, plus the stretch if any."""
+    if not report.stretched:
+        return ''
+    requested, run = report.requested, report.program
+    ceilings = [f'{name}_max {ceiling:.6g}' for name, duty, ceiling in (
+        ('optical_duty', optical_duty(requested), limits.optical_duty_max),
+        ('microwave_duty', microwave_duty(requested), limits.microwave_duty_max))
+        if duty > ceiling]
+    return (f'accepted; idle stretched: t_dose_s {requested.t_dose_s:.6g} -> '
+            f'{run.t_dose_s:.6g} s (cycle x {report.stretch_factor:.6g}) to meet '
+            f'{" and ".join(ceilings)}')
+
+
 def lab_time_msg(lab_s: float) -> Any:
     """Return lab time ``lab_s`` [s] as a ``builtin_interfaces/msg/Time``."""
     return Time(nanoseconds=int(round(lab_s * 1e9))).to_msg()
@@ -148,12 +247,12 @@ class SimBackendNode(Node):
 
     def __init__(self, **node_options: Any) -> None:
         super().__init__('nv_sim_backend', namespace='nv', **node_options)
-        values = declare_parameters(self, PARAMETERS, check=build_trajectory)
+        values = declare_parameters(self, PARAMETERS, check=check_parameters)
         sensor_seed, walk_seed = np.random.SeedSequence(values['seed']).spawn(2)
         self._sensor = SimulatedSensor(
             build_trajectory(values, np.random.default_rng(walk_seed)),
-            np.random.default_rng(sensor_seed),
-            imperfections=Imperfections(background_photons=values['background_photons']))
+            np.random.default_rng(sensor_seed), limits=build_limits(values),
+            imperfections=build_imperfections(values))
         self._time_scale = values['time_scale']
         self._shots_per_batch = values['shots_per_batch']
         self.instance_id = uuid.uuid4().hex
@@ -164,6 +263,11 @@ class SimBackendNode(Node):
         self._accepted = 0
         self._rejected = 0
         self._rejected_kinds: Dict[str, int] = {}
+        self._fault = ''
+        self._set_errors = 0
+        # (wall time, batches, shots) at the last /diagnostics: rates over the last period.
+        self._rate_mark = (time.monotonic(), 0, 0)
+        self._shots_total = 0
         self._status_pub = self.create_publisher(ProgramStatus, 'program_status', STATUS_QOS)
         self._counts_pub = self.create_publisher(PhotonCounts, 'counts', COUNTS_QOS)
         self._true_pub = self.create_publisher(Temperature, 'sim/true_temperature', COUNTS_QOS)
@@ -172,6 +276,8 @@ class SimBackendNode(Node):
         # Transient-local: a backend started after the sequencer receives the latched program.
         self._program_sub = self.create_subscription(PulseProgramMsg, 'program',
                                                      self._on_program, PROGRAM_QOS)
+        self._set_temperature_sub = self.create_subscription(
+            Temperature, 'sim/set_temperature', self._on_set_temperature, COUNTS_QOS)
         self._batch_timer = self.create_timer(TICK_S, self._on_tick)
         self._diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S,
                                                     self._publish_diagnostics)
@@ -192,12 +298,15 @@ class SimBackendNode(Node):
         status = program_status_to_msg(msg, verdict)
         status.header.stamp = self.get_clock().now().to_msg()
         if verdict.accepted:
+            status.reason = stretch_text(self._sensor.armed, self._sensor.limits)
+            self._fault = ''
             self._accepted += 1
             self._program_id = str(msg.program_id)
             if self._wall_anchor is None:
                 self._wall_anchor = time.monotonic()
                 self._lab_anchor = self._sensor.lab_time_s
-            self.get_logger().info(f'accepted program {msg.program_id!r}')
+            self.get_logger().info(f'accepted program {msg.program_id!r}'
+                                   + (f': {status.reason}' if status.reason else ''))
         else:
             self._rejected += 1
             kind = str(getattr(verdict.error, 'field', '')) or type(verdict.error).__name__
@@ -208,6 +317,25 @@ class SimBackendNode(Node):
                     f'rejected program {msg.program_id!r}: {verdict.error} (further '
                     f'rejections for {kind!r} are counted on /diagnostics, not logged)')
         self._status_pub.publish(status)
+
+    def _on_set_temperature(self, msg: Temperature) -> None:
+        # The external trajectory, from the current lab time (the next batch) on.
+        at_s = self._sensor.lab_time_s
+        try:
+            trajectory = self._sensor.trajectory
+            if not isinstance(trajectory, ExternalTrajectory):
+                trajectory = ExternalTrajectory(trajectory.temperature_k(at_s))
+            trajectory.set_temperature(float(msg.temperature) + ZERO_CELSIUS_K, at_s)
+        except NVCoreError as error:
+            self._set_errors += 1
+            if self._set_errors == 1:            # logged once, then counted
+                self.get_logger().warning(f'ignored sim/set_temperature {msg.temperature!r} '
+                                          f'C: {error}')
+            return
+        if trajectory is not self._sensor.trajectory:
+            self.get_logger().info('true temperature set from sim/set_temperature: '
+                                   'trajectory now external')
+            self._sensor.trajectory = trajectory
 
     def _due(self) -> bool:
         # Whether the next batch's lab end has been reached by the scaled wall clock.
@@ -220,13 +348,19 @@ class SimBackendNode(Node):
                 <= (time.monotonic() - self._wall_anchor) * self._time_scale)
 
     def _on_tick(self) -> None:
-        if self._sensor.armed is None:
+        if self._sensor.armed is None or self._fault:
             return
         start = time.monotonic()
         for _ in range(MAX_BATCHES_PER_TICK):
             if not self._due():
                 break
-            self._publish_batch()
+            try:
+                self._publish_batch()
+            except NVCoreError as error:        # the simulation left its domain
+                self._fault = str(error)
+                self.get_logger().error(f'stopped: batch {self._sensor.batch_seq} cannot be '
+                                        f'simulated: {error}')
+                return
             if time.monotonic() - start > TICK_BUDGET_S:
                 break
 
@@ -240,6 +374,7 @@ class SimBackendNode(Node):
         counts.header.stamp = self.get_clock().now().to_msg()
         counts.header.frame_id = self._frame_id
         self._counts_pub.publish(counts)
+        self._shots_total += batch.shots
         true = Temperature()
         true.header.stamp = lab_time_msg(0.5 * (batch.lab_start_s + batch.lab_end_s))
         true.header.frame_id = self._frame_id
@@ -247,19 +382,34 @@ class SimBackendNode(Node):
         self._true_pub.publish(true)
 
     def _publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        then, batches0, shots0 = self._rate_mark
+        batches, shots = self._sensor.batch_seq, self._shots_total
+        self._rate_mark = (now, batches, shots)
+        wall_s = max(now - then, 1e-9)
         if self._sensor.armed is None:
             level, text = DiagnosticStatus.OK, 'idle: no program yet'
         else:
             level = DiagnosticStatus.OK
-            text = (f'running program {self._program_id!r}, {self._sensor.batch_seq} batches, '
-                    f'lab time {self._sensor.lab_time_s:.6g} s')
-            if self._time_scale > 0.0:
+            text = (f'running program {self._program_id!r}, {batches} batches, '
+                    f'lab time {self._sensor.lab_time_s:.6g} s, '
+                    f'{(batches - batches0) / wall_s:.4g} batches/s, '
+                    f'{(shots - shots0) / wall_s:.4g} shots/s')
+            if self._fault:
+                level = DiagnosticStatus.ERROR
+                text = f'stopped: {self._fault}; {text}'
+            elif self._time_scale > 0.0:
                 lag_s = (self._lab_anchor + (time.monotonic() - self._wall_anchor)
                          * self._time_scale - self._sensor.lab_time_s)
                 text += f', {max(lag_s, 0.0):.3g} s of lab time behind the scaled clock'
         rejected = ', '.join(f'{k}: {n}' for k, n in sorted(self._rejected_kinds.items()))
         text += (f'; {self._accepted} programs accepted, {self._rejected} rejected'
                  + (f' ({rejected})' if rejected else ''))
+        if self._set_errors:
+            text += f'; {self._set_errors} sim/set_temperature values ignored'
+        if isinstance(self._sensor.trajectory, ExternalTrajectory):
+            text += '; trajectory external (sim/set_temperature)'
+
         self._diagnostics_pub.publish(health(self, level, text, 'nv_sim_backend'))
 
 
