@@ -220,21 +220,26 @@ def test_fuzzed_programs_are_answered_and_the_backend_survives(ros_processes, ro
             rss_before_kb = vm_rss_kb(backend.popen.pid)
         assert backend.returncode is None, backend.log()
 
-    # The flood: 1000 programs within about a second, without waiting for answers. The
-    # keep-last-1 queue coalesces them (only the latest unread one is kept), so only some are
-    # answered, but the last one always (reliable: the latest sample is delivered) and none
-    # accepted; a rejection by a programs-per-second limit is an answer with a field too.
+    # The flood: 1000 programs within about a second, without waiting for answers, from a
+    # sender that keeps them all (a keep-last-1 sender like the sequencer's latch would
+    # replace unacknowledged ones). The backend queues 100 (PROGRAM_SUBSCRIPTION_QOS) and
+    # judges ~3000 a second, so every one must be answered, none accepted.
+    flood_publisher = ros_probe.publisher(
+        PulseProgramMsg, '/nv/program',
+        qos=QoSProfile(depth=FLOOD_COUNT, reliability=PROGRAM_QOS.reliability,
+                       durability=PROGRAM_QOS.durability))
+    ros_probe.wait_for_subscribers(flood_publisher)
     flood = fuzz_programs(rng, FLOOD_COUNT, 'flood')
     start = time.monotonic()
     for index, msg in enumerate(flood):
-        publisher.publish(msg)
+        flood_publisher.publish(msg)
         ahead = start + (index + 1) / FLOOD_COUNT - time.monotonic()
         if ahead > 0:
             ros_probe.executor.spin_once(timeout_sec=ahead)
     flood_s = time.monotonic() - start
     assert flood_s < 3.0        # paced at 1 ms a program; slower only on a loaded machine
-    ros_probe.spin_until(lambda: flood[-1].program_id in answers.by_id, 30.0,
-                         'the answer to the last program of the flood')
+    ros_probe.spin_until(lambda: all(m.program_id in answers.by_id for m in flood), 60.0,
+                         'an answer to every program of the flood')
     answered = [msg for msg in flood if msg.program_id in answers.by_id]
     for msg in answered:
         assert_rejected(answers.by_id[msg.program_id], msg)

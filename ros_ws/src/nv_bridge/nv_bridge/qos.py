@@ -20,7 +20,7 @@ Quality of service of every topic of the suite, defined once and used by every n
 topic                     QoS                                                         why
 ========================  ==========================================================  =========
 ``program``               reliable, transient-local, keep last 1                      latched
-``program_status``        reliable, volatile, keep last 50                            verdicts
+``program_status``        reliable, volatile, keep last 1000                          verdicts
 ``counts``                reliable, volatile, keep last 100                           data
 ``sim/true_temperature``  reliable, volatile, keep last 100                           data
 ``estimate``, ``fisher``  reliable, volatile, keep last 50                            results
@@ -30,8 +30,10 @@ topic                     QoS                                                   
 
 ``program`` is *latched*: the sequencer's publisher keeps its current program (depth 1,
 transient-local durability), so a backend that starts, or restarts after a crash, later than the
-sequencer receives the running program at once. A subscriber must ask for transient-local
-durability too to get it (a volatile subscriber still receives new programs). ``counts`` and the
+sequencer receives the running program at once; the backend subscribes with a queue of 100
+(:data:`PROGRAM_SUBSCRIPTION_QOS`), so a burst of programs is answered one by one. A
+subscriber must ask for transient-local durability too to get the latched program (a volatile
+subscriber still receives new programs). ``counts`` and the
 results are reliable with bounded queues: a subscriber that falls behind by more than the queue
 loses the oldest messages, which ``PhotonCounts.batch_seq`` makes visible.
 """
@@ -42,8 +44,15 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 PROGRAM_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: ``program_status``: reliable, keep last 50.
-STATUS_QOS = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST,
+#: ``program`` on the backend's side: reliable, transient-local (it receives the latched
+#: program), keep last 100, so that a burst of programs is queued and every one is judged and
+#: answered instead of being coalesced into the latest (the queue bounds the memory a flood
+#: can take).
+PROGRAM_SUBSCRIPTION_QOS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
+                                      reliability=ReliabilityPolicy.RELIABLE,
+                                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: ``program_status``: reliable, keep last 1000 (a verdict for every program of a burst).
+STATUS_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 #: ``counts`` and ``sim/true_temperature``: reliable, keep last 100.

@@ -24,7 +24,8 @@ between two batches). The running program repeats, batch after batch, until repl
 
 Topics (relative to the node's namespace, default ``/nv``):
 
-- subscribes ``program`` (``nv_msgs_py/msg/PulseProgram``, latched: ``PROGRAM_QOS``)
+- subscribes ``program`` (``nv_msgs_py/msg/PulseProgram``, latched, queue of 100:
+  ``PROGRAM_SUBSCRIPTION_QOS``)
 - publishes ``program_status`` (``nv_msgs_py/msg/ProgramStatus``), one per received program
 - publishes ``counts`` (``nv_msgs_py/msg/PhotonCounts``), one per batch (``COUNTS_QOS``),
   stamped with ROS time, carrying the lab-time span, ``batch_seq`` and ``backend_instance_id``
@@ -74,7 +75,7 @@ import numpy as np
 from nv_bridge.conversions import (judge_program, photon_counts_to_msg, program_status_to_msg,
                                    ProgramVerdict)
 from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, run_node
-from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, PROGRAM_QOS, STATUS_QOS
+from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, PROGRAM_SUBSCRIPTION_QOS, STATUS_QOS
 from nv_core.errors import FieldError, NVCoreError
 from nv_core.programs import MAX_DEPTH, MAX_SHOTS
 from nv_core.simulation import (ArmReport, BackendLimits, ExternalTrajectory, Imperfections,
@@ -275,7 +276,8 @@ class SimBackendNode(Node):
                                                       DEFAULT_QOS)
         # Transient-local: a backend started after the sequencer receives the latched program.
         self._program_sub = self.create_subscription(PulseProgramMsg, 'program',
-                                                     self._on_program, PROGRAM_QOS)
+                                                     self._on_program,
+                                                     PROGRAM_SUBSCRIPTION_QOS)
         self._set_temperature_sub = self.create_subscription(
             Temperature, 'sim/set_temperature', self._on_set_temperature, COUNTS_QOS)
         self._batch_timer = self.create_timer(TICK_S, self._on_tick)
