@@ -39,6 +39,7 @@ Fixtures:
 """
 
 import fcntl
+import gc
 import os
 from pathlib import Path
 import random
@@ -443,7 +444,14 @@ def ros_context(ros_domain):
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=ros_domain.domain_id)
     yield context
+    # A node whose constructor raised (the invalid-parameter tests) is kept alive by the
+    # reference cycle of the caught exception's traceback; until it is collected its
+    # participant stays in the domain, and the next test that leases the domain id sees its
+    # name (seen as '/nv/nv_sequencer' in another test's graph). Collect it before the lease
+    # is released.
+    gc.collect()
     context.try_shutdown()
+    gc.collect()
 
 
 @pytest.fixture

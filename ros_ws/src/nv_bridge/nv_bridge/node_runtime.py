@@ -115,8 +115,19 @@ def declare_parameters(node: Node, table: ParameterTable,
     Declare every parameter of ``table`` once, check the start-up values, guard later changes.
 
     Returns the start-up values. Raises :class:`InvalidParameterError` naming the parameter
-    if a start-up value has the wrong type, is out of range, or fails ``check``.
+    if a start-up value has the wrong type, is out of range, or fails ``check``; the node is
+    then destroyed first, so that a node constructed in-process (composition, tests) does not
+    stay in the DDS graph after its constructor failed.
     """
+    try:
+        return _declare_parameters(node, table, check)
+    except InvalidParameterError:
+        node.destroy_node()
+        raise
+
+
+def _declare_parameters(node: Node, table: ParameterTable,
+                        check: Optional[ParameterCheck]) -> Dict[str, Any]:
     for name, spec in table.items():
         spec = _spec(spec)
         try:
