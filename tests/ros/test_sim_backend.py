@@ -151,6 +151,23 @@ def test_true_temperature_is_published_in_celsius_at_lab_time(ros_processes, ros
     assert abs(stamp.sec + 1e-9 * stamp.nanosec - mid) <= 1e-9
 
 
+def test_a_step_of_the_true_temperature_at_its_lab_time(ros_processes, ros_probe):
+    # 305 K until lab time 0.05 s, then 310 K; every true temperature is stamped with its
+    # batch's lab midpoint, so the switch is checked against the stamps, not the arrival.
+    _, counts, truth = _start_backend(ros_processes, ros_probe, '-p', 'true_temperature_k:=305.0',
+                                      '-p', 'step_to_k:=310.0', '-p', 'step_at_s:=0.05',
+                                      time_scale='1.0')
+    ros_processes.start('nv_sequencer', 'sequencer', '-p', 'period_s:=3600.0')
+    ros_probe.spin_until(lambda: any(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec > 0.06
+                                     for m in truth), what='true temperatures past the step')
+    for msg in truth:
+        lab = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        expected = (305.0 if lab < 0.05 else 310.0) - 273.15
+        assert math.isclose(msg.temperature, expected, rel_tol=1e-12), (lab, msg.temperature)
+    seen = {round(m.temperature, 6) for m in truth}
+    assert seen == {round(305.0 - 273.15, 6), round(310.0 - 273.15, 6)}
+
+
 def test_diagnostics_say_idle_until_a_first_program(ros_processes, ros_probe):
     diagnostics = ros_probe.subscribe(DiagnosticArray, '/diagnostics')
     counts = ros_probe.subscribe(PhotonCounts, '/nv/counts', qos=COUNTS_QOS)

@@ -40,8 +40,9 @@ published once s times the wall time since the first program has reached the bat
 
 Trajectory of the true temperature (parameters read at start): constant at
 ``true_temperature_k`` unless exactly one of ``ramp_k_per_s``, ``sinusoid_amplitude_k`` (with
-``sinusoid_period_s``) or ``random_walk_k2_per_s`` is non-zero, which selects a ramp, a
-sinusoid or a random walk around ``true_temperature_k``. A message on ``sim/set_temperature``
+``sinusoid_period_s``), ``step_to_k`` (with ``step_at_s``) or ``random_walk_k2_per_s`` is
+non-zero, which selects a ramp, a sinusoid, a step or a random walk from
+``true_temperature_k``. A message on ``sim/set_temperature``
 (``sensor_msgs/msg/Temperature``, degrees Celsius, reliable) switches the trajectory to the
 external one (:class:`nv_core.simulation.ExternalTrajectory`, starting from the current true
 temperature) and sets the value from the backend's current lab time on, i.e. from the next
@@ -117,6 +118,10 @@ PARAMETERS = {
         read_only=True),
     'sinusoid_period_s': ParameterSpec(60.0, 'Period of the sinusoid [s] (lab time).',
                                        (1e-3, 1e6), read_only=True),
+    'step_to_k': ParameterSpec(
+        0.0, 'Temperature after a step of the true temperature [K] (0: no step).',
+        (0.0, 400.0), read_only=True),
+    'step_at_s': ParameterSpec(1.0, 'Lab time of the step [s].', (0.0, 1e9), read_only=True),
     'random_walk_k2_per_s': ParameterSpec(
         0.0, 'Diffusion constant D of a random-walk true temperature, Var = 2 D t [K^2/s] '
         '(0: off).', (0.0, 100.0), read_only=True),
@@ -170,8 +175,8 @@ def build_trajectory(values: Dict[str, Any],
     no valid trajectory, raise :class:`nv_core.errors.FieldError` naming the parameter.
     """
     t0 = values['true_temperature_k']
-    chosen = [name for name in ('ramp_k_per_s', 'sinusoid_amplitude_k', 'random_walk_k2_per_s')
-              if values[name] != 0.0]
+    chosen = [name for name in ('ramp_k_per_s', 'sinusoid_amplitude_k', 'step_to_k',
+                                'random_walk_k2_per_s') if values[name] != 0.0]
     if len(chosen) > 1:
         raise FieldError(chosen[1], f'expected at most one trajectory parameter non-zero, got '
                          f'{", ".join(chosen)}')
@@ -182,6 +187,9 @@ def build_trajectory(values: Dict[str, Any],
         if kind == 'sinusoid_amplitude_k':
             return make_trajectory('sinusoid', temperature_k=t0, amplitude_k=values[kind],
                                    period_s=values['sinusoid_period_s'])
+        if kind == 'step_to_k':
+            return make_trajectory('step', temperature_k=t0, step_at_s=values['step_at_s'],
+                                   step_to_k=values[kind])
         if kind == 'random_walk_k2_per_s':
             return make_trajectory('random_walk', temperature_k=t0,
                                    diffusion_k2_per_s=values[kind],
