@@ -167,7 +167,7 @@ PARAMETERS = {
 
 
 def build_trajectory(values: Dict[str, Any],
-                     rng: Optional[np.random.Generator] = None) -> TemperatureTrajectory:
+                     rng: np.random.Generator) -> TemperatureTrajectory:
     """
     Return the true-temperature trajectory of the parameter values ``values``.
 
@@ -193,7 +193,7 @@ def build_trajectory(values: Dict[str, Any],
         if kind == 'random_walk_k2_per_s':
             return make_trajectory('random_walk', temperature_k=t0,
                                    diffusion_k2_per_s=values[kind],
-                                   rng=rng if rng is not None else np.random.default_rng(0))
+                                   rng=rng)
         return make_trajectory('constant', temperature_k=t0)
     except FieldError as error:
         raise FieldError(kind or 'true_temperature_k', error.reason) from None
@@ -226,7 +226,8 @@ def check_parameters(values: Dict[str, Any]) -> None:
     Raises :class:`nv_core.errors.FieldError` naming the parameter: two trajectories at once
     (see :func:`build_trajectory`), or ``shots_per_batch`` above ``max_shots_per_batch``.
     """
-    build_trajectory(values)
+    # A throwaway generator from the declared seed: the check only builds the trajectory.
+    build_trajectory(values, np.random.default_rng(values['seed']))
     if values['shots_per_batch'] > values['max_shots_per_batch']:
         raise FieldError('shots_per_batch', f'expected at most max_shots_per_batch '
                          f'({values["max_shots_per_batch"]}), got {values["shots_per_batch"]}')
