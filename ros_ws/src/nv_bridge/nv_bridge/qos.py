@@ -40,28 +40,27 @@ loses the oldest messages, which ``PhotonCounts.batch_seq`` makes visible.
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+
+def reliable(depth: int, *, latched: bool = False) -> QoSProfile:
+    """Return a reliable keep-last-``depth`` profile, transient-local if ``latched``."""
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                                  else DurabilityPolicy.VOLATILE))
+
+
 #: ``program``: reliable, transient-local, keep last 1 (the sequencer latches its program).
-PROGRAM_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+PROGRAM_QOS = reliable(1, latched=True)
 #: ``program`` on the backend's side: reliable, transient-local (it receives the latched
 #: program), keep last 100, so that a burst of programs is queued and every one is judged and
 #: answered instead of being coalesced into the latest (the queue bounds the memory a flood
 #: can take).
-PROGRAM_SUBSCRIPTION_QOS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
-                                      reliability=ReliabilityPolicy.RELIABLE,
-                                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+PROGRAM_SUBSCRIPTION_QOS = reliable(100, latched=True)
 #: ``program_status``: reliable, keep last 1000 (a verdict for every program of a burst).
-STATUS_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
+STATUS_QOS = reliable(1000)
 #: ``counts`` and ``sim/true_temperature``: reliable, keep last 100.
-COUNTS_QOS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
+COUNTS_QOS = reliable(100)
 #: ``estimate`` and ``fisher``: reliable, keep last 50.
-RESULTS_QOS = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
+RESULTS_QOS = reliable(50)
 #: ``temperature`` and ``/diagnostics``: the ROS default that every ROS tool subscribes with.
 DEFAULT_QOS = 10
