@@ -40,9 +40,9 @@ from nv_core.programs import ramsey
 from nv_core.response import response
 from nv_core.simulation import (apply_limits, Backend, BackendLimits, ConstantTrajectory,
                                 ExternalTrajectory, Imperfections, make_trajectory,
-                                microwave_duty, optical_duty, RampTrajectory,
-                                RandomWalkTrajectory, SimulatedSensor, SinusoidTrajectory,
-                                StepTrajectory, TRAJECTORIES)
+                                microwave_duty, optical_duty, ProgramRateLimiter,
+                                RampTrajectory, RandomWalkTrajectory, SimulatedSensor,
+                                SinusoidTrajectory, StepTrajectory, TRAJECTORIES)
 import pytest
 from scipy.stats import chi2
 
@@ -417,6 +417,52 @@ class TestLimits:
         assert sensor.armed.program == QSP
         now[0] = 1.0
         assert sensor.arm(RAMSEY).program == RAMSEY
+
+    def test_below_one_program_per_second_one_per_period(self):
+        # 0.25 programs/s: one program within any 4 s (it used to accept none at all).
+        now = [10.0]
+        sensor = sensor_at(305.0, 0, limits=BackendLimits(max_programs_per_s=0.25),
+                           clock=lambda: now[0])
+        assert sensor.arm(RAMSEY).program == RAMSEY
+        for at in (10.0, 11.0, 13.999):
+            now[0] = at
+            with pytest.raises(LimitError) as info:
+                sensor.arm(QSP)
+            assert info.value.field == 'program'
+            assert 'max_programs_per_s 0.25' in info.value.reason
+            assert 'at most 1 program within 4 s' in info.value.reason
+        assert sensor.armed.program == RAMSEY
+        now[0] = 14.0
+        assert sensor.arm(QSP).program == QSP
+        now[0] = 17.5
+        with pytest.raises(LimitError):
+            sensor.arm(RAMSEY)
+        assert sensor.armed.program == QSP
+
+    @pytest.mark.parametrize('rate, allowed', [
+        pytest.param(1.0, 1, id='one'),
+        pytest.param(2.5, 2, id='non-integer'),
+        pytest.param(3.0, 3, id='integer'),
+    ])
+    def test_at_least_one_per_second_floor_of_the_rate(self, rate, allowed):
+        now = [0.0]
+        limiter = ProgramRateLimiter(rate, clock=lambda: now[0])
+        for k in range(allowed):
+            now[0] = 0.1 * k
+            limiter.record(limiter.check())
+        now[0] = 0.999
+        with pytest.raises(LimitError) as info:
+            limiter.check()
+        noun = 'program' if allowed == 1 else 'programs'
+        assert f'at most {allowed} {noun} within 1 s' in info.value.reason
+        assert f'max_programs_per_s {rate:g}' in info.value.reason
+        now[0] = 1.0                         # the first one left the window
+        assert limiter.check() == 1.0
+
+    def test_an_infinite_rate_sets_no_limit(self):
+        limiter = ProgramRateLimiter(math.inf, clock=lambda: 0.0)
+        for _ in range(1000):
+            limiter.record(limiter.check())
 
     def test_not_a_program(self):
         with pytest.raises(ProgramError):

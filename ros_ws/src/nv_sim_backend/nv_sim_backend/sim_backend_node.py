@@ -146,7 +146,8 @@ PARAMETERS = {
         MAX_SHOTS, 'Largest shots of a program and of a batch (backend limit).',
         (1, MAX_SHOTS), read_only=True),
     'max_programs_per_s': ParameterSpec(
-        100.0, 'Largest number of programs accepted within any 1 s (backend limit).',
+        100.0, 'Rate r of programs accepted (backend limit): at most floor(r) within any '
+        '1 s for r >= 1, at most one within any 1 / r s for r < 1.',
         (1e-3, 1e6), read_only=True),
     'optical_duty_max': ParameterSpec(
         1.0, 'Interlock ceiling on the optical duty (t_init + t_read) / t_cyc (1: off).',

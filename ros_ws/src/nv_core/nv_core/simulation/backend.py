@@ -74,8 +74,10 @@ class BackendLimits:
         Largest number of shots of one batch, for a program's ``shots`` and for
         :meth:`Backend.run` (default :data:`~nv_core.programs.MAX_SHOTS`, 1e9).
     max_programs_per_s
-        Largest number of programs armed (accepted) within any 1 s window of the backend's
-        wall clock (default 100); a rejected program does not count.
+        Rate r > 0 of programs armed (accepted) on the backend's wall clock (default 100):
+        at most floor(r) within any 1 s window for r >= 1, at most one within any 1 / r
+        seconds for r < 1 (see :class:`ProgramRateLimiter`); a rejected program does not
+        count.
     optical_duty_max
         Ceiling on the optical duty (t_init + t_read) / t_cyc, in (0, 1] (default 1: off).
     microwave_duty_max
@@ -257,24 +259,42 @@ def _least_cycle(busy_s: float, ceiling: float) -> float:
 
 class ProgramRateLimiter:
     """
-    At most ``rate`` accepted programs within any 1 s window of a wall clock.
+    At most ``rate`` accepted programs per second of a wall clock, over a sliding window.
+
+    The rule, for a rate r > 0: with r >= 1, at most floor(r) programs within any 1 s
+    window (a non-integer rate rounds down: 2.5 allows 2 per second); with r < 1, at most
+    one program within any 1 / r seconds (0.01: one per 100 s). In both cases at least one
+    program is always allowed per window, and a window is half-open: a program accepted at
+    wall time t leaves it at t + window. Only :meth:`record` counts a program, so a
+    rejected one never uses up the allowance. An infinite rate sets no limit.
 
     ``clock`` returns seconds (default :func:`time.monotonic`); pass another for tests.
     """
 
     def __init__(self, rate: float, clock: Callable[[], float] = time.monotonic) -> None:
         self._rate = float(rate)
+        if not self._rate > 0.0:
+            raise OptionError(f'max_programs_per_s: expected a number > 0, got {rate!r}')
+        #: Programs allowed per window, and the window [s].
+        self.capacity = max(1, int(min(self._rate, 2.0 ** 62)))     # floor; inf: no limit
+        self.window_s = 1.0 if self._rate >= 1.0 else 1.0 / self._rate
         self._clock = clock
         self._times = deque()
 
     def check(self) -> float:
-        """Raise :class:`~nv_core.errors.LimitError` if one more program exceeds the rate."""
+        """
+        Return the wall time now if one more program is within the rate.
+
+        Raises :class:`~nv_core.errors.LimitError` (field ``'program'``) otherwise.
+        """
         now = float(self._clock())
-        while self._times and now - self._times[0] >= 1.0:
+        while self._times and now - self._times[0] >= self.window_s:
             self._times.popleft()
-        if len(self._times) + 1 > self._rate:
-            raise LimitError('program', f'more than {self._rate:g} programs within 1 s '
-                             '(backend limit max_programs_per_s)')
+        if len(self._times) >= self.capacity:
+            noun = 'program' if self.capacity == 1 else 'programs'
+            raise LimitError('program', f'expected at most {self.capacity} {noun} within '
+                             f'{self.window_s:g} s (backend limit max_programs_per_s '
+                             f'{self._rate:g})')
         return now
 
     def record(self, now: float) -> None:
