@@ -296,8 +296,16 @@ class PulseProgram:
         return cls.from_dict(data)
 
     def content_hash(self) -> str:
-        """Hex SHA-256 of :meth:`to_json`: identical programs share the same id."""
-        return hashlib.sha256(self.to_json().encode('utf-8')).hexdigest()
+        """
+        Hex SHA-256 of :meth:`to_json`: identical programs share the same id.
+
+        Computed once per (immutable) program and kept on the instance, outside the fields.
+        """
+        cached = self.__dict__.get('_content_hash')
+        if cached is None:
+            cached = hashlib.sha256(self.to_json().encode('utf-8')).hexdigest()
+            object.__setattr__(self, '_content_hash', cached)
+        return cached
 
     def replace(self, **changes: Any) -> 'PulseProgram':
         """Return a validated copy with some fields changed."""

@@ -1,0 +1,439 @@
+# Copyright 2026 The NV Thermometry Suite Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The Bayesian temperature filter, checked against statistics, a brute-force posterior and itself.
+
+Data come from the backend's sampler (:class:`nv_core.simulation.SimulatedSensor`) with seeded
+generators. The programs: the phase-optimised Ramsey program at tau = 1 us and the shipped QSP
+d = 5 program, each with a prior inside the window around 305 K where its z(T) is monotonic
+(the response is periodic in T: outside such a window the data cannot tell aliases apart, and
+the posterior is multimodal, which is tested separately).
+"""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+from nv_core.analysis import optimize_readout_phase
+from nv_core.angle_table import load_default_angle_table
+from nv_core.errors import FieldError, HistogramError, OptionError, ProgramError
+from nv_core.inference import recommended_drift_k2_per_s, TemperatureFilter
+from nv_core.inference.cli import OUTPUT_KEYS
+import nv_core.inference.filter as filter_module
+from nv_core.information import figures_of_merit
+from nv_core.photons import log_likelihood
+from nv_core.programs import ramsey
+from nv_core.response import response
+from nv_core.simulation import make_trajectory, SimulatedSensor
+import pytest
+
+TRUE_K = 305.0
+
+
+def ramsey_program(shots):
+    return optimize_readout_phase(ramsey(1e-6)).program.replace(shots=shots)
+
+
+def qsp_program(shots):
+    return load_default_angle_table().lookup(5).program().replace(shots=shots)
+
+
+#: Program, prior (inside the monotonic window of z(T) around 305 K).
+CASES = {
+    'ramsey': (ramsey_program, (304.886, 305.111)),
+    'qsp-d5': (qsp_program, (304.948, 305.137)),
+}
+
+
+def sensor(program, seed, trajectory=None):
+    s = SimulatedSensor(trajectory or make_trajectory('constant', temperature_k=TRUE_K),
+                        np.random.default_rng(seed))
+    s.arm(program)
+    return s
+
+
+def fisher_per_shot(program, temperature_k=TRUE_K):
+    return float(figures_of_merit(program, temperature_k).fisher_photon_exact)
+
+
+def brute_force(program, histograms, prior, points=400_001):
+    # The exact posterior of the summed histogram on a fine uniform grid.
+    total = np.zeros(max(len(h) for h in histograms), dtype=np.int64)
+    for h in histograms:
+        total[:len(h)] += h
+    x = np.linspace(prior[0], prior[1], points)
+    log_p = log_likelihood(total, np.clip(response(program, x).z, -1.0, 1.0))
+    p = np.exp(log_p - log_p.max())
+    p /= p.sum()
+    mean = float(np.dot(p, x))
+    cdf = np.cumsum(p)
+    return {'mean': mean, 'std': math.sqrt(float(np.dot(p, (x - mean) ** 2))),
+            'low': float(np.interp(0.025, cdf, x)), 'high': float(np.interp(0.975, cdf, x))}
+
+
+def validation_runs(program, prior, runs, batches, seed, **options):
+    errors, stds, covered = [], [], 0
+    for run in range(runs):
+        s = sensor(program, [seed, run])
+        filt = TemperatureFilter(*prior, **options)
+        for _ in range(batches):
+            filt.update(program, s.run().histogram)
+        summary = filt.summary()
+        errors.append(summary.mean_k - TRUE_K)
+        stds.append(summary.std_k)
+        covered += summary.credible_low_k <= TRUE_K <= summary.credible_high_k
+    errors = np.array(errors)
+    info = fisher_per_shot(program) * program.shots * batches
+    return {'efficiency': float(np.mean(errors ** 2) * info), 'coverage': covered / runs,
+            'bias_sd': float(np.mean(errors) / np.mean(stds))}
+
+
+# ----------------------------------------------------------------------- statistics
+@pytest.mark.parametrize('case', list(CASES))
+def test_efficiency_coverage_and_bias_over_2000_runs(case):
+    # 2000 runs of 8e5 shots (sigma ~ 3-4 mK): MSE x accumulated Fisher information has a
+    # sampling error of ~0.03; the 95 % intervals' coverage one of 0.005.
+    make, prior = CASES[case]
+    stats = validation_runs(make(80_000), prior, runs=2000, batches=10, seed=11)
+    assert 0.9 <= stats['efficiency'] <= 1.15, stats
+    assert 0.93 <= stats['coverage'] <= 0.97, stats
+    assert abs(stats['bias_sd']) < 0.1, stats
+
+
+def test_a_wrong_sensor_model_fails_the_validation():
+    # The same check with the filter's bright-state photon mean 3 % off (0.031 for 0.03): it
+    # reads z ~0.09 low, ~7 mK (2 sigma) off, so coverage and efficiency leave their bands.
+    make, prior = CASES['qsp-d5']
+    params = filter_module.DEFAULT_PARAMETERS.replace(n0_photons=0.031)
+    stats = validation_runs(make(80_000), prior, runs=200, batches=10, seed=12, params=params)
+    assert stats['coverage'] < 0.8 and stats['efficiency'] > 2.0, stats
+
+
+# ----------------------------------------------------------------- exact posterior
+@pytest.mark.parametrize('case', list(CASES))
+def test_the_adaptive_grid_reproduces_the_brute_force_posterior(case):
+    make, prior = CASES[case]
+    program = make(20_000)
+    s = sensor(program, 5)
+    histograms = [s.run().histogram for _ in range(100)]
+    filt = TemperatureFilter(*prior)
+    reports = [filt.update(program, h) for h in histograms]
+    assert any(r.regridded for r in reports)           # the grid followed the posterior
+    got, ref = filt.summary(), brute_force(program, histograms, prior)
+    tol = 2e-3 * ref['std']
+    assert abs(got.mean_k - ref['mean']) < tol
+    assert abs(got.std_k - ref['std']) < tol
+    assert abs(got.credible_low_k - ref['low']) < tol
+    assert abs(got.credible_high_k - ref['high']) < tol
+    assert got.modes == 1 and got.main_mode_probability > 0.999999
+    assert got.shots_used == 100 * 20_000 and got.batches_used == 100
+    assert math.isclose(got.lab_time_used_s, 100 * 20_000 * program.cycle_time_s,
+                        rel_tol=1e-12)
+
+
+def test_one_huge_batch_is_resolved_on_a_refined_grid():
+    # 1e8 shots in one batch (sigma ~ 0.3 mK, ~1/700 of the prior grid's span per point):
+    # the filter refines the grid and evaluates the batch again on it.
+    program = qsp_program(100_000)
+    s = sensor(program, 21)
+    histograms = [s.run().histogram for _ in range(1000)]
+    total = np.zeros(max(len(h) for h in histograms), dtype=np.int64)
+    for h in histograms:
+        total[:len(h)] += h
+    prior = CASES['qsp-d5'][1]
+    one = TemperatureFilter(*prior)
+    report = one.update(program, total)
+    assert report.regridded
+    ref = brute_force(program, [total], prior, points=2_000_001)
+    got = one.summary()
+    assert got.std_k < 5e-4
+    assert abs(got.mean_k - ref['mean']) < 2e-3 * ref['std']
+    assert abs(got.std_k - ref['std']) < 2e-3 * ref['std']
+
+
+def test_a_wide_prior_gives_a_multimodal_posterior_reported_in_full():
+    # Over [304, 306] K the Ramsey response repeats: the aliases stay, the summary says so,
+    # and mean / std are those of the whole posterior.
+    program = ramsey_program(20_000)
+    s = sensor(program, 8)
+    histograms = [s.run().histogram for _ in range(20)]
+    filt = TemperatureFilter(304.0, 306.0)
+    for h in histograms:
+        filt.update(program, h)
+    got, ref = filt.summary(), brute_force(program, histograms, (304.0, 306.0), 2_000_001)
+    assert got.modes >= 3
+    assert got.main_mode_probability < 0.9
+    assert abs(got.mean_k - ref['mean']) < 1e-3 * ref['std']
+    assert abs(got.std_k - ref['std']) < 1e-3 * ref['std']
+    assert got.std_k > 0.1                     # the aliases, not one mode's width
+    x, masses = filt.masses()
+    assert math.isclose(float(masses.sum()), 1.0, rel_tol=1e-12)
+
+
+def test_a_seen_program_costs_no_propagation(monkeypatch):
+    program = qsp_program(10_000)
+    s = sensor(program, 3)
+    filt = TemperatureFilter(304.948, 305.137)
+    calls = []
+    real = filter_module.response
+    monkeypatch.setattr(filter_module, 'response',
+                        lambda *a, **k: calls.append(np.size(a[1])) or real(*a, **k))
+    first = filt.update(program, s.run().histogram)
+    assert not first.cache_hit and calls == [filt.grid.size]
+    hits = 0
+    for _ in range(30):
+        before = len(calls)
+        report = filt.update(program, s.run().histogram)
+        if not report.regridded:
+            assert report.cache_hit and len(calls) == before
+            hits += 1
+    assert hits >= 20
+    # The same program rebuilt from its JSON form hits the cache too (content_hash).
+    copy = type(program).from_json(program.to_json())
+    before = len(calls)
+    report = filt.update(copy, s.run().histogram)
+    assert report.cache_hit or report.regridded
+    assert len(calls) == before + (0 if report.cache_hit else 1)
+
+
+# --------------------------------------------------------------------------- drift
+@pytest.mark.parametrize('sigma_over_h', [0.2, 3.0], ids=['3-point', 'gaussian'])
+def test_diffusion_adds_exactly_2_d_dt_to_the_variance(sigma_over_h):
+    program = qsp_program(40_000)
+    filt = TemperatureFilter(304.948, 305.137, drift_k2_per_s=1e-6)
+    s = sensor(program, 4)
+    for _ in range(5):
+        filt.update(program, s.run().histogram, lab_time_end_s=0.0)
+    before = filt.summary()
+    h = filt._grid.segments[0][4]
+    dt = (sigma_over_h * h) ** 2 / (2 * filt.drift_k2_per_s)
+    filt._summary = None
+    filt._diffuse(dt)
+    after = filt.summary()
+    assert math.isclose(after.mean_k, before.mean_k, abs_tol=1e-6 * before.std_k)
+    assert math.isclose(after.std_k ** 2, before.std_k ** 2 + 2 * 1e-6 * dt, rel_tol=1e-4)
+
+
+def ramp_coverage(drift, seeds=range(4), rate=0.005, batches=100):
+    program = qsp_program(16_000)
+    inside = []
+    for seed in seeds:
+        s = sensor(program, [31, seed],
+                   make_trajectory('ramp', temperature_k=304.99, rate_k_per_s=rate))
+        filt = TemperatureFilter(304.948, 305.137, drift_k2_per_s=drift)
+        for _ in range(batches):
+            batch = s.run()
+            filt.update(program, batch.histogram, lab_time_end_s=batch.lab_end_s)
+            truth = 304.99 + rate * batch.lab_end_s
+            summary = filt.summary()
+            inside.append(summary.credible_low_k <= truth <= summary.credible_high_k)
+    return float(np.mean(inside))
+
+
+def test_a_ramp_is_tracked_with_the_recommended_drift():
+    # 5 mK/s over 12 s of lab time (0.06 K, ~20 posterior widths at D = 0).
+    program = qsp_program(16_000)
+    info_rate = float(figures_of_merit(program, TRUE_K).rate_photon_per_k2_s)
+    drift = recommended_drift_k2_per_s(0.005, info_rate)
+    assert ramp_coverage(drift) >= 0.9
+    # Without the drift model the posterior falls behind the truth.
+    assert ramp_coverage(0.0) < 0.6
+
+
+def test_recommended_drift_formula():
+    assert math.isclose(recommended_drift_k2_per_s(0.01, 2e4),
+                        0.5 * 0.02 ** (4 / 3) * 2e4 ** (-1 / 3), rel_tol=1e-14)
+    assert recommended_drift_k2_per_s(-0.01, 2e4) == recommended_drift_k2_per_s(0.01, 2e4)
+    with pytest.raises(OptionError):
+        recommended_drift_k2_per_s(0.01, 0.0)
+
+
+# ---------------------------------------------------------------------------- jumps
+STEP_PROGRAM = optimize_readout_phase(ramsey(0.2e-6)).program.replace(shots=100_000)
+#: Monotonic window of STEP_PROGRAM's z(T): [304.39, 305.53] K.
+STEP_PRIOR = (304.4, 305.5)
+#: Batches after the step by which the filter has recovered (see the filter's docstring:
+#: a 0.2 K step shifts the predictive Z by ~4-5 per batch, so the CUSUM (h = 10, k = 0.5)
+#: crosses in 2-3 batches, plus jump_batches - 1 = 1).
+RECOVERY_BATCHES = 5
+
+
+def step_run(seed, **options):
+    at = 50 * STEP_PROGRAM.shots * STEP_PROGRAM.cycle_time_s
+    s = sensor(STEP_PROGRAM, [41, seed], make_trajectory(
+        'step', temperature_k=TRUE_K, step_to_k=TRUE_K + 0.2, step_at_s=at))
+    filt = TemperatureFilter(*STEP_PRIOR, **options)
+    inside, widened = [], []
+    for _ in range(100):
+        batch = s.run()
+        report = filt.update(STEP_PROGRAM, batch.histogram, lab_time_end_s=batch.lab_end_s)
+        summary = filt.summary()
+        inside.append(summary.credible_low_k <= batch.true_temperature_k
+                      <= summary.credible_high_k)
+        widened.append(report.widened)
+    return inside, widened
+
+
+def test_a_step_of_0p2_k_is_recovered_within_the_documented_batches():
+    # 20 runs: every one widens within RECOVERY_BATCHES of the step (and never before it);
+    # from then on the 95 % intervals cover the new truth in >= 90 % of the updates (the
+    # posterior accumulates, so a run can stay outside for a stretch, as at any time).
+    after = []
+    for seed in range(20):
+        inside, widened = step_run(seed)
+        assert not any(widened[:50]), seed
+        assert any(widened[50:50 + RECOVERY_BATCHES]), seed
+        after.append(inside[50 + RECOVERY_BATCHES:])
+    assert np.mean(after) >= 0.9
+    assert np.mean([run[0] for run in after]) >= 0.85
+
+
+def test_without_the_jump_check_a_step_is_not_recovered():
+    inside, widened = step_run(0, jump_threshold=1e9)
+    assert not any(widened)
+    assert not any(inside[50 + RECOVERY_BATCHES:70])
+
+
+# ------------------------------------------------------------------------ bad input
+def test_bad_batches_are_rejected_and_leave_the_filter_unchanged():
+    program = qsp_program(10_000)
+    filt = TemperatureFilter(304.948, 305.137)
+    filt.update(program, sensor(program, 1).run().histogram)
+    before = filt.summary()
+    bad = [
+        (ProgramError, {'program': program.to_dict(), 'histogram': [10, 1]}),
+        (HistogramError, {'program': program, 'histogram': [1.0, float('nan')]}),
+        (HistogramError, {'program': program, 'histogram': [5, -1]}),
+        (HistogramError, {'program': program, 'histogram': []}),
+        (HistogramError, {'program': program, 'histogram': [0, 0, 0]}),
+        (HistogramError, {'program': program, 'histogram': [[1, 2], [3, 4]]}),
+        (FieldError, {'program': program, 'histogram': [10, 1], 'lab_span_s': -1.0}),
+        (FieldError, {'program': program, 'histogram': [10, 1],
+                      'lab_time_end_s': float('inf')}),
+    ]
+    for error, kwargs in bad:
+        with pytest.raises(error):
+            filt.update(**kwargs)
+    after = filt.summary()
+    assert after == before
+
+
+@pytest.mark.parametrize('kwargs', [
+    pytest.param({'prior_low_k': 306.0, 'prior_high_k': 305.0}, id='reversed-prior'),
+    pytest.param({'prior_low_k': float('nan')}, id='nan-prior'),
+    pytest.param({'grid_points': 10}, id='few-points'),
+    pytest.param({'grid_points': 100.0}, id='float-points'),
+    pytest.param({'drift_k2_per_s': -1.0}, id='negative-drift'),
+    pytest.param({'credible_level': 1.0}, id='level-1'),
+    pytest.param({'jump_batches': 0}, id='jump-batches-0'),
+    pytest.param({'params': 'paper'}, id='params'),
+])
+def test_bad_options_are_rejected(kwargs):
+    with pytest.raises(OptionError):
+        TemperatureFilter(**kwargs)
+
+
+def test_reset_returns_to_the_prior():
+    program = qsp_program(100_000)
+    filt = TemperatureFilter(304.948, 305.137)
+    fresh = filt.summary()
+    s = sensor(program, 2)
+    for _ in range(10):
+        filt.update(program, s.run().histogram)
+    assert filt.summary().std_k < 0.2 * fresh.std_k
+    filt.reset()
+    assert filt.summary() == fresh
+    assert math.isclose(fresh.std_k, (305.137 - 304.948) / math.sqrt(12), rel_tol=1e-5)
+
+
+# -------------------------------------------------------------------------- command
+def write_batches(path, runs):
+    program = qsp_program(20_000)
+    lines = []
+    for run, seed in runs:
+        s = sensor(program, seed)
+        for _ in range(5):
+            lines.append(json.dumps({'run': run, 'program': program.to_dict(),
+                                     'histogram': s.run().histogram.tolist()}))
+    path.write_text('\n'.join(lines) + '\n')
+    return program
+
+
+def run_cli(*args, stdin=None):
+    return subprocess.run([sys.executable, '-m', 'nv_core.inference', 'estimate', *args],
+                          capture_output=True, text=True, input=stdin, timeout=120)
+
+
+def test_the_command_prints_one_line_per_run(tmp_path):
+    path = tmp_path / 'batches.jsonl'
+    program = write_batches(path, [(0, 1), ('b', 2), (2, 1)])
+    proc = run_cli('--batches', str(path), '--grid-low-k', '304.948', '--grid-high-k',
+                   '305.137')
+    assert proc.returncode == 0, proc.stderr
+    lines = [json.loads(line) for line in proc.stdout.splitlines()]
+    assert [line['run'] for line in lines] == [0, 'b', 2]
+    assert all(tuple(line) == OUTPUT_KEYS for line in lines)
+    # Runs are independent: runs 0 and 2 have the same batches, so the same estimate.
+    assert lines[0] == dict(lines[2], run=0)
+    # ... which is the library's.
+    filt = TemperatureFilter(304.948, 305.137)
+    s = sensor(program, 1)
+    for _ in range(5):
+        filt.update(program, s.run().histogram)
+    expected = filt.summary()
+    assert lines[0]['mean_k'] == expected.mean_k and lines[0]['shots_used'] == 100_000
+    assert abs(lines[0]['mean_k'] - TRUE_K) < 4 * lines[0]['std_k']
+
+
+def test_every_batch_prints_the_running_estimates(tmp_path):
+    path = tmp_path / 'batches.jsonl'
+    write_batches(path, [(7, 1)])
+    proc = run_cli('--batches', str(path), '--every-batch', '--grid-low-k', '304.948',
+                   '--grid-high-k', '305.137', '--drift-k2-per-s', '1e-6')
+    assert proc.returncode == 0, proc.stderr
+    lines = [json.loads(line) for line in proc.stdout.splitlines()]
+    assert [line.get('batch') for line in lines] == [0, 1, 2, 3, 4, None]
+    assert [line['shots_used'] for line in lines[:5]] == [20_000 * k for k in range(1, 6)]
+    assert {k: v for k, v in lines[4].items() if k != 'batch'} == lines[5]
+
+
+@pytest.mark.parametrize('content, args, needle', [
+    pytest.param(None, ('--batches', '/nonexistent/b.jsonl'), 'cannot read', id='no-file'),
+    pytest.param('{"run": 1,\n', (), 'line 1: invalid JSON', id='bad-json'),
+    pytest.param('[1, 2]\n', (), 'expected an object', id='not-object'),
+    pytest.param('{"run": 1}\n', (), "missing ['program', 'histogram']", id='missing-keys'),
+    pytest.param('{"run": 1, "program": {"protocol": "x"}, "histogram": [1]}\n', (),
+                 'line 1', id='bad-program'),
+    pytest.param('GOOD{"run": 1, "program": PROGRAM, "histogram": [1, -2]}\n', (),
+                 'line 2: histogram: negative count', id='bad-histogram'),
+    pytest.param('GOOD', ('--grid-low-k', '306', '--grid-high-k', '305'), 'prior_low_k',
+                 id='bad-prior'),
+    pytest.param('GOOD', ('--grid-points', '3'), 'grid_points', id='bad-points'),
+])
+def test_the_command_rejects_bad_input_with_one_line(tmp_path, content, args, needle):
+    program = qsp_program(1000)
+    good = json.dumps({'run': 0, 'program': program.to_dict(), 'histogram': [900, 100]})
+    path = tmp_path / 'b.jsonl'
+    if content is not None:
+        path.write_text(content.replace('GOOD', good + '\n').replace(
+            'PROGRAM', json.dumps(program.to_dict())))
+    proc = run_cli(*(args if args and args[0] == '--batches' else ('--batches', str(path),
+                                                                   *args)))
+    assert proc.returncode == 2
+    assert proc.stdout == ''
+    assert len(proc.stderr.splitlines()) == 1 and proc.stderr.startswith('error: ')
+    assert needle in proc.stderr
