@@ -64,7 +64,8 @@ def _counts_msg():
 
 def _estimate_msg():
     return _stamp(TemperatureEstimate(
-        mean_k=305.01, std_k=0.02, mode_k=305.0, credible_level=0.95, credible_low_k=304.97,
+        mean_k=305.01, std_k=0.02, mode_k=305.0, modes=2, main_mode_probability=0.75,
+        credible_level=0.95, credible_low_k=304.97,
         credible_high_k=305.05, shots_used=123456, lab_time_used_s=0.5,
         content_hash='ab' * 32))
 
@@ -74,7 +75,8 @@ def _fisher_msg():
         content_hash='cd' * 32, temperature_k=305.0, info_binary_per_shot_k2=1.5,
         info_photon_per_shot_k2=0.01, info_per_second_k2_s=2.5e3, info_per_photon_k2=0.4,
         eta_t_k_sqrt_hz=0.02, duty_cycle=0.3, gain_over_ramsey=1.05,
-        cramer_rao_variance_k2=1e-4, posterior_variance_k2=float('nan')))
+        cramer_rao_variance_k2=1e-4, posterior_variance_k2=float('nan'), efficiency=0.97,
+        shots_used=2 ** 40))
 
 
 def _status_msg():
@@ -179,6 +181,23 @@ class TestErrors:
         with pytest.raises(ConversionError) as info:
             msg_to_dict(records.TEMPERATURE_ESTIMATE, duck)
         assert info.value.field == 'mode_k'
+
+    @pytest.mark.parametrize('type_name, make, field, value', [
+        pytest.param(records.TEMPERATURE_ESTIMATE, _estimate_msg, 'modes', 2 ** 32,
+                     id='modes-beyond-uint32'),
+        pytest.param(records.TEMPERATURE_ESTIMATE, _estimate_msg, 'main_mode_probability',
+                     None, id='main-mode-probability-none'),
+        pytest.param(records.FISHER_DIAGNOSTICS, _fisher_msg, 'efficiency', '0.9',
+                     id='efficiency-text'),
+        pytest.param(records.FISHER_DIAGNOSTICS, _fisher_msg, 'shots_used', -1,
+                     id='shots-used-negative'),
+    ])
+    def test_bad_value_of_an_estimator_field(self, type_name, make, field, value):
+        duck = _duck(make())
+        setattr(duck, field, value)
+        with pytest.raises(ConversionError) as info:
+            msg_to_dict(type_name, duck)
+        assert info.value.field == field
 
     def test_text_for_a_number_names_the_field(self):
         duck = _duck(_fisher_msg())

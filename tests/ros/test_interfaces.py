@@ -39,7 +39,8 @@ TYPES = {
 }
 #: Suffixes that name a unit; float64 fields must end with one (or be listed as unitless).
 UNIT_SUFFIXES = ('_s', '_k', '_hz', '_rad', '_k2', '_k2_s', '_k_sqrt_hz')
-UNITLESS = {'duty_cycle', 'gain_over_ramsey', 'credible_level'}
+UNITLESS = {'duty_cycle', 'gain_over_ramsey', 'credible_level', 'main_mode_probability',
+            'efficiency'}
 FIELD = re.compile(r'^(?P<type>[\w/]+(\[\d*\])?)\s+(?P<name>\w+)\s*(?P<rest>.*)$')
 
 
@@ -112,8 +113,9 @@ def _samples():
     counts = PhotonCounts(batch_seq=3, shots=6, count_histogram=[3, 2, 1], total_photons=4,
                           lab_time_start_s=0.5, lab_time_end_s=0.75)
     program_to_msg(ramsey(2e-6), msg=counts.program)
-    estimate = TemperatureEstimate(mean_k=305.01, std_k=0.02, mode_k=305.0,
-                                   credible_level=0.95, credible_low_k=304.97,
+    estimate = TemperatureEstimate(mean_k=305.01, std_k=0.02, mode_k=305.0, modes=1,
+                                   main_mode_probability=0.999, credible_level=0.95,
+                                   credible_low_k=304.97,
                                    credible_high_k=305.05, shots_used=10 ** 6,
                                    lab_time_used_s=3.5, content_hash='f' * 64)
     fisher = FisherDiagnostics(content_hash='e' * 64, temperature_k=305.0,
@@ -121,7 +123,8 @@ def _samples():
                                info_per_second_k2_s=1.2e4, info_per_photon_k2=3.0,
                                eta_t_k_sqrt_hz=1 / math.sqrt(1.2e4), duty_cycle=0.3,
                                gain_over_ramsey=1.4, cramer_rao_variance_k2=1e-5,
-                               posterior_variance_k2=1.1e-5)
+                               posterior_variance_k2=1.1e-5, efficiency=1e-5 / 1.1e-5,
+                               shots_used=10 ** 6)
     status = ProgramStatus(program_id='bad', content_hash='', accepted=False, field='tau_s',
                            reason='tau_s: expected a positive number')
     return {'PulseProgram': program, 'PhotonCounts': counts, 'TemperatureEstimate': estimate,

@@ -87,7 +87,8 @@ MESSAGE_FIELDS: Dict[str, Tuple[Tuple[str, str], ...]] = {
         ('lab_time_start_s', 'double'), ('lab_time_end_s', 'double')),
     TEMPERATURE_ESTIMATE: (
         ('header', 'std_msgs/Header'), ('mean_k', 'double'), ('std_k', 'double'),
-        ('mode_k', 'double'), ('credible_level', 'double'), ('credible_low_k', 'double'),
+        ('mode_k', 'double'), ('modes', 'uint32'), ('main_mode_probability', 'double'),
+        ('credible_level', 'double'), ('credible_low_k', 'double'),
         ('credible_high_k', 'double'), ('shots_used', 'uint64'),
         ('lab_time_used_s', 'double'), ('content_hash', 'string')),
     FISHER_DIAGNOSTICS: (
@@ -96,7 +97,8 @@ MESSAGE_FIELDS: Dict[str, Tuple[Tuple[str, str], ...]] = {
         ('info_per_second_k2_s', 'double'), ('info_per_photon_k2', 'double'),
         ('eta_t_k_sqrt_hz', 'double'), ('duty_cycle', 'double'),
         ('gain_over_ramsey', 'double'), ('cramer_rao_variance_k2', 'double'),
-        ('posterior_variance_k2', 'double')),
+        ('posterior_variance_k2', 'double'), ('efficiency', 'double'),
+        ('shots_used', 'uint64')),
     PROGRAM_STATUS: (
         ('header', 'std_msgs/Header'), ('program_id', 'string'), ('content_hash', 'string'),
         ('accepted', 'boolean'), ('field', 'string'), ('reason', 'string')),

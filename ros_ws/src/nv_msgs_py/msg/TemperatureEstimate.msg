@@ -10,6 +10,12 @@ float64 mean_k
 float64 std_k
 # Posterior mode (maximum a posteriori temperature), in kelvin.
 float64 mode_k
+# Number of separated modes of the posterior (the response is periodic in temperature, so
+# the data can leave several candidate temperatures); 1 for a unimodal posterior.
+uint32 modes
+# Probability mass of the most probable mode (0 .. 1); mean_k, std_k and the credible
+# interval are those of the full posterior, all modes together.
+float64 main_mode_probability
 # Probability mass of the credible interval, e.g. 0.95.
 float64 credible_level
 # Lower bound of the credible interval, in kelvin.
