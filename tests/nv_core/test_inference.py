@@ -184,6 +184,31 @@ def test_a_wide_prior_gives_a_multimodal_posterior_reported_in_full():
     assert math.isclose(float(masses.sum()), 1.0, rel_tol=1e-12)
 
 
+def test_many_narrow_modes_are_resolved_at_one_propagation_per_grid(monkeypatch):
+    # ~20 aliases over [304, 306] K narrowing in one grid segment: the grid grows to resolve
+    # them (once this ran the refinement's 20 iterations, a propagation each, every batch).
+    program = optimize_readout_phase(ramsey(2e-6)).program.replace(shots=10_000)
+    s = sensor(program, 1)
+    histograms = [s.run().histogram for _ in range(50)]
+    filt = TemperatureFilter(304.0, 306.0)
+    calls = []
+    real = filter_module.response
+    monkeypatch.setattr(filter_module, 'response',
+                        lambda *a, **k: calls.append(np.size(a[1])) or real(*a, **k))
+    per_update = []
+    for h in histograms:
+        before = len([c for c in calls if c > 1])
+        filt.update(program, h)
+        per_update.append(len([c for c in calls if c > 1]) - before)
+    assert max(per_update) <= 3 and sum(per_update) <= 8, per_update
+    got = filt.summary()
+    assert got.modes >= 15
+    assert filt.grid.size <= 16 * filt.grid_points
+    ref = brute_force(program, histograms, (304.0, 306.0), 2_000_001)
+    assert abs(got.mean_k - ref['mean']) < 1e-3 * ref['std']
+    assert abs(got.std_k - ref['std']) < 1e-3 * ref['std']
+
+
 def test_a_seen_program_costs_no_propagation(monkeypatch):
     program = qsp_program(10_000)
     s = sensor(program, 3)

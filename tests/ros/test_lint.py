@@ -30,23 +30,38 @@ PATHS = [ROOT / 'tests', ROOT / 'bench', ROOT / 'scripts']
 HEADER = Path(__file__).read_text(encoding='utf-8').split('\n\n', 1)[0]
 
 
+def python_files(root=ROOT, paths=PATHS):
+    """Return the project's Python files under ``paths``, not in hidden folders (venvs)."""
+    return [f for p in paths for f in sorted(p.rglob('*.py'))
+            if not any(part.startswith('.') for part in f.relative_to(root).parts)]
+
+
+def test_hidden_folders_are_not_linted(tmp_path):
+    # A benchmark venv (bench/.venv-qinfer) holds third-party code: not ours to lint.
+    hidden = tmp_path / 'bench' / '.venv-x' / 'lib'
+    hidden.mkdir(parents=True)
+    (hidden / 'third_party.py').write_text('x=1\n')
+    (tmp_path / 'bench' / 'ours.py').write_text('x = 1\n')
+    assert python_files(tmp_path, [tmp_path / 'bench']) == [tmp_path / 'bench' / 'ours.py']
+
+
 @pytest.mark.flake8
 @pytest.mark.linter
 def test_flake8():
-    rc, errors = main_with_errors(argv=[str(p) for p in PATHS])
+    rc, errors = main_with_errors(argv=[str(p) for p in python_files()])
     assert rc == 0, '\n'.join(errors)
 
 
 @pytest.mark.linter
 @pytest.mark.pep257
 def test_pep257():
-    assert pep257_main(argv=[str(p) for p in PATHS]) == 0
+    assert pep257_main(argv=[str(p) for p in python_files()]) == 0
 
 
 @pytest.mark.copyright
 @pytest.mark.linter
 def test_copyright():
-    files = [f for p in PATHS for f in ([p] if p.is_file() else sorted(p.rglob('*.py')))]
+    files = python_files()
     files += sorted((ROOT / 'scripts').glob('*.sh')) + [ROOT / 'Makefile', ROOT / '.ci' / 'run']
     missing = []
     for path in files:

@@ -101,6 +101,8 @@ LOG_FLOOR = -1.0e4
 MIN_SEGMENT_POINTS = 64
 #: A cluster of probability narrower than this many points is not resolved.
 MIN_RESOLVED_POINTS = 24
+#: Most points of a grid, in units of ``grid_points`` (many narrow modes in one segment).
+MAX_GRID_FACTOR = 16
 #: Regrid when the grid is coarser than the ideal grid by more than this factor.
 COARSE_FACTOR = 2.5
 #: Cells from a segment end within which probability triggers a regrid.
@@ -433,7 +435,7 @@ class TemperatureFilter:
         for _ in range(20):
             if not self._too_coarse():
                 break
-            grid = _Grid(self._ideal_intervals(), self.grid_points)
+            grid = self._ideal_grid()
             log_p = self._interpolate(prior_grid, prior_log_p, grid)
             fine, _ = self._table(program, h.size - 1, grid)
             log_p = log_p + self._log_likelihood(h, fine)
@@ -484,18 +486,30 @@ class TemperatureFilter:
                 merged.append([a, b])
         return [(a, b) for a, b in merged if b > a]
 
-    def _ideal_intervals(self, extra_k: float = 0.0) -> List[Tuple[float, float]]:
-        return self._merge([(a - 0.5 * (b - a) - extra_k, b + 0.5 * (b - a) + extra_k)
-                            for a, b, _ in self._clusters()])
+    def _ideal(self, extra_k: float = 0.0) -> Tuple[List[Tuple[float, float]], int]:
+        # Every cluster padded by half its width (plus extra_k), merged where they overlap,
+        # on grid_points points, or more (up to MAX_GRID_FACTOR x) where many narrow
+        # clusters share one segment and each needs 2 x MIN_RESOLVED_POINTS points.
+        clusters = self._clusters()
+        intervals = self._merge([(a - 0.5 * (b - a) - extra_k, b + 0.5 * (b - a) + extra_k)
+                                 for a, b, _ in clusters])
+        total = sum(b - a for a, b in intervals)
+        narrowest = min(b - a for a, b, _ in clusters)
+        needed = total * 2 * MIN_RESOLVED_POINTS / max(narrowest, 1e-300)
+        points = int(min(max(self.grid_points, needed), MAX_GRID_FACTOR * self.grid_points))
+        return intervals, points
+
+    def _ideal_grid(self, extra_k: float = 0.0) -> _Grid:
+        return _Grid(*self._ideal(extra_k))
 
     def _too_coarse(self) -> bool:
         # A cluster on fewer than MIN_RESOLVED_POINTS points, or a segment holding probability
         # more than COARSE_FACTOR x coarser than the ideal grid.
-        clusters = self._clusters()
-        if any(n < MIN_RESOLVED_POINTS for _, _, n in clusters):
+        intervals, points = self._ideal()
+        ideal_h = sum(b - a for a, b in intervals) / points
+        if any(n < MIN_RESOLVED_POINTS and b - a > 1.5 * MIN_RESOLVED_POINTS * ideal_h
+               for a, b, n in self._clusters()):
             return True
-        ideal = self._merge([(a - 0.5 * (b - a), b + 0.5 * (b - a)) for a, b, _ in clusters])
-        ideal_h = sum(b - a for a, b in ideal) / self.grid_points
         sig = self._log_p > -LOG_TAIL
         return any(h > COARSE_FACTOR * ideal_h and sig[first:end].any()
                    for first, end, _, _, h in self._grid.segments)
@@ -531,7 +545,7 @@ class TemperatureFilter:
     def _maybe_regrid(self, extra_k: float = 0.0) -> bool:
         if not self._needs_regrid(extra_k):
             return False
-        grid = _Grid(self._ideal_intervals(extra_k), self.grid_points)
+        grid = self._ideal_grid(extra_k)
         log_p = self._interpolate(self._grid, self._log_p, grid)
         self._set_grid(grid, log_p - log_p.max())
         return True
