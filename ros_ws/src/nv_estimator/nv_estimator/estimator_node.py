@@ -312,6 +312,11 @@ class EstimatorNode(Node):
             msg.header.frame_id = frame_id
         self._estimate_pub.publish(estimate)
         self._temperature_pub.publish(temperature)
+        self.get_logger().info(
+            f'T = {summary.mean_k:.4f} +- {summary.std_k:.4f} K ({summary.credible_level:.0%} '
+            f'[{summary.credible_low_k:.4f}, {summary.credible_high_k:.4f}] K, '
+            f'{summary.modes} mode(s), main {summary.main_mode_probability:.2f}; '
+            f'{summary.shots_used} shots)', throttle_duration_sec=2.0)
         try:
             record = fisher_record(fisher_diagnostics(program, summary.mean_k), summary)
         except NVCoreError as error:
