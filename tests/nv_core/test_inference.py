@@ -209,6 +209,21 @@ def test_many_narrow_modes_are_resolved_at_one_propagation_per_grid(monkeypatch)
     assert abs(got.std_k - ref['std']) < 1e-3 * ref['std']
 
 
+def test_a_cluster_cut_by_the_prior_does_not_inflate_the_grid():
+    # A prior past the d = 10 window leaves an alias tail cut off at its upper bound: narrow
+    # because it is cut, not sharp (once it sized the grid at ~4700 points).
+    program = load_default_angle_table().lookup(10, 3.0).program().replace(shots=10_000)
+    s = sensor(program, 3)
+    filt = TemperatureFilter(304.95, 305.10)
+    sizes, cut = [], 0
+    for _ in range(300):
+        filt.update(program, s.run().histogram)
+        sizes.append(filt.grid.size)
+        cut += filt._clusters()[-1][1] == 305.10 and len(filt._clusters()) > 1
+    assert cut >= 5                          # the cut-off tail was there for a while
+    assert max(sizes) <= 1.1 * filt.grid_points
+
+
 def test_a_seen_program_costs_no_propagation(monkeypatch):
     program = qsp_program(10_000)
     s = sensor(program, 3)

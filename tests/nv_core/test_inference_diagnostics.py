@@ -352,3 +352,20 @@ class TestErrors:
     def test_errors_are_field_errors(self):
         assert issubclass(ParameterError, FieldError)
         assert issubclass(ProgramError, FieldError)
+
+
+def test_a_retuned_program_reuses_the_ramsey_optimum():
+    # A detuning only shifts the Ramsey fringe: the reference of a program whose drive was
+    # retuned (as the sequencer does every few mK) is the same rate, from the cached optimum.
+    import nv_core.inference.diagnostics as diagnostics
+    from nv_core.closed_loop import retune_program
+
+    base = load_default_angle_table().lookup(10, 3.0).program()
+    retuned = [retune_program(base, 305.0 + 0.004 * k) for k in range(1, 6)]
+    first = diagnostics.optimal_ramsey(base, 305.013)
+    misses = diagnostics._ramsey_optimum.cache_info().misses
+    for program in retuned:
+        ref = diagnostics.optimal_ramsey(program, 305.013)
+        assert math.isclose(ref.info_per_second_k2_s, first.info_per_second_k2_s,
+                            rel_tol=1e-6)
+    assert diagnostics._ramsey_optimum.cache_info().misses == misses

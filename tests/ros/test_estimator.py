@@ -270,16 +270,26 @@ def test_a_restarted_estimator_starts_from_its_prior_and_converges_again(
     _start_backend(ros_processes, ros_probe)
     _send_program(ros_probe, _program())
     _assert_converged(outputs.wait_for_shots(CONVERGED_SHOTS // 2), outputs)
-    last = outputs.estimates[-1].shots_used
     assert first.stop(signal.SIGKILL) == -signal.SIGKILL
     seen = len(outputs.estimates)
     second = _start_estimator(ros_processes, outputs, name='estimator-2')
-    # From the prior: the new estimator counts only the shots it received itself.
-    ros_probe.spin_until(lambda: any(e.shots_used < last for e in outputs.estimates[seen:]),
+
+    def unseen_s(e):
+        # Lab time of the stream (the backend runs on from lab time 0 at real time) that the
+        # estimate's posterior has not seen.
+        return e.header.stamp.sec + 1e-9 * e.header.stamp.nanosec - e.lab_time_used_s
+
+    # The first estimator missed only the batches before it matched the backend; the
+    # restarted one also the ~1 s it took to start. The probe may match it only after its
+    # first estimates, so their shot count says little.
+    missed = max(unseen_s(e) for e in outputs.estimates[:seen])
+
+    def from_prior(e):
+        return unseen_s(e) > missed + 0.5
+
+    ros_probe.spin_until(lambda: any(from_prior(e) for e in outputs.estimates[seen:]),
                          what='an estimate of the restarted estimator')
-    fresh = next(i for i, e in enumerate(outputs.estimates) if i >= seen
-                 and e.shots_used < last)
-    assert outputs.estimates[fresh].shots_used < CONVERGED_SHOTS // 4
+    fresh = next(i for i, e in enumerate(outputs.estimates) if i >= seen and from_prior(e))
     estimate = outputs.wait_for_shots(CONVERGED_SHOTS // 2, after=fresh)
     _assert_converged(estimate, outputs)
     assert second.returncode is None

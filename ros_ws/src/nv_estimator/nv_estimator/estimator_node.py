@@ -44,10 +44,12 @@ Rate limit. ``publish_period_s`` is a period of *lab* time: after a publication 
 comes with the first batch whose lab end is at least that much later (0: every batch). Lab
 time, not wall time, so that the published sequence depends on the data only (a replay, or a
 backend running faster than real time, gives the same estimates at the same stamps). A
-batch whose lab clock went backwards (a restarted backend) is always published. Cost on this
-machine (in-process, 1000-shot batches of one program): the filter update ~0.2 ms per batch,
-a publication (posterior summary, Fisher diagnostics, three messages) ~1.3 ms more; so ~650
-batches/s with ``publish_period_s`` 0 and ~4600 batches/s with publications rate-limited.
+batch whose lab clock went backwards (a restarted backend) is always published. Measured as
+real processes (``bench/bench_estimator_node.py``, 1000-shot batches, a loaded 2-core
+machine): ~220-290 batches/s sustained without loss when every batch is published, ~600-800
+with ``publish_period_s`` 0.01-0.1 (a publication, with the posterior summary and the Fisher
+diagnostics, costs ~1 ms; the filter update ~0.3-0.6 ms). At 10^4 shots per batch the real
+sensor makes ~40 batches/s, far below either.
 
 The stream. Batches of one backend instance (``backend_instance_id``) carry consecutive
 ``batch_seq``: a jump forward is counted as a gap (and the batches missing as lost); a batch

@@ -39,16 +39,18 @@ frequency; its free-evolution time tau and readout phase maximise the photon inf
 second at the temperature. That is an optimisation (a scan and a Brent search over tau, each
 tau with a bounded search over the phase around the closed-form phase of largest dz/dT of
 :func:`nv_core.analysis.optimize_readout_phase`, ~40 ms). Its result, tau and the offset of
-the best phase from the closed-form one, is cached per (timing, drive frequency, parameters,
-temperature rounded to :data:`RAMSEY_RESOLUTION_K`); at the exact temperature the closed-form
+the best phase from the closed-form one, is cached per (timing, parameters, temperature
+rounded to :data:`RAMSEY_RESOLUTION_K` = 0.05 K), found with the drive resonant at the rounded
+temperature: a detuning only shifts the Ramsey fringe, so the optimum holds for every drive
+frequency (a retuned program reuses it). At the exact temperature and drive the closed-form
 phase is recomputed (it follows the detuning, which moves the fringe by ~0.02 rad per mK) and
 the offset added. Both cached quantities vary slowly with T and the rate is stationary in
-them, so the rounding costs a relative error below 1e-5, and a call costs ~0.3 ms after the
-first. With the paper's timing the optimum lies at tau = 0.80 T2* with z = -0.020 (the
-paper's photon-rate working point, -0.035 < z < -0.017), a little above the binary-rate
-optimum of the paper's t grid (0.75 T2*): gains over it are up to 0.6 % below the paper's
-G_rate, which compare against that grid point (pass ``ramsey_reference`` to use another
-reference).
+them, so the rounding costs a relative error of ~1e-4 at most, and a call costs ~0.3 ms after
+the first at that rounded temperature. With the paper's timing the optimum lies at tau =
+0.80 T2* with z = -0.020 (the paper's photon-rate working point, -0.035 < z < -0.017), a
+little above the binary-rate optimum of the paper's t grid (0.75 T2*): gains over it are up
+to 0.6 % below the paper's G_rate, which compare against that grid point (pass
+``ramsey_reference`` to use another reference).
 
 The efficiency of an estimate is the Cramér-Rao variance 1 / (sum over batches of shots x
 F_ph) over the posterior variance (:func:`cramer_rao_variance`, :func:`posterior_efficiency`,
@@ -69,7 +71,7 @@ from nv_core.errors import ParameterError, ProgramError
 from nv_core.information import figures_of_merit
 from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
 from nv_core.photons import fisher_photon_exact
-from nv_core.programs import PulseProgram, ramsey
+from nv_core.programs import PulseProgram, ramsey, resonant_frequency_hz
 from nv_core.response import response
 import scipy.optimize
 
@@ -79,7 +81,7 @@ __all__ = [
 ]
 
 #: Temperatures closer than this share one cached Ramsey tau and phase offset [K].
-RAMSEY_RESOLUTION_K = 0.01
+RAMSEY_RESOLUTION_K = 0.05
 #: Most Ramsey optima kept in the cache.
 RAMSEY_CACHE_SIZE = 256
 #: Scan of the Ramsey free-evolution time, in units of T2* (geometric, 16 points).
@@ -238,7 +240,11 @@ def optimal_ramsey(program: PulseProgram, temperature_k: float, *,
     timing = (program.t_init_s, program.t_read_s, program.t_dead_s, program.t_dose_s,
               program.t_p_s, program.mw_frequency_hz, program.operating_temperature_k)
     rounded = round(temp / RAMSEY_RESOLUTION_K) * RAMSEY_RESOLUTION_K
-    tau, offset = _ramsey_optimum(timing, rounded, params)
+    # A detuning only shifts the Ramsey fringe (the closed-form phase follows it), so the
+    # optimum is found once with the drive resonant at the rounded temperature and holds for
+    # every drive frequency: a retuned program reuses it.
+    resonant = timing[:5] + (resonant_frequency_hz(rounded, params), rounded)
+    tau, offset = _ramsey_optimum(resonant, rounded, params)
     phase = _closed_form_phase(tau, timing, temp, params) + offset
     reference = _ramsey_program(tau, phase, timing, params)
     return RamseyReference(program=reference, temperature_k=temp, tau_s=tau, phase_rad=phase,

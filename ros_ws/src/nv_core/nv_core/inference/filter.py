@@ -292,6 +292,8 @@ class TemperatureFilter:
         self._tables: Dict[str, _Table] = {}
         self._clusters_of: Optional[np.ndarray] = None
         self._clusters_memo: List[Tuple[float, float, int]] = []
+        self._sig_memo = np.zeros(0, dtype=bool)
+        self._coarse_memo: Optional[bool] = None
 
     @property
     def grid(self) -> np.ndarray:
@@ -447,13 +449,23 @@ class TemperatureFilter:
     def _clusters(self) -> List[Tuple[float, float, int]]:
         """Return (low edge, high edge, points) of each cluster of probability."""
         # The log density is replaced, never changed in place: memoise on its identity.
-        if self._clusters_of is not self._log_p:
-            self._clusters_memo = self._find_clusters()
-            self._clusters_of = self._log_p
+        self._memo()
         return self._clusters_memo
 
-    def _find_clusters(self) -> List[Tuple[float, float, int]]:
-        sig = np.flatnonzero(self._log_p > -LOG_TAIL)
+    def _memo(self) -> None:
+        # The log density is replaced, never changed in place: what is derived from it is
+        # memoised on its identity (the significance mask, the clusters, the coarse check).
+        if self._clusters_of is not self._log_p:
+            self._sig_memo = self._log_p > -LOG_TAIL
+            self._coarse_memo = None
+            self._clusters_memo = self._find_clusters(np.flatnonzero(self._sig_memo))
+            self._clusters_of = self._log_p
+
+    def _significant(self) -> np.ndarray:
+        self._memo()
+        return self._sig_memo
+
+    def _find_clusters(self, sig: np.ndarray) -> List[Tuple[float, float, int]]:
         g = self._grid
         # Split where consecutive significant points are not neighbours on the grid (points
         # of two segments are never neighbours: a segment end is a cluster end).
@@ -494,7 +506,11 @@ class TemperatureFilter:
         intervals = self._merge([(a - 0.5 * (b - a) - extra_k, b + 0.5 * (b - a) + extra_k)
                                  for a, b, _ in clusters])
         total = sum(b - a for a, b in intervals)
-        narrowest = min(b - a for a, b, _ in clusters)
+        # A cluster cut by the prior's bound is narrow because it is cut, not sharp: it sets
+        # the resolution only if every cluster is cut.
+        inner = [b - a for a, b, _ in clusters
+                 if a > self.prior_low_k and b < self.prior_high_k]
+        narrowest = min(inner or [b - a for a, b, _ in clusters])
         needed = total * 2 * MIN_RESOLVED_POINTS / max(narrowest, 1e-300)
         points = int(min(max(self.grid_points, needed), MAX_GRID_FACTOR * self.grid_points))
         return intervals, points
@@ -503,6 +519,12 @@ class TemperatureFilter:
         return _Grid(*self._ideal(extra_k))
 
     def _too_coarse(self) -> bool:
+        self._memo()
+        if self._coarse_memo is None:
+            self._coarse_memo = self._check_coarse()
+        return self._coarse_memo
+
+    def _check_coarse(self) -> bool:
         # A cluster on fewer than MIN_RESOLVED_POINTS points, or a segment holding probability
         # more than COARSE_FACTOR x coarser than the ideal grid.
         intervals, points = self._ideal()
@@ -510,14 +532,14 @@ class TemperatureFilter:
         if any(n < MIN_RESOLVED_POINTS and b - a > 1.5 * MIN_RESOLVED_POINTS * ideal_h
                for a, b, n in self._clusters()):
             return True
-        sig = self._log_p > -LOG_TAIL
+        sig = self._significant()
         return any(h > COARSE_FACTOR * ideal_h and sig[first:end].any()
                    for first, end, _, _, h in self._grid.segments)
 
     def _needs_regrid(self, extra_k: float = 0.0) -> bool:
         if self._too_coarse():
             return True
-        sig = self._log_p > -LOG_TAIL
+        sig = self._significant()
         for first, end, low, high, h in self._grid.segments:
             seg = sig[first:end]
             reach = min(seg.size, max(EDGE_CELLS, int(math.ceil(extra_k / h))))
