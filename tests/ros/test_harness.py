@@ -58,7 +58,7 @@ def test_sigint_then_sigkill_after_the_grace_period(ros_processes, tmp_path):
 
 def test_shared_memory_of_a_killed_node_is_cleaned(ros_processes, ros_clean_shared_memory):
     node = ros_processes.start('nv_sequencer', 'sequencer', '-p', 'period_s:=0.1')
-    node.wait_for_log('published program')
+    node.wait_for_log('published ')
     assert node.stop(signal.SIGKILL) == -signal.SIGKILL
     ros_processes.stop_all()
     # stop_all cleaned up after the killed node: nothing of it is left for a second clean.
@@ -70,7 +70,7 @@ def test_shared_memory_of_a_killed_node_is_cleaned(ros_processes, ros_clean_shar
 FAILING_TEST = """
 def test_fails_with_a_running_node(ros_processes):
     node = ros_processes.start('nv_sequencer', 'sequencer', '-p', 'period_s:=0.1')
-    node.wait_for_log('published program')
+    node.wait_for_log('published ')
     assert False, 'deliberate failure'
 """
 

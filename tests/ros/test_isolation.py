@@ -23,8 +23,12 @@ domain sees neither node nor message. The same holds between tests running in pa
 
 import os
 
+from nv_bridge.qos import PROGRAM_QOS
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 import pytest
+
+#: A sequencer publishing one fixed Ramsey program (its tau tells the domains apart).
+RAMSEY = ('-p', 'protocol:=ramsey', '-p', 'closed_loop:=false')
 
 
 def test_two_domains_do_not_see_each_other(ros_processes, ros_domain_factory,
@@ -33,14 +37,14 @@ def test_two_domains_do_not_see_each_other(ros_processes, ros_domain_factory,
     assert len({domain_a.domain_id, domain_b.domain_id, domain_c.domain_id}) == 3
     probes = {name: ros_probe_factory(domain) for name, domain in
               (('a', domain_a), ('b', domain_b), ('c', domain_c))}
-    inboxes = {name: probe.subscribe(PulseProgramMsg, '/nv/program')
+    inboxes = {name: probe.subscribe(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)
                for name, probe in probes.items()}
-    ros_processes.start('nv_sequencer', 'sequencer', '-p', 'tau_s:=1e-6', '-p',
-                        'period_s:=0.1', domain=domain_a, name='sequencer-a')
-    ros_processes.start('nv_sequencer', 'sequencer', '-p', 'tau_s:=2e-6', '-p',
-                        'period_s:=0.1', domain=domain_b, name='sequencer-b')
+    ros_processes.start('nv_sequencer', 'sequencer', *RAMSEY, '-p', 'tau_s:=1e-6',
+                        domain=domain_a, name='sequencer-a')
+    ros_processes.start('nv_sequencer', 'sequencer', *RAMSEY, '-p', 'tau_s:=2e-6',
+                        domain=domain_b, name='sequencer-b')
     for name in ('a', 'b'):
-        probes[name].wait_for_messages(inboxes[name], 5, what=f'5 programs in domain {name}')
+        probes[name].wait_for_messages(inboxes[name], 1, what=f'the program in domain {name}')
     probes['c'].spin_for(0.5)
     assert {m.tau_s for m in inboxes['a'].messages} == {1e-6}
     assert {m.tau_s for m in inboxes['b'].messages} == {2e-6}
@@ -53,8 +57,8 @@ def test_two_domains_do_not_see_each_other(ros_processes, ros_domain_factory,
 def test_parallel_tests_on_the_same_topic(worker_task, ros_processes, ros_probe):
     """Run in parallel with -n 2: each instance must see only its own programs."""
     tau_s = (worker_task + 1) * 1e-7 + os.getpid() % 1000 * 1e-10
-    inbox = ros_probe.subscribe(PulseProgramMsg, '/nv/program')
-    ros_processes.start('nv_sequencer', 'sequencer', '-p', f'tau_s:={tau_s!r}',
-                        '-p', 'period_s:=0.05')
-    ros_probe.wait_for_messages(inbox, 10, what='10 programs')
+    inbox = ros_probe.subscribe(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)
+    ros_processes.start('nv_sequencer', 'sequencer', *RAMSEY, '-p', f'tau_s:={tau_s!r}')
+    ros_probe.wait_for_messages(inbox, 1, what='the program')
+    ros_probe.spin_for(0.3)
     assert {m.tau_s for m in inbox.messages} == {tau_s}

@@ -38,7 +38,7 @@ NODES = {
     ('nv_estimator', 'estimator'): ESTIMATOR_PARAMETERS,
 }
 #: A value of the wrong type for each parameter type, as typed on the command line.
-WRONG_TYPE = {int: '1.5', float: 'abc'}
+WRONG_TYPE = {int: '1.5', float: 'abc', str: '1.5', bool: 'abc'}
 
 
 def _refused(node, name):
@@ -156,7 +156,11 @@ def test_help_lists_one_parameter_per_line(package, executable, ros_executable):
         lines = [line for line in done.stdout.splitlines()
                  if re.match(rf'\s+{name} \(', line)]
         assert len(lines) == 1, done.stdout
-        kind = {int: 'integer', float: 'double'}[type(spec.default)]
-        assert f'{name} ({kind}, default {spec.default!r}, ' \
-               f'range [{spec.bounds[0]!r}, {spec.bounds[1]!r}]' in lines[0]
+        kind = {int: 'integer', float: 'double', str: 'string', bool: 'bool'}[
+            type(spec.default)]
+        if spec.bounds is None:
+            assert f'{name} ({kind}, default {spec.default!r}' in lines[0]
+        else:
+            assert f'{name} ({kind}, default {spec.default!r}, ' \
+                   f'range [{spec.bounds[0]!r}, {spec.bounds[1]!r}]' in lines[0]
         assert lines[0].endswith(spec.description)

@@ -24,7 +24,7 @@ import subprocess
 
 from diagnostic_msgs.msg import DiagnosticArray
 from nv_bridge.conversions import program_msg_to_dict, program_to_msg
-from nv_bridge.qos import PROGRAM_QOS
+from nv_bridge.qos import PROGRAM_QOS, STATUS_QOS
 from nv_core.programs import PulseProgram, ramsey
 from nv_msgs_py.msg import PhotonCounts, ProgramStatus
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
@@ -33,7 +33,8 @@ from rcl_interfaces.srv import GetParameters, ListParameters
 
 NODES = [
     pytest.param('nv_sequencer', 'sequencer', '/nv/nv_sequencer',
-                 {'period_s', 'tau_s', 'phase_rad', 'operating_temperature_k', 'shots'},
+                 {'period_s', 'protocol', 'tau_s', 'closed_loop', 'operating_temperature_k',
+                  'shots'},
                  id='sequencer'),
     pytest.param('nv_sim_backend', 'sim_backend', '/nv/nv_sim_backend',
                  {'true_temperature_k', 'seed'}, id='sim_backend'),
@@ -84,16 +85,25 @@ def test_out_of_range_parameter_is_refused(ros_processes):
 
 
 def test_sequencer_programs_are_accepted_by_the_backend(ros_processes, ros_probe):
-    programs = ros_probe.subscribe(PulseProgramMsg, '/nv/program')
-    statuses = ros_probe.subscribe(ProgramStatus, '/nv/program_status')
+    # The default sequencer (auto target, closed loop): its first program, the first stage
+    # of the fringe localisation, latched.
+    # The verdicts are volatile: the probe's reader must match the backend's writer before
+    # the one program is judged.
+    programs = ros_probe.subscribe(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)
+    statuses = []
+    status_sub = ros_probe.node.create_subscription(ProgramStatus, '/nv/program_status',
+                                                    statuses.append, STATUS_QOS)
     ros_processes.start('nv_sim_backend', 'sim_backend')
-    ros_processes.start('nv_sequencer', 'sequencer', '-p', 'period_s:=0.2')
-    ros_probe.spin_until(lambda: len(statuses) >= 2 and len(programs) >= 2,
-                         what='two programs and their verdicts')
+    ros_probe.spin_until(lambda: status_sub.get_publisher_count() >= 1,
+                         what='the backend matched with the probe')
+    ros_processes.start('nv_sequencer', 'sequencer')
+    ros_probe.spin_until(lambda: len(statuses) >= 1 and len(programs) >= 1,
+                         what='a program and its verdict')
+    assert programs.messages[0].program_id == 'stage0/0'
     program = PulseProgram.from_dict(program_msg_to_dict(programs.messages[0]))
     assert programs.messages[0].content_hash == program.content_hash()
     assert programs.messages[0].header.frame_id == 'nv'
-    verdict = statuses.messages[0]
+    verdict = statuses[0]
     assert verdict.accepted, verdict.reason
     assert verdict.content_hash == program.content_hash()
     assert (verdict.field, verdict.reason) == ('', '')
@@ -127,9 +137,8 @@ def test_estimator_takes_a_batch(ros_processes, ros_probe):
 
 
 def test_namespace_remap(ros_processes, ros_probe):
-    programs = ros_probe.subscribe(PulseProgramMsg, '/sensor2/program')
-    ros_processes.start('nv_sequencer', 'sequencer', '-r', '__ns:=/sensor2',
-                        '-p', 'period_s:=0.1')
+    programs = ros_probe.subscribe(PulseProgramMsg, '/sensor2/program', qos=PROGRAM_QOS)
+    ros_processes.start('nv_sequencer', 'sequencer', '-r', '__ns:=/sensor2')
     ros_probe.wait_for_messages(programs, what='a program on /sensor2/program')
     assert programs.messages[0].header.frame_id == 'sensor2'
     ros_probe.wait_for_node('/sensor2/nv_sequencer')
@@ -154,14 +163,16 @@ def test_backend_names_the_field_the_sender_got_wrong(change, field, ros_process
 
 
 def test_a_late_backend_receives_the_latched_program(ros_processes, ros_probe):
-    # The sequencer publishes its program once at start-up (period 1 h); the backend starts
-    # afterwards and must still judge that program: `program` is transient-local (latched).
-    sequencer = ros_processes.start('nv_sequencer', 'sequencer', '-p', 'period_s:=3600.0')
-    sequencer.wait_for_log('published program ramsey/0')
+    # The sequencer publishes its program once at start-up (a program is sent when it
+    # changes); the backend starts afterwards and must still judge that program: `program`
+    # is transient-local (latched).
+    sequencer = ros_processes.start('nv_sequencer', 'sequencer', '-p', 'protocol:=ramsey',
+                                    '-p', 'closed_loop:=false')
+    sequencer.wait_for_log('published target/0')
     backend = ros_processes.start('nv_sim_backend', 'sim_backend')
-    backend.wait_for_log("accepted program 'ramsey/0'")
+    backend.wait_for_log("accepted program 'target/0'")
     # A late subscriber that asks for transient-local durability gets it too.
     inbox = ros_probe.subscribe(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)
     ros_probe.wait_for_messages(inbox, 1)
-    assert inbox.messages[0].program_id == 'ramsey/0'
+    assert inbox.messages[0].program_id == 'target/0'
     assert sequencer.returncode is None and backend.returncode is None

@@ -37,6 +37,8 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import Temperature
 
 FAST = ('-p', 'time_scale:=0.0')
+#: The sequencer publishing one fixed phase-optimised Ramsey program (no closed loop).
+RAMSEY_TARGET = ('-p', 'protocol:=ramsey', '-p', 'closed_loop:=false')
 
 
 def _cycle_time_s(program_msg) -> float:
@@ -68,7 +70,7 @@ def _start_backend(ros_processes, ros_probe, *args, time_scale='0.0'):
 def test_batches_of_the_latched_program_are_consecutive_and_contiguous(
         time_scale, strict, ros_processes, ros_probe):
     backend, counts, _ = _start_backend(ros_processes, ros_probe, time_scale=time_scale)
-    sequencer = ros_processes.start('nv_sequencer', 'sequencer', '-p', 'period_s:=3600.0')
+    sequencer = ros_processes.start('nv_sequencer', 'sequencer', *RAMSEY_TARGET)
     ros_probe.spin_until(lambda: len(counts) >= 60, what='60 PhotonCounts')
     batches = counts[:60]
     seqs = [b.batch_seq for b in batches]
@@ -92,7 +94,7 @@ def test_batches_of_the_latched_program_are_consecutive_and_contiguous(
             assert math.isclose(after.lab_time_start_s, before.lab_time_end_s, rel_tol=1e-12)
     assert consecutive >= 30
     for batch in batches:
-        assert batch.program.program_id == 'ramsey/0'
+        assert batch.program.program_id == 'target/0'
         assert batch.header.frame_id == 'nv'
         assert sum(batch.count_histogram) == batch.shots == batch.program.shots == 1000
         assert math.isclose(batch.lab_time_end_s - batch.lab_time_start_s, span, rel_tol=1e-9)
@@ -105,7 +107,7 @@ def test_a_new_program_replaces_the_running_one(ros_processes, ros_probe):
     statuses = ros_probe.subscribe(ProgramStatus, '/nv/program_status')
     publisher = ros_probe.publisher(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)
     _, counts, _ = _start_backend(ros_processes, ros_probe, time_scale='1.0')
-    ros_processes.start('nv_sequencer', 'sequencer', '-p', 'period_s:=3600.0')
+    ros_processes.start('nv_sequencer', 'sequencer', *RAMSEY_TARGET)
     ros_probe.spin_until(lambda: len(counts) >= 1, what='a first batch')
     first = counts[0]
     new = ramsey(2e-6, shots=500)
@@ -136,7 +138,7 @@ def test_true_temperature_is_published_in_celsius_at_lab_time(ros_processes, ros
     # Real time: the probe keeps up, so batch 0 and its true temperature are not lost.
     _, counts, truth = _start_backend(ros_processes, ros_probe,
                                       '-p', 'true_temperature_k:=310.5', time_scale='1.0')
-    ros_processes.start('nv_sequencer', 'sequencer', '-p', 'period_s:=3600.0')
+    ros_processes.start('nv_sequencer', 'sequencer', *RAMSEY_TARGET)
     ros_probe.spin_until(lambda: len(truth) >= 5 and len(counts) >= 1,
                          what='true temperatures and a batch')
     for msg in truth:
@@ -157,7 +159,7 @@ def test_a_step_of_the_true_temperature_at_its_lab_time(ros_processes, ros_probe
     _, counts, truth = _start_backend(ros_processes, ros_probe, '-p', 'true_temperature_k:=305.0',
                                       '-p', 'step_to_k:=310.0', '-p', 'step_at_s:=0.05',
                                       time_scale='1.0')
-    ros_processes.start('nv_sequencer', 'sequencer', '-p', 'period_s:=3600.0')
+    ros_processes.start('nv_sequencer', 'sequencer', *RAMSEY_TARGET)
     ros_probe.spin_until(lambda: any(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec > 0.06
                                      for m in truth), what='true temperatures past the step')
     for msg in truth:
@@ -176,9 +178,9 @@ def test_diagnostics_say_idle_until_a_first_program(ros_processes, ros_probe):
     assert status.name == '/nv/nv_sim_backend'
     assert 'no program yet' in status.message
     assert len(counts) == 0
-    ros_processes.start('nv_sequencer', 'sequencer', '-p', 'period_s:=3600.0')
+    ros_processes.start('nv_sequencer', 'sequencer', *RAMSEY_TARGET)
     ros_probe.spin_until(
-        lambda: any("running program 'ramsey/0'" in d.status[0].message
+        lambda: any("running program 'target/0'" in d.status[0].message
                     for d in diagnostics.messages), what='diagnostics of the running program')
     running = [d.status[0].message for d in diagnostics.messages
                if 'running program' in d.status[0].message][0]

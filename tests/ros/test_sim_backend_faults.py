@@ -266,8 +266,9 @@ def test_fuzzed_programs_are_answered_and_the_backend_survives(ros_processes, ro
 def test_a_restarted_backend_picks_up_the_latched_program(ros_processes, ros_probe):
     programs = ros_probe.subscribe(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)
     counts = ros_probe.subscribe(PhotonCounts, '/nv/counts', qos=COUNTS_QOS)
-    sequencer = ros_processes.start('nv_sequencer', 'sequencer', '-p', 'period_s:=3600.0')
-    sequencer.wait_for_log('published program ramsey/0')
+    sequencer = ros_processes.start('nv_sequencer', 'sequencer', '-p', 'protocol:=ramsey',
+                                    '-p', 'closed_loop:=false')
+    sequencer.wait_for_log('published target/0')
     latched = ros_probe.wait_for_messages(programs, what='the latched program')[0]
     first = ros_processes.start('nv_sim_backend', 'sim_backend', '-p', 'time_scale:=0.0',
                                 name='backend-A')
@@ -299,5 +300,5 @@ def test_a_restarted_backend_picks_up_the_latched_program(ros_processes, ros_pro
     assert all(c.program.content_hash == latched.content_hash for c in from_b)
     # Without a new publication from the sequencer: it published once, at start-up.
     assert len(programs.messages) == 1
-    assert sequencer.log().count('published program') == 1
+    assert sequencer.log().count('published ') == 1
     assert sequencer.returncode is None and second.returncode is None

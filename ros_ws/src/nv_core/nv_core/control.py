@@ -468,3 +468,8 @@ def global_rate_optimum(depth: Optional[int], *, overhead_s: float = DEFAULT_OVE
     return RateOptimum(protocol='ramsey' if depth is None else 'qsp',
                        depth=1 if depth is None else depth, interrogation_time_s=t_opt,
                        rate_per_k2_s=-neg_rate(t_opt), fisher=f, angles_rad=ang)
+
+
+if __name__ == '__main__':      # python -m nv_core.control: the ROS-free commands
+    from nv_core.control_cli import main_as_module
+    main_as_module()

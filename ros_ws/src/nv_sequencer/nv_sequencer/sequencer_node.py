@@ -13,99 +13,352 @@
 # limitations under the License.
 
 """
-The sequencer node: decides which pulse program the sensor runs next.
+The sequencer node: which pulse program the sensor runs, and the closed loop that keeps it sharp.
 
-In this version it publishes a Ramsey program built from its parameters every ``period_s``
-seconds; the closed loop on the estimates comes with the sequencer issue.
+A thin node over ``nv_core``: the protocol library (:func:`nv_core.library.build_program`,
+:func:`nv_core.library.choose_protocol` for ``protocol:=auto``), the interlock check every
+backend applies (:func:`nv_core.simulation.apply_limits`), and the closed loop
+(:class:`nv_core.closed_loop.LoopController`: fringe localisation with a ladder of short
+Ramsey stages, then the target program with its working point retuned onto the estimate).
 
 Topics (relative to the node's namespace, default ``/nv``):
 
-- publishes ``program`` (``nv_msgs_py/msg/PulseProgram``)
-- publishes ``/diagnostics`` (``diagnostic_msgs/msg/DiagnosticArray``), once per ``period_s``
+- publishes ``program`` (``nv_msgs_py/msg/PulseProgram``, latched: transient-local, depth 1),
+  only when the program changes (a start, a parameter change, a stage of the localisation, a
+  retune); every program has a new ``program_id``, ``<kind>/<n>`` with kind ``target``,
+  ``stage<k>`` or ``retune``
+- subscribes ``estimate`` (``nv_msgs_py/msg/TemperatureEstimate``) with ``closed_loop:=true``
+- subscribes ``program_status`` (``nv_msgs_py/msg/ProgramStatus``): a program the backend
+  rejects is reported, and the last program it accepted is published again
+- publishes ``/diagnostics`` every ``period_s``: state, stage, running program, retunes, the
+  age of the last estimate (``silent`` at WARN after ``silence_timeout_s`` without one: the
+  last program keeps running), rejections
+
+Parameters (``--help`` lists them with their ranges): the target program (``protocol``
+``auto``/``ramsey``/``qsp``/``spin_echo``/``cpmg``, ``depth``, ``tau_s`` or ``t_over_t2star``
+(0: the library's default), ``t_p_s``, ``t_init_s``, ``t_read_s``, ``t_dead_s``, ``t_dose_s``,
+``shots``, ``operating_temperature_k``), the loop (``closed_loop``, ``localise``,
+``retune_fraction``, ``min_retune_interval_s``, ``search_low_k``, ``search_high_k``), and the
+backend's limits the sequencer respects (``max_depth``, ``optical_duty_max``,
+``microwave_duty_max``). Every change is validated by building the program (a value that
+makes no valid program is refused with the reason, the running program unchanged) and is
+published as a new program; a change of the target restarts the loop at the last estimate.
 """
 
+import os
 import sys
-from typing import Any, Dict, List, Optional
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from nv_bridge.conversions import program_to_msg
-from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, run_node
-from nv_bridge.qos import DEFAULT_QOS, PROGRAM_QOS
-from nv_core.errors import NVCoreError
-from nv_core.programs import PulseProgram, ramsey
-from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
-from rclpy.node import Node
+# Tiny linear algebra: a threaded BLAS only oversubscribes 2 cores (up to 8x slower). Set
+# before numpy is first imported (the entry point imports this module first).
+for _var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
+    os.environ.setdefault(_var, '1')
+
+import time  # noqa: E402, I100, I202
+from typing import Any, Dict, List, Optional, Tuple  # noqa: E402
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
+from nv_bridge.conversions import program_to_msg  # noqa: E402
+from nv_bridge.node_runtime import declare_parameters, health, parameter_values, \
+    ParameterSpec, run_node  # noqa: E402
+from nv_bridge.qos import DEFAULT_QOS, PROGRAM_QOS, RESULTS_QOS, STATUS_QOS  # noqa: E402
+from nv_core.closed_loop import LoopConfig, LoopController  # noqa: E402
+from nv_core.errors import FieldError, NVCoreError  # noqa: E402
+from nv_core.library import build_program, choose_protocol, PROTOCOLS  # noqa: E402
+from nv_core.programs import MAX_DEPTH, PulseProgram  # noqa: E402
+from nv_core.simulation import apply_limits, BackendLimits  # noqa: E402
+from nv_msgs_py.msg import ProgramStatus, TemperatureEstimate  # noqa: E402
+from nv_msgs_py.msg import PulseProgram as PulseProgramMsg  # noqa: E402
+from rclpy.node import Node  # noqa: E402
 
 #: Name of the executable (console script).
 PROGRAM = 'sequencer'
 #: What the executable does (its ``--help``).
-DESCRIPTION = 'NV thermometry sequencer node: publishes pulse programs on <ns>/program.'
+DESCRIPTION = ('NV thermometry sequencer node: publishes pulse programs on <ns>/program and '
+               'keeps the working point on <ns>/estimate.')
+#: Protocols of the ``protocol`` parameter.
+PROTOCOL_CHOICES = ('auto',) + tuple(PROTOCOLS)
 
 #: Parameters of the node.
 PARAMETERS = {
-    'period_s': ParameterSpec(1.0, 'Seconds between two published programs.', (0.01, 3600.0),
+    'protocol': ParameterSpec(
+        'auto', 'Target protocol: auto (the largest Fisher-information rate for the overhead, '
+        'pulse duration and dose floor), ramsey, qsp, spin_echo or cpmg.'),
+    'depth': ParameterSpec(10, 'Depth d of a qsp (angle-table depth) or cpmg (even) program.',
+                           (1, MAX_DEPTH)),
+    'tau_s': ParameterSpec(0.0, 'Free-evolution time per block tau [s] (0: from t_over_t2star '
+                           "or the library's optimum).", (0.0, 1.0e-3)),
+    't_over_t2star': ParameterSpec(0.0, 'Interrogation time t = d tau in units of T2* (0: the '
+                                   "library's optimum; ignored if tau_s > 0).", (0.0, 50.0)),
+    't_p_s': ParameterSpec(5.0e-8, 'Duration of each pulse (Euler block) [s].', (0.0, 1.0e-5)),
+    't_init_s': ParameterSpec(2.0e-6, 'Optical initialisation time [s].', (0.0, 1.0e-3)),
+    't_read_s': ParameterSpec(3.0e-7, 'Optical readout time [s].', (1.0e-9, 1.0e-3)),
+    't_dead_s': ParameterSpec(0.0, 'Dead time per cycle [s].', (0.0, 1.0e-3)),
+    't_dose_s': ParameterSpec(0.0, 'Optical-dose floor on the cycle time [s] (0: none).',
+                              (0.0, 1.0)),
+    'shots': ParameterSpec(1000, 'Shots per batch.', (1, 1_000_000_000)),
+    'operating_temperature_k': ParameterSpec(
+        305.0, 'Working point of the target program before any estimate [K].', (200.0, 400.0)),
+    'closed_loop': ParameterSpec(True, 'Follow the estimate: localise the fringe, retune the '
+                                 'working point (false: publish the target as configured).'),
+    'localise': ParameterSpec(True, 'Start with the fringe localisation (short-tau Ramsey '
+                              'ladder); false: start on the target.'),
+    'retune_fraction': ParameterSpec(0.1, 'Retune when the estimate has moved by this fraction '
+                                     'of the fringe width.', (0.01, 1.0)),
+    'min_retune_interval_s': ParameterSpec(0.2, 'Least wall time between two new programs [s].',
+                                           (0.0, 3600.0)),
+    'search_low_k': ParameterSpec(295.0, 'Low end of the localisation range [K] (the '
+                                  "estimator's prior).", (200.0, 400.0)),
+    'search_high_k': ParameterSpec(315.0, 'High end of the localisation range [K].',
+                                   (200.0, 400.0)),
+    'silence_timeout_s': ParameterSpec(5.0, 'Seconds without an estimate before /diagnostics '
+                                       'reports the estimator silent.', (0.1, 3600.0)),
+    'period_s': ParameterSpec(1.0, 'Seconds between two /diagnostics reports.', (0.01, 3600.0),
                               read_only=True),
-    'tau_s': ParameterSpec(1.0e-6, 'Free-evolution time of the Ramsey program [s].',
-                           (1.0e-9, 1.0e-3)),
-    'phase_rad': ParameterSpec(0.0, 'Readout phase of the Ramsey program [rad].',
-                               (-10.0, 10.0)),
-    'operating_temperature_k': ParameterSpec(305.0, 'Operating temperature of the program [K].',
-                                             (200.0, 400.0)),
-    'shots': ParameterSpec(1000, 'Shots per program.', (1, 10_000_000)),
+    'max_depth': ParameterSpec(MAX_DEPTH, "The backend's largest depth (never exceeded).",
+                               (1, MAX_DEPTH)),
+    'optical_duty_max': ParameterSpec(1.0, "The backend's optical-duty ceiling (1: off).",
+                                      (1e-6, 1.0)),
+    'microwave_duty_max': ParameterSpec(1.0, "The backend's microwave-duty ceiling (1: off).",
+                                        (1e-6, 1.0)),
 }
+#: Parameters that define the target program (a change rebuilds it).
+TARGET_PARAMETERS = ('protocol', 'depth', 'tau_s', 't_over_t2star', 't_p_s', 't_init_s',
+                     't_read_s', 't_dead_s', 't_dose_s', 'shots', 'operating_temperature_k')
+
+_TARGETS: Dict[Tuple, Tuple[PulseProgram, str]] = {}
 
 
-def build_program(values: Dict[str, Any]) -> PulseProgram:
+def build_target(values: Dict[str, Any]) -> Tuple[PulseProgram, str]:
     """
-    Return the Ramsey program of the parameter values ``values``.
+    Return the target program of the parameter values ``values`` and a description of it.
 
-    Also the node's parameter check (start-up and set-parameters alike): a combination of
-    values that makes no valid program raises :class:`nv_core.errors.ProgramError` naming the
-    field, and is refused.
+    Also the node's parameter check (start-up and set-parameters alike): values that make no
+    valid program, or one above the backend limits, raise a
+    :class:`~nv_core.errors.FieldError` naming the parameter, and are refused. Memoised on
+    the values (the check and the change build the same program).
     """
-    return ramsey(values['tau_s'], values['phase_rad'],
-                  operating_temperature_k=values['operating_temperature_k'],
-                  shots=values['shots'])
+    key = tuple(values[name] for name in PARAMETERS if name in TARGET_PARAMETERS
+                or name in ('max_depth', 'optical_duty_max', 'microwave_duty_max'))
+    if key in _TARGETS:
+        return _TARGETS[key]
+    protocol = values['protocol']
+    if protocol not in PROTOCOL_CHOICES:
+        raise FieldError('protocol', f'expected one of {list(PROTOCOL_CHOICES)}, got '
+                         f'{protocol!r}')
+    if not values['search_low_k'] < values['search_high_k']:
+        raise FieldError('search_low_k', 'expected search_low_k < search_high_k')
+    timing = {name: values[name]
+              for name in ('t_p_s', 't_init_s', 't_read_s', 't_dead_s', 't_dose_s')}
+    if protocol == 'auto':
+        overhead = values['t_init_s'] + values['t_read_s'] + values['t_dead_s']
+        choice = choose_protocol(overhead, values['t_p_s'], values['t_dose_s'],
+                                 shots=values['shots'],
+                                 operating_temperature_k=values['operating_temperature_k'])
+        # auto splits the overhead as the paper does; keep the configured split instead.
+        program = choice.program.replace(**timing)
+        text = (f'auto: {choice.protocol} d = {choice.depth}, t = '
+                f'{choice.t_over_t2star:.3g} T2*, expected rate gain over Ramsey '
+                f'{choice.gain_rate_over_ramsey:.4g}')
+    else:
+        depth = values['depth'] if protocol in ('qsp', 'cpmg') else None
+        n_blocks = depth if depth else (2 if protocol == 'spin_echo' else 1)
+        t_kwargs = ({'interrogation_time_s': values['tau_s'] * n_blocks}
+                    if values['tau_s'] > 0.0 else
+                    {'t_over_t2star': values['t_over_t2star']}
+                    if values['t_over_t2star'] > 0.0 else {})
+        try:
+            program = build_program(protocol, depth=depth, shots=values['shots'],
+                                    operating_temperature_k=values['operating_temperature_k'],
+                                    **timing, **t_kwargs)
+        except FieldError as error:
+            field = {'interrogation_time_s': 'tau_s'}.get(error.field, error.field)
+            raise FieldError(field, error.reason) from None
+        text = f'{protocol} d = {program.depth}, tau = {program.tau_s:.4g} s'
+    limits = backend_limits(values)
+    try:
+        apply_limits(program, limits)
+    except FieldError as error:
+        raise FieldError(error.field, f'{error.reason} (the backend limits configured here)'
+                         ) from None
+    _TARGETS[key] = (program, text)
+    return program, text
+
+
+def backend_limits(values: Dict[str, Any]) -> BackendLimits:
+    """Return the backend's limits as configured on the sequencer (reject, never stretch)."""
+    return BackendLimits(max_depth=values['max_depth'],
+                         optical_duty_max=values['optical_duty_max'],
+                         microwave_duty_max=values['microwave_duty_max'])
+
+
+def check_parameters(values: Dict[str, Any]) -> None:
+    """Check the parameter values together: they must make a valid target program."""
+    build_target(values)
 
 
 class SequencerNode(Node):
-    """Publishes the pulse program the sensor should run."""
+    """Publishes the pulse program the sensor should run, and closes the loop on the estimate."""
 
     def __init__(self, **node_options: Any) -> None:
         super().__init__('nv_sequencer', namespace='nv', **node_options)
-        declare_parameters(self, PARAMETERS, check=build_program)
+        declare_parameters(self, PARAMETERS, check=check_parameters)
         # Latched (transient-local, depth 1): a backend started later gets the current program.
         self._program_pub = self.create_publisher(PulseProgramMsg, 'program', PROGRAM_QOS)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                       DEFAULT_QOS)
+        self._estimate_sub = self.create_subscription(
+            TemperatureEstimate, 'estimate', self._on_estimate, RESULTS_QOS)
+        self._status_sub = self.create_subscription(ProgramStatus, 'program_status',
+                                                    self._on_status, STATUS_QOS)
         self._published = 0
-        self._timer = self.create_timer(self.get_parameter('period_s').value, self._on_timer)
-        self.get_logger().info(
-            f'sequencer started: publishing on {self._program_pub.topic_name} now and every '
-            f'{self.get_parameter("period_s").value} s')
-        self._on_timer()
+        self._sent: Dict[str, PulseProgram] = {}       # program_id -> program, recent ones
+        self._accepted: Optional[Tuple[str, PulseProgram]] = None
+        self._rejected: Dict[str, int] = {}
+        self._estimates = 0
+        self._last_estimate_wall: Optional[float] = None
+        self._last_estimate: Optional[TemperatureEstimate] = None
+        self._silent_reported = False
+        self._current: Optional[Tuple[str, PulseProgram]] = None
+        self._setup(start=True)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
+        self._timer = self.create_timer(self.get_parameter('period_s').value,
+                                        self._publish_diagnostics)
+        self._publish_diagnostics()
 
-    def _build_program(self) -> PulseProgramMsg:
-        program = build_program({name: self.get_parameter(name).value for name in PARAMETERS})
-        msg = program_to_msg(program, program_id=f'ramsey/{self._published}')
+    # -------------------------------------------------------------------- setup
+    def _setup(self, start: bool) -> None:
+        values = parameter_values(self, PARAMETERS)
+        self._target, self._target_text = build_target(values)
+        self._limits = backend_limits(values)
+        self._controller: Optional[LoopController] = None
+        if values['closed_loop']:
+            config = LoopConfig(self._target, retune_fraction=values['retune_fraction'],
+                                min_retune_interval_s=values['min_retune_interval_s'],
+                                search_low_k=values['search_low_k'],
+                                search_high_k=values['search_high_k'])
+            self._controller = LoopController(config)
+            now = time.monotonic()
+            if values['localise'] or not start:
+                program = self._controller.start(now, self._last_estimate)
+            else:
+                program = self._controller.start_tracking(now)
+            self._send(program, self._kind(), self._controller.reason)
+        else:
+            self._send(self._target, 'target', self._target_text)
+        self.get_logger().info(
+            f'sequencer {"started" if start else "reconfigured"}: target {self._target_text}; '
+            f'closed loop {"on" if self._controller else "off"}; publishing on '
+            f'{self._program_pub.topic_name}')
+
+    def _on_parameters_set(self, parameters: List[Any]) -> None:
+        # After an accepted change (checked by declare_parameters' callback).
+        if any(p.name not in ('silence_timeout_s',) for p in parameters):
+            self._setup(start=False)
+
+    def _kind(self) -> str:
+        ctl = self._controller
+        if ctl is None or ctl.state == 'tracking':
+            return 'target' if ctl is None or not ctl.retunes else 'retune'
+        return f'stage{ctl.stage}'
+
+    # ---------------------------------------------------------------- programs
+    def _send(self, program: PulseProgram, kind: str, reason: str) -> None:
+        try:
+            apply_limits(program, self._limits)     # never publish what the backend rejects
+        except NVCoreError as error:
+            self._count_rejection('sequencer:' + str(getattr(error, 'field', 'program')))
+            self.get_logger().error(f'not published ({reason}): {error}; the running program '
+                                    'stays', throttle_duration_sec=5.0)
+            return
+        program_id = f'{kind}/{self._published}'
+        msg = program_to_msg(program, program_id=program_id)
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = self.get_namespace().strip('/')
-        return msg
-
-    def _on_timer(self) -> None:
-        try:
-            msg = self._build_program()
-        except NVCoreError as error:
-            self.get_logger().error(f'cannot build the program: {error}')
-            self._publish_diagnostics(DiagnosticStatus.ERROR, str(error))
-            return
         self._program_pub.publish(msg)
         self._published += 1
-        self.get_logger().info(f'published program {msg.program_id} ({msg.content_hash[:12]})')
-        self._publish_diagnostics(DiagnosticStatus.OK, f'{self._published} programs published')
+        self._current = (program_id, program)
+        self._sent[program_id] = program
+        if len(self._sent) > 64:
+            self._sent.pop(next(iter(self._sent)))
+        self.get_logger().info(f'published {program_id} ({program.protocol} d = '
+                               f'{program.depth}, tau {program.tau_s:.4g} s, working point '
+                               f'{program.operating_temperature_k:.4f} K): {reason}')
 
-    def _publish_diagnostics(self, level: bytes, message: str) -> None:
-        self._diagnostics_pub.publish(health(self, level, message, 'nv_sequencer'))
+    def _on_status(self, msg: ProgramStatus) -> None:
+        program = self._sent.get(msg.program_id)
+        if program is None:
+            return                                  # somebody else's program
+        if msg.accepted:
+            self._accepted = (msg.program_id, program)
+            return
+        self._count_rejection(str(msg.field) or 'program')
+        self.get_logger().error(f'the backend rejected {msg.program_id}: {msg.field}: '
+                                f'{msg.reason}')
+        if self._accepted is not None and self._current is not None \
+                and self._current[0] == msg.program_id:
+            program_id, program = self._accepted
+            self._send(program, 'fallback', f'the backend rejected {msg.program_id}: back to '
+                       f'{program_id}')
+
+    def _count_rejection(self, kind: str) -> None:
+        self._rejected[kind] = self._rejected.get(kind, 0) + 1
+
+    # ---------------------------------------------------------------- estimates
+    def _on_estimate(self, msg: TemperatureEstimate) -> None:
+        self._estimates += 1
+        self._last_estimate = msg
+        self._last_estimate_wall = time.monotonic()
+        if self._silent_reported:
+            self._silent_reported = False
+            self.get_logger().info('estimates again')
+        if self._controller is None:
+            return
+        try:
+            program = self._controller.on_estimate(msg, self._last_estimate_wall)
+        except NVCoreError as error:
+            self._count_rejection('estimate')
+            self.get_logger().warning(f'estimate ignored: {error}', throttle_duration_sec=5.0)
+            return
+        if program is not None:
+            self._send(program, self._kind(), self._controller.reason)
+
+    # -------------------------------------------------------------- diagnostics
+    def _publish_diagnostics(self) -> None:
+        level = DiagnosticStatus.OK
+        ctl = self._controller
+        age = (None if self._last_estimate_wall is None
+               else time.monotonic() - self._last_estimate_wall)
+        timeout = self.get_parameter('silence_timeout_s').value
+        silent = ctl is not None and age is not None and age > timeout
+        parts = [f'running {self._current[0] if self._current else "nothing"}',
+                 f'state {ctl.state if ctl else "open loop"}'
+                 + (f' (stage {ctl.stage})' if ctl is not None and ctl.stage is not None
+                    else ''),
+                 f'{self._published} programs published',
+                 f'{ctl.retunes if ctl else 0} retunes',
+                 f'{self._estimates} estimates']
+        if silent:
+            level = DiagnosticStatus.WARN
+            parts.append(f'estimator silent for {age:.1f} s: the last program keeps running')
+            if not self._silent_reported:
+                self._silent_reported = True
+                self.get_logger().warning(parts[-1])
+        if self._rejected:
+            level = max(level, DiagnosticStatus.WARN)
+            parts.append('rejections ' + ', '.join(
+                f'{k}: {v}' for k, v in sorted(self._rejected.items())))
+        array = health(self, level, '; '.join(parts), 'nv_sequencer')
+        status = array.status[0]
+        values = {'state': ctl.state if ctl else 'open_loop',
+                  'stage': '' if ctl is None or ctl.stage is None else str(ctl.stage),
+                  'program_id': self._current[0] if self._current else '',
+                  'programs_published': str(self._published),
+                  'retunes': str(ctl.retunes if ctl else 0),
+                  'estimates': str(self._estimates),
+                  'estimate_age_s': '' if age is None else f'{age:.3f}',
+                  'target': self._target_text}
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        self._diagnostics_pub.publish(array)
 
 
 def main(args: Optional[List[str]] = None) -> int:

@@ -1,0 +1,440 @@
+# Copyright 2026 The NV Thermometry Suite Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The closed loop of the sequencer: fringe windows, retunes, the localisation ladder, and the loop.
+
+The closed-loop runs are ROS-free: the backend's sampler (:class:`SimulatedSensor`, seeded),
+the estimator's filter (:class:`TemperatureFilter`, the estimator node's default prior
+[295, 315] K) and :class:`LoopController`, with program switches as the node makes them: each
+batch is run with the program armed at the time and enters the filter with that program.
+"""
+
+import math
+
+import numpy as np
+from nv_core.analysis import optimize_readout_phase
+from nv_core.angle_table import load_default_angle_table
+from nv_core.closed_loop import (first_stage_tau_s, fringe_width_k, fringe_window_k,
+                                 LoopConfig, LoopController, retune_program, schedule_taus)
+from nv_core.errors import OptionError
+from nv_core.inference import recommended_drift_k2_per_s, TemperatureFilter
+from nv_core.inference.diagnostics import fisher_diagnostics
+from nv_core.programs import ramsey, resonant_frequency_hz
+from nv_core.response import response
+from nv_core.simulation import SimulatedSensor
+from nv_core.simulation.backend import BackendLimits
+from nv_core.simulation.trajectories import TemperatureTrajectory
+from nv_core.transduction import qubit_frequency_rad_s
+import pytest
+
+T_C_K = 305.15
+
+
+def target_d10(shots=10_000):
+    """Return the shipped QSP d = 10 program at t = 3 T2* (the paper's Table summary)."""
+    return load_default_angle_table().lookup(10, 3.0).program(shots=shots)
+
+
+def phase_ramsey(tau_s, temperature_k=305.0):
+    """Return the phase-optimised Ramsey program resonant at ``temperature_k``."""
+    return optimize_readout_phase(ramsey(tau_s, 0.0,
+                                         operating_temperature_k=temperature_k)).program
+
+
+def estimate(mean_k, width_k, modes=1, main=1.0):
+    """Return an estimate dict with a credible interval of ``width_k`` around ``mean_k``."""
+    return {'mean_k': mean_k, 'credible_low_k': mean_k - 0.5 * width_k,
+            'credible_high_k': mean_k + 0.5 * width_k, 'modes': modes,
+            'main_mode_probability': main}
+
+
+# ----------------------------------------------------------------------------- fringe window
+class TestFringeWindow:
+
+    @pytest.mark.parametrize('tau_s', [pytest.param(1e-6, id='1us'),
+                                       pytest.param(2.32e-7, id='232ns')])
+    def test_ramsey_edges_at_quarter_phase(self, tau_s):
+        # z ~ -A sin(theta): the extrema sit at theta = (omega_q(T) - omega_q(T0)) tau = -+ pi/2
+        # (up to the slow T-dependence of the decay envelope).
+        prog = phase_ramsey(tau_s)
+        low, high = fringe_window_k(prog)
+        omega0 = qubit_frequency_rad_s(305.0)
+        phases = [(qubit_frequency_rad_s(t) - omega0) * tau_s for t in (low, high)]
+        np.testing.assert_allclose(np.abs(phases), 0.5 * math.pi, rtol=2e-3)
+        assert low < 305.0 < high
+
+    def test_d10_window_is_monotonic_and_bounded_by_extrema(self):
+        prog = target_d10()
+        low, high = fringe_window_k(prog)
+        inside = response(prog, np.linspace(low + 1e-4, high - 1e-4, 2001)).dz_dt_per_k
+        assert np.all(np.sign(inside) == np.sign(inside[1000]))
+        np.testing.assert_allclose(response(prog, np.array([low, high])).dz_dt_per_k, 0.0,
+                                   atol=1e-6 * abs(float(inside[1000])))
+        beyond = response(prog, np.array([low - 2e-3, high + 2e-3])).dz_dt_per_k
+        assert np.all(np.sign(beyond) != np.sign(inside[1000]))
+        # Narrower than the 1 us Ramsey window, about pi / (kappa t_eff) (t_eff = 2.32 us).
+        assert 0.10 < fringe_width_k(prog) < 0.13 < fringe_width_k(phase_ramsey(1e-6))
+
+    def test_program_at_an_extremum_sits_on_the_window_edge(self):
+        # Ramsey with phase 0 resonant at T0: z ~ -cos(theta) has its extremum at T0 (its
+        # slope there comes only from the decay envelope), so T0 is an edge of the window.
+        prog = ramsey(1e-6, 0.0, operating_temperature_k=305.0)
+        low, high = fringe_window_k(prog)
+        assert min(305.0 - low, high - 305.0) < 1e-3
+        np.testing.assert_allclose(high - low, fringe_width_k(phase_ramsey(1e-6)), rtol=0.05)
+
+
+# ----------------------------------------------------------------------------- retune
+class TestRetuneProgram:
+
+    def test_ramsey_rebuilt_on_the_steepest_point(self):
+        old = phase_ramsey(1e-6, 305.0)
+        edge = fringe_window_k(old)[1]           # the old program's fringe extremum
+        new = retune_program(old, edge)
+        assert new.operating_temperature_k == edge
+        assert new.mw_frequency_hz == resonant_frequency_hz(edge)
+        assert new.content_hash() != old.content_hash()
+        res = response(new, edge)
+        np.testing.assert_allclose(float(res.z), 0.0, atol=1e-3)
+        best = optimize_readout_phase(new)
+        np.testing.assert_allclose(abs(float(res.dz_dt_per_k)), best.chi_per_k, rtol=1e-9)
+        # Left where it was, the old program is insensitive there.
+        assert abs(float(response(old, edge).dz_dt_per_k)) < 1e-6 * best.chi_per_k
+
+    def test_qsp_keeps_its_angles_and_its_working_point(self):
+        old = target_d10()
+        new = retune_program(old, 305.6)
+        assert new.euler_rad == old.euler_rad and new.tau_s == old.tau_s
+        assert new.shots == old.shots and new.t_init_s == old.t_init_s
+        z0 = float(response(old, 305.0).z)
+        np.testing.assert_allclose(float(response(new, 305.6).z), z0, atol=2e-3)
+        # The slope follows kappa(T): same response in theta, rescaled.
+        low, high = fringe_window_k(new)
+        assert low < 305.6 < high
+
+
+# ----------------------------------------------------------------------------- schedule
+class TestSchedule:
+
+    def test_geometric_ladder(self):
+        taus = schedule_taus(1e-8, 2.0, 1e-6)
+        np.testing.assert_allclose(np.array(taus[1:-1]) / np.array(taus[:-2]), 2.0)
+        assert taus[0] == 1e-8 and taus[-1] == 1e-6
+        assert math.sqrt(2.0) <= taus[-1] / taus[-2] < 2.0 * math.sqrt(2.0)
+
+    def test_default_ladder_covers_the_search_range(self):
+        ctrl = LoopController(LoopConfig(target=target_d10()))
+        taus = ctrl.taus
+        assert taus[-1] == pytest.approx(1e-6)              # T2* / 2
+        np.testing.assert_allclose(taus[0], first_stage_tau_s(305.0, 295.0, 315.0))
+        assert 1e-8 < taus[0] < 2e-8
+        low, high = fringe_window_k(ctrl.stage_at(0, 305.0))
+        assert low < 295.0 and high > 315.0
+        widths = [ctrl.width(ctrl.stage_at(k, 305.0)) for k in range(len(taus))]
+        assert all(a > b for a, b in zip(widths, widths[1:]))
+        assert widths[-1] > fringe_width_k(target_d10())
+
+    def test_stages_carry_the_target_timing(self):
+        target = target_d10(shots=777).replace(t_init_s=3e-6, t_dose_s=2e-5)
+        stage = LoopController(LoopConfig(target=target)).stage_at(2, 304.5)
+        assert stage.protocol == 'ramsey' and stage.shots == 777
+        assert (stage.t_init_s, stage.t_dose_s, stage.t_p_s) == (3e-6, 2e-5, target.t_p_s)
+        assert stage.operating_temperature_k == 304.5
+
+
+# ----------------------------------------------------------------------------- decisions
+def tracking_controller(**options):
+    """Return a controller brought to tracking at 305.0 K by one narrow estimate at t = 1 s."""
+    options.setdefault('min_retune_interval_s', 0.2)
+    ctrl = LoopController(LoopConfig(target=target_d10(), **options))
+    ctrl.start(0.0)
+    program = ctrl.on_estimate(estimate(305.0, 0.02), 1.0)
+    assert ctrl.state == 'tracking' and program.operating_temperature_k == 305.0
+    return ctrl
+
+
+class TestRetuneRule:
+
+    def test_threshold(self):
+        ctrl = tracking_controller()
+        threshold = 0.1 * ctrl.width(ctrl.program)
+        assert ctrl.on_estimate(estimate(305.0 + 0.9 * threshold, 0.02), 2.0) is None
+        assert ctrl.reason.startswith('tracking: offset')
+        new = ctrl.on_estimate(estimate(305.0 + 1.1 * threshold, 0.02), 3.0)
+        assert new is not None and ctrl.reason.startswith('retune')
+        assert new.operating_temperature_k == 305.0 + 1.1 * threshold
+
+    def test_threshold_is_a_fraction_of_the_window(self):
+        ctrl = tracking_controller(retune_fraction=0.3)
+        threshold = 0.3 * ctrl.width(ctrl.program)
+        assert ctrl.on_estimate(estimate(305.0 - 0.95 * threshold, 0.02), 2.0) is None
+        assert ctrl.on_estimate(estimate(305.0 - 1.05 * threshold, 0.02), 3.0) is not None
+
+    def test_rate_limit(self):
+        ctrl = tracking_controller(min_retune_interval_s=0.5)
+        step = 0.2 * ctrl.width(ctrl.program)
+        first = ctrl.on_estimate(estimate(305.0 + step, 0.02), 2.0)
+        assert first is not None
+        assert ctrl.on_estimate(estimate(305.0 + 2 * step, 0.02), 2.3) is None
+        assert 'rate-limited' in ctrl.reason
+        second = ctrl.on_estimate(estimate(305.0 + 2 * step, 0.02), 2.5)
+        assert second is not None and second.content_hash() != first.content_hash()
+        assert ctrl.retunes == 3          # hand-over, two retunes
+
+    def test_hysteresis(self):
+        ctrl = tracking_controller()
+        threshold = 0.1 * ctrl.width(ctrl.program)
+        moved = 305.0 + 1.5 * threshold
+        new = ctrl.on_estimate(estimate(moved, 0.02), 2.0)
+        assert new.operating_temperature_k == moved           # to the estimate itself
+        # Half-way back is within the threshold of the new centre: no re-trigger.
+        assert ctrl.on_estimate(estimate(305.0 + 0.75 * threshold, 0.02), 3.0) is None
+        assert ctrl.program is new
+        back = ctrl.on_estimate(estimate(305.0, 0.02), 4.0)
+        assert back is not None and back.operating_temperature_k == 305.0
+
+    def test_every_retune_is_a_new_program(self):
+        ctrl = tracking_controller(min_retune_interval_s=0.0)
+        step = 0.15 * ctrl.width(ctrl.program)
+        hashes = {ctrl.program.content_hash()}
+        for i in range(1, 6):
+            prog = ctrl.on_estimate(estimate(305.0 + i * step, 0.02), 1.0 + i)
+            hashes.add(prog.content_hash())
+            np.testing.assert_allclose(prog.mw_frequency_hz,
+                                       resonant_frequency_hz(305.0 + i * step))
+        assert len(hashes) == 6
+
+    @pytest.mark.parametrize('est, word', [
+        pytest.param(estimate(305.0, 0.02, modes=2, main=0.6), 'modes', id='multimodal'),
+        pytest.param(estimate(305.0, 0.5), 'credible width', id='widened'),
+        pytest.param(estimate(305.3, 0.02), 'outside the fringe window', id='jump'),
+    ])
+    def test_lost_lock_goes_back_to_localisation(self, est, word):
+        ctrl = tracking_controller()
+        program = ctrl.on_estimate(est, 1.01)          # at once: not rate-limited
+        assert ctrl.state == 'localising' and program is ctrl.program
+        assert program.protocol == 'ramsey' and 'lost lock' in ctrl.reason
+        assert word in ctrl.reason
+        # Re-entered at the longest stage the estimate fits into.
+        width = est['credible_high_k'] - est['credible_low_k']
+        if est['modes'] == 1:
+            assert width < 0.5 * ctrl.width(program)
+            if ctrl.stage + 1 < len(ctrl.taus):
+                longer = ctrl.stage_at(ctrl.stage + 1, est['mean_k'])
+                assert width >= 0.5 * ctrl.width(longer)
+        else:
+            assert ctrl.stage == 0
+
+    def test_small_second_mode_keeps_the_lock(self):
+        ctrl = tracking_controller()
+        assert ctrl.on_estimate(estimate(305.0, 0.02, modes=2, main=0.95), 2.0) is None
+        assert ctrl.state == 'tracking'
+
+
+class TestLocalisation:
+
+    def test_start_at_stage_zero_on_the_target_point(self):
+        ctrl = LoopController(LoopConfig(target=target_d10()))
+        program = ctrl.start(0.0)
+        assert (ctrl.state, ctrl.stage) == ('localising', 0)
+        assert program.tau_s == ctrl.taus[0] and program.operating_temperature_k == 305.0
+
+    def test_advance_skips_to_the_longest_fitting_stage(self):
+        ctrl = LoopController(LoopConfig(target=target_d10()))
+        ctrl.start(0.0)
+        width3 = ctrl.width(ctrl.stage_at(3, 304.6))
+        width4 = ctrl.width(ctrl.stage_at(4, 304.6))
+        w = 0.5 * (0.5 * width3 + 0.5 * width4)
+        program = ctrl.on_estimate(estimate(304.6, w), 1.0)
+        assert ctrl.stage == 3 and program.tau_s == ctrl.taus[3]
+        assert program.operating_temperature_k == 304.6
+
+    def test_no_advance_while_multimodal(self):
+        ctrl = LoopController(LoopConfig(target=target_d10()))
+        ctrl.start(0.0)
+        assert ctrl.on_estimate(estimate(304.6, 0.01, modes=3, main=0.8), 1.0) is None
+        assert ctrl.stage == 0
+        assert ctrl.on_estimate(estimate(304.6, 0.01, modes=3, main=0.995), 2.0) is not None
+        assert ctrl.state == 'tracking'
+
+    def test_handover_threshold(self):
+        ctrl = LoopController(LoopConfig(target=target_d10()))
+        ctrl.start(0.0)
+        w_target = ctrl.width(ctrl.target_at(304.4))
+        ctrl.on_estimate(estimate(304.4, 0.8 * w_target), 1.0)
+        assert ctrl.state == 'localising' and ctrl.stage == len(ctrl.taus) - 1
+        program = ctrl.on_estimate(estimate(304.4, 0.7 * w_target), 2.0)
+        assert ctrl.state == 'tracking' and ctrl.stage is None
+        assert program.protocol == 'qsp' and program.operating_temperature_k == 304.4
+
+    def test_stage_changes_are_rate_limited(self):
+        ctrl = LoopController(LoopConfig(target=target_d10(), min_retune_interval_s=1.0))
+        ctrl.start(0.0)
+        assert ctrl.on_estimate(estimate(304.6, 0.05), 0.5) is None
+        assert 'rate-limited' in ctrl.reason and ctrl.stage == 0
+        assert ctrl.on_estimate(estimate(304.6, 0.05), 1.0) is not None
+
+    def test_centres_are_clipped_into_the_search_range(self):
+        ctrl = LoopController(LoopConfig(target=target_d10()))
+        ctrl.start(0.0)
+        program = ctrl.on_estimate(estimate(330.0, 4.0), 1.0)
+        assert program.operating_temperature_k == 315.0
+
+    def test_estimate_as_an_object(self):
+        class Message:
+            mean_k, credible_low_k, credible_high_k = 304.4, 304.39, 304.41
+            modes, main_mode_probability = 1, 1.0
+
+        ctrl = LoopController(LoopConfig(target=target_d10()))
+        ctrl.start(0.0)
+        assert ctrl.on_estimate(Message(), 1.0).protocol == 'qsp'
+
+
+class TestErrors:
+
+    def test_estimate_before_start(self):
+        ctrl = LoopController(LoopConfig(target=target_d10()))
+        with pytest.raises(OptionError):
+            ctrl.on_estimate(estimate(305.0, 0.1), 0.0)
+
+    def test_missing_field(self):
+        ctrl = LoopController(LoopConfig(target=target_d10()))
+        ctrl.start(0.0)
+        bad = estimate(305.0, 0.1)
+        del bad['modes']
+        with pytest.raises(OptionError):
+            ctrl.on_estimate(bad, 1.0)
+        assert ctrl.state == 'localising' and ctrl.stage == 0
+
+    def test_non_finite_field(self):
+        ctrl = LoopController(LoopConfig(target=target_d10()))
+        ctrl.start(0.0)
+        with pytest.raises(OptionError):
+            ctrl.on_estimate(estimate(float('nan'), 0.1), 1.0)
+
+    @pytest.mark.parametrize('options', [
+        pytest.param({'retune_fraction': 0.0}, id='retune-zero'),
+        pytest.param({'retune_fraction': 0.5}, id='retune-half'),
+        pytest.param({'min_retune_interval_s': -1.0}, id='interval'),
+        pytest.param({'tau_ratio': 1.0}, id='ratio'),
+        pytest.param({'search_low_k': 310.0, 'search_high_k': 300.0}, id='range'),
+        pytest.param({'handover_fraction': 0.9, 'lost_width_fraction': 0.8}, id='hysteresis'),
+        pytest.param({'first_tau_s': 0.0}, id='first-tau'),
+        pytest.param({'stage_shots': 0}, id='shots'),
+        pytest.param({'target_builder': 3}, id='builder'),
+    ])
+    def test_bad_config(self, options):
+        with pytest.raises(OptionError):
+            LoopConfig(target=target_d10(), **options)
+
+    def test_target_must_be_a_program(self):
+        with pytest.raises(OptionError):
+            LoopConfig(target=target_d10().to_dict())
+
+
+# ----------------------------------------------------------------------------- the loop
+class HoldThenRamp(TemperatureTrajectory):
+    """T(t) = T0 until t_ramp, then T0 + r (t - t_ramp)."""
+
+    kind = 'hold_then_ramp'
+
+    def __init__(self, temperature_k, ramp_start_s, rate_k_per_s):
+        self.temperature0_k = temperature_k
+        self.ramp_start_s = ramp_start_s
+        self.rate_k_per_s = rate_k_per_s
+
+    def _value(self, t):
+        return self.temperature0_k + self.rate_k_per_s * max(0.0, t - self.ramp_start_s)
+
+
+RAMP_K_PER_S = 0.05
+HOLD_S = 5.0
+RAMP_S = 30.0
+START_K = 305.0 - 0.6
+
+
+@pytest.fixture(scope='module')
+def closed_loop_run():
+    """Run the loop: 0.6 K below the target's point for 5 s, then 0.05 K/s for 30 s."""
+    target = target_d10()
+    ctrl = LoopController(LoopConfig(target=target))
+    # The filter's drift for the ramp, from the target's information rate at T_c (the
+    # sequencer knows the target and could set it on the estimator).
+    info = fisher_diagnostics(ctrl.target_at(T_C_K), T_C_K).info_per_second_k2_s
+    filt = TemperatureFilter(295.0, 315.0,
+                             drift_k2_per_s=recommended_drift_k2_per_s(RAMP_K_PER_S, info))
+    clock = [0.0]
+    # The backend's own rate limit on the lab clock: every program must be accepted.
+    sensor = SimulatedSensor(HoldThenRamp(START_K, HOLD_S, RAMP_K_PER_S),
+                             np.random.default_rng(20260309),
+                             limits=BackendLimits(max_programs_per_s=10.0),
+                             clock=lambda: clock[0])
+    sensor.arm(ctrl.start(0.0))
+    rows, programs = [], [sensor.armed.program]
+    while sensor.lab_time_s < HOLD_S + RAMP_S:
+        batch = sensor.run()
+        clock[0] = batch.lab_end_s
+        filt.update(sensor.armed.program, batch.histogram, lab_time_end_s=batch.lab_end_s)
+        est = filt.summary()
+        new = ctrl.on_estimate(est, batch.lab_end_s)
+        rows.append((batch.lab_end_s, batch.true_temperature_k, est.mean_k, est.credible_low_k,
+                     est.credible_high_k, est.modes, ctrl.state))
+        if new is not None:
+            sensor.arm(new)
+            programs.append(new)
+    return rows, programs
+
+
+class TestClosedLoop:
+
+    def test_localises_then_tracks(self, closed_loop_run):
+        rows, programs = closed_loop_run
+        states = [r[6] for r in rows]
+        first = states.index('tracking')
+        assert rows[first][0] < 3.0                        # lab seconds to localise
+        assert all(s == 'tracking' for s in states[first:])
+        # The ladder ran Ramsey stages of growing tau, then the d = 10 target.
+        stages = [p.tau_s for p in programs if p.protocol == 'ramsey']
+        assert len(set(stages)) >= 4 and stages == sorted(stages)
+        assert all(p.protocol == 'qsp' and p.depth == 10 for p in programs[len(stages):])
+        # It began beyond one fringe of the target: the first target window misses 305 K.
+        low, high = fringe_window_k(target_d10())
+        assert not low <= START_K <= high
+
+    def test_converges_within_the_credible_interval(self, closed_loop_run):
+        rows, _ = closed_loop_run
+        first = [r[6] for r in rows].index('tracking')
+        hold = [r for r in rows[first:] if r[0] < HOLD_S]
+        covered = [lo <= t <= hi for _, t, _, lo, hi, _, _ in hold]
+        assert np.mean(covered) > 0.9
+        _, truth, mean, low, high, modes, _ = hold[-1]
+        assert low <= truth <= high and modes == 1
+        assert abs(mean - truth) < 0.05
+
+    def test_follows_the_ramp_without_losing_lock(self, closed_loop_run):
+        rows, programs = closed_loop_run
+        ramp = [r for r in rows if r[0] > HOLD_S]
+        truths = np.array([r[1] for r in ramp])
+        assert truths[0] < T_C_K - 0.5 and truths[-1] > T_C_K + 0.5
+        err = np.array([abs(r[2] - r[1]) for r in ramp])
+        widths = np.array([r[4] - r[3] for r in ramp])
+        assert np.all(err < 3.0 * widths)
+        assert all(r[6] == 'tracking' for r in ramp)
+        covered = np.mean([lo <= t <= hi for _, t, _, lo, hi, _, _ in ramp])
+        assert covered > 0.9
+        # The working point followed: retuned programs spread along the ramp, all distinct.
+        points = [p.operating_temperature_k for p in programs if p.protocol == 'qsp']
+        assert max(points) > truths[-1] - 0.1 and len(points) > 30
+        assert len({p.content_hash() for p in programs}) == len(programs)
