@@ -2,10 +2,10 @@
 /**/nv_sequencer:
   ros__parameters:
     period_s: 1.0
-    tau_s: 1.0e-6
-    phase_rad: 0.0
+    protocol: auto
     operating_temperature_k: 305.0
     shots: 1000
+    closed_loop: true
 /**/nv_sim_backend:
   ros__parameters:
     true_temperature_k: 305.0

@@ -219,6 +219,7 @@ class SequencerNode(Node):
         self._last_estimate: Optional[TemperatureEstimate] = None
         self._silent_reported = False
         self._current: Optional[Tuple[str, PulseProgram]] = None
+        self._started_wall = time.monotonic()
         self._setup(start=True)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self._timer = self.create_timer(self.get_parameter('period_s').value,
@@ -229,7 +230,9 @@ class SequencerNode(Node):
     def _setup(self, start: bool) -> None:
         values = parameter_values(self, PARAMETERS)
         self._target, self._target_text = build_target(values)
-        self._limits = backend_limits(values)
+        self._stretch_limits = BackendLimits(
+            max_depth=values['max_depth'], optical_duty_max=values['optical_duty_max'],
+            microwave_duty_max=values['microwave_duty_max'], on_duty_violation='stretch')
         self._controller: Optional[LoopController] = None
         if values['closed_loop']:
             config = LoopConfig(self._target, retune_fraction=values['retune_fraction'],
@@ -263,13 +266,20 @@ class SequencerNode(Node):
 
     # ---------------------------------------------------------------- programs
     def _send(self, program: PulseProgram, kind: str, reason: str) -> None:
+        # Never publish what the backend would reject: a program above a duty ceiling (a
+        # short-tau stage of the ladder has the target's laser time in a shorter cycle) gets
+        # its idle time stretched to meet it, as the backend's stretch policy would.
         try:
-            apply_limits(program, self._limits)     # never publish what the backend rejects
+            report = apply_limits(program, self._stretch_limits)
         except NVCoreError as error:
             self._count_rejection('sequencer:' + str(getattr(error, 'field', 'program')))
             self.get_logger().error(f'not published ({reason}): {error}; the running program '
                                     'stays', throttle_duration_sec=5.0)
             return
+        if report.stretched:
+            program = report.program
+            reason += (f'; idle stretched to t_dose_s {program.t_dose_s:.4g} s (cycle x '
+                       f'{report.stretch_factor:.4g}) for the duty ceilings')
         program_id = f'{kind}/{self._published}'
         msg = program_to_msg(program, program_id=program_id)
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -326,10 +336,12 @@ class SequencerNode(Node):
     def _publish_diagnostics(self) -> None:
         level = DiagnosticStatus.OK
         ctl = self._controller
-        age = (None if self._last_estimate_wall is None
-               else time.monotonic() - self._last_estimate_wall)
+        now = time.monotonic()
+        age = None if self._last_estimate_wall is None else now - self._last_estimate_wall
+        quiet = now - (self._started_wall if self._last_estimate_wall is None
+                       else self._last_estimate_wall)
         timeout = self.get_parameter('silence_timeout_s').value
-        silent = ctl is not None and age is not None and age > timeout
+        silent = ctl is not None and quiet > timeout
         parts = [f'running {self._current[0] if self._current else "nothing"}',
                  f'state {ctl.state if ctl else "open loop"}'
                  + (f' (stage {ctl.stage})' if ctl is not None and ctl.stage is not None
@@ -339,7 +351,9 @@ class SequencerNode(Node):
                  f'{self._estimates} estimates']
         if silent:
             level = DiagnosticStatus.WARN
-            parts.append(f'estimator silent for {age:.1f} s: the last program keeps running')
+            parts.append(f'estimator silent for {quiet:.1f} s'
+                         + (' (no estimate yet)' if age is None else '')
+                         + ': the last program keeps running')
             if not self._silent_reported:
                 self._silent_reported = True
                 self.get_logger().warning(parts[-1])
