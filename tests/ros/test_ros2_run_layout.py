@@ -36,6 +36,8 @@ ROOT = Path(__file__).resolve().parents[2]
 README = (ROOT / 'README.md').read_text(encoding='utf-8')
 NODE_PACKAGES = ('nv_sequencer', 'nv_sim_backend', 'nv_estimator')
 DOCUMENTED = sorted(set(re.findall(r'^ros2 run (\w+) (\w+)', README, re.MULTILINE)))
+#: Executables that are tools, not nodes of the running suite (the demo does not start them).
+TOOLS = {('nv_estimator', 'recorder'), ('nv_estimator', 'play')}
 
 
 def _console_scripts(package):
@@ -83,8 +85,8 @@ def test_launch_file_and_supervisor_start_the_documented_nodes():
         import supervisor
     finally:
         sys.path.pop(0)
-    assert sorted(supervisor.NODES) == DOCUMENTED
-    for package, executable in DOCUMENTED:
+    assert sorted(supervisor.NODES) == sorted(set(DOCUMENTED) - TOOLS)
+    for package, executable in sorted(set(DOCUMENTED) - TOOLS):
         assert f"('{package}', '{executable}')" in launch
 
 

@@ -1,0 +1,575 @@
+# Copyright 2026 The NV Thermometry Suite Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The recorder node: every topic of the sensor's namespace into a bag in the rosbag2 layout.
+
+Every ``discovery_period_s`` the node looks at the ROS graph and subscribes to each topic
+under ``namespace_filter`` (default: its own namespace, ``/nv``) and to ``/diagnostics`` that
+has a publisher and is not yet recorded, so topics that appear later are picked up. Each
+subscription is ``raw`` (rclpy hands over the CDR bytes as the publisher serialised them; they
+are written unchanged) and has a QoS compatible with every publisher: reliable if all of
+them are, transient-local if all of them are (so the latched ``program`` is recorded), keep
+last :data:`SUBSCRIPTION_DEPTH`.
+
+The bag is a directory ``output`` (default ``recordings/nv_<UTC time>``) with
+``<name>_0.mcap`` (then ``_1``, ... when ``split_size_bytes`` or ``split_duration_s`` start a
+new file) and ``metadata.yaml`` (rosbag2 version 9), written with :mod:`nv_estimator.bag`:
+profile ``ros2``, ``ros2msg`` schemas with the full dependency text, ``cdr`` channels with
+``offered_qos_profiles`` and ``topic_type_hash``, zstd chunks, summary and indexes. The log
+time of a message is its reception time and the publish time its source time (system clock,
+ns since the epoch).
+
+Run metadata: the parameters of every node under the namespace (through its
+``list_parameters`` / ``get_parameters`` services, at start and whenever a node appears),
+the seeds among them (``seed``, ``*_seed``), package versions and the git commit of the
+source tree when known go into an MCAP metadata record ``nv_run`` (written again whenever it
+changes; the last one holds everything) and into ``metadata.yaml``'s ``custom_data``.
+
+Crash safety. SIGINT and SIGTERM finish the file (last chunk, summary, indexes) and write
+``metadata.yaml``; the writes are never interrupted half-way (the signals are held during a
+write). After a SIGKILL the file holds every chunk written so far: a chunk is written when it
+reaches ``chunk_size_bytes`` (uncompressed) or when ``flush_period_s`` has passed, so at most
+the last ``flush_period_s`` (or one chunk) of messages are lost, and the file reads with an
+MCAP stream reader up to its last complete chunk; ``nv-replay repair`` (or
+:func:`nv_estimator.bag.repair`) then rebuilds the summary, indexes and ``metadata.yaml``.
+Data is handed to the operating system at each chunk (it survives the process, not a power
+cut: no fsync).
+
+``/diagnostics`` (once a second): the file, topics recorded, messages, bytes, messages lost
+(the middleware's message-lost events, where supported), and the same as key/values.
+"""
+
+import contextlib
+import datetime
+import importlib
+from pathlib import Path
+import signal
+import sys
+import time
+from typing import Any, Dict, Iterator, List, Optional, Set
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from mcap.writer import CompressionType, Writer
+from nv_bridge.node_runtime import (declare_parameters, health, InvalidParameterError,
+                                    parameter_values, ParameterSpec, run_node)
+from nv_bridge.qos import DEFAULT_QOS
+from nv_core.errors import FieldError
+from nv_estimator import bag
+from rcl_interfaces.srv import GetParameters, ListParameters
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.node import Node
+from rclpy.parameter import parameter_value_to_python
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+#: Name of the executable (console script).
+PROGRAM = 'recorder'
+#: What the executable does (its ``--help``).
+DESCRIPTION = ('NV thermometry recorder: every topic of the namespace and /diagnostics into a '
+               'rosbag2-layout MCAP bag.')
+#: Depth of every recording subscription (keep last).
+SUBSCRIPTION_DEPTH = 1000
+#: Period of the ``/diagnostics`` messages [s].
+DIAGNOSTICS_PERIOD_S = 1.0
+#: Topics recorded whatever the namespace.
+EXTRA_TOPICS = ('/diagnostics',)
+#: Packages whose versions go into the run metadata.
+VERSION_PACKAGES = ('nv_core', 'nv_bridge', 'nv_msgs_py', 'nv_sequencer', 'nv_sim_backend',
+                    'nv_estimator', 'rclpy', 'mcap', 'mcap-ros2-support', 'numpy', 'scipy')
+#: Compression of the chunks, by parameter value.
+COMPRESSIONS = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
+                'none': CompressionType.NONE}
+#: A QoS duration at least this long [ns] is infinite (DDS spells infinity differently).
+INFINITE_NS = 2 ** 31 * 10 ** 9 - 10 ** 9
+#: Signals held during a write, so that a stop never leaves half a record.
+HELD_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+#: Parameters of the node.
+PARAMETERS = {
+    'output': ParameterSpec(
+        '', 'Bag directory to create (must not exist or be empty; default '
+        'recordings/nv_<UTC time>).', read_only=True),
+    'namespace_filter': ParameterSpec(
+        '', "Record every topic under this namespace (default: the node's namespace).",
+        read_only=True),
+    'discovery_period_s': ParameterSpec(
+        0.5, 'Period of the look for new topics and nodes [s].', (0.01, 60.0),
+        read_only=True),
+    'chunk_size_bytes': ParameterSpec(
+        1024 * 1024, 'Uncompressed size at which a chunk is written [bytes] (bounds the loss '
+        'of a SIGKILL).', (1024, 1024 ** 3), read_only=True),
+    'flush_period_s': ParameterSpec(
+        1.0, 'Longest time a message waits in memory before its chunk is written [s] (0: '
+        'only at chunk_size_bytes).', (0.0, 3600.0), read_only=True),
+    'split_size_bytes': ParameterSpec(
+        0, 'Start a new MCAP file after this many bytes (0: off).', (0, 2 ** 62),
+        read_only=True),
+    'split_duration_s': ParameterSpec(
+        0.0, 'Start a new MCAP file after this much recording time [s] (0: off).',
+        (0.0, 1e9), read_only=True),
+    'compression': ParameterSpec(
+        'zstd', 'Chunk compression: zstd, lz4 or none.', read_only=True),
+}
+
+
+def check_parameters(values: Dict[str, Any]) -> None:
+    """Check the parameter values together; raise FieldError naming the parameter."""
+    if values['compression'] not in COMPRESSIONS:
+        raise FieldError('compression', f'expected one of {sorted(COMPRESSIONS)}, got '
+                         f'{values["compression"]!r}')
+    output = values['output']
+    if output and Path(output).exists() and (
+            not Path(output).is_dir() or any(Path(output).iterdir())):
+        raise FieldError('output', f'{output!r} exists and is not an empty directory')
+    name = values['namespace_filter']
+    if name and not name.startswith('/'):
+        raise FieldError('namespace_filter', f'expected an absolute namespace, got {name!r}')
+
+
+def default_output(now: Optional[datetime.datetime] = None) -> str:
+    """Return ``recordings/nv_<UTC time>``, e.g. ``recordings/nv_20260101T120000Z``."""
+    now = now or datetime.datetime.now(datetime.timezone.utc)
+    return f'recordings/nv_{now.strftime("%Y%m%dT%H%M%SZ")}'
+
+
+def _duration(value: Any) -> Dict[str, int]:
+    nanoseconds = int(getattr(value, 'nanoseconds', 0))
+    if nanoseconds >= INFINITE_NS:
+        return dict(bag.INFINITE_DURATION)
+    return bag.duration_dict(nanoseconds)
+
+
+def qos_to_dict(qos: QoSProfile) -> Dict[str, Any]:
+    """Return an rclpy QoS profile as rosbag2's version-9 dict."""
+    return bag.qos_dict(
+        history=qos.history.name.lower(), depth=qos.depth,
+        reliability=qos.reliability.name.lower(), durability=qos.durability.name.lower(),
+        deadline=_duration(qos.deadline), lifespan=_duration(qos.lifespan),
+        liveliness=qos.liveliness.name.lower(),
+        liveliness_lease_duration=_duration(qos.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=qos.avoid_ros_namespace_conventions)
+
+
+def subscription_qos(offered: List[QoSProfile]) -> QoSProfile:
+    """Return a QoS that connects to every publisher of ``offered`` (rosbag2's rule)."""
+    reliable = bool(offered) and all(q.reliability == ReliabilityPolicy.RELIABLE
+                                     for q in offered)
+    latched = bool(offered) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                                    for q in offered)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=SUBSCRIPTION_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+def message_class(type_name: str) -> Any:
+    """Return the Python class of ``pkg/msg/Type``."""
+    package, name = bag.split_type_name(type_name)
+    return getattr(importlib.import_module(f'{package}.msg'), name)
+
+
+@contextlib.contextmanager
+def signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM for the block (delivered right after it)."""
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+class _Topic:
+    """A recorded topic: its type, schema text, channel metadata, counters."""
+
+    def __init__(self, name: str, type_name: str, definition: str,
+                 metadata: Dict[str, str]) -> None:
+        self.name = name
+        self.type_name = type_name
+        self.definition = definition
+        self.metadata = metadata
+        self.count = 0
+        self.lost = 0
+
+
+class BagWriter:
+    """
+    The MCAP files of one bag: channels, messages, run metadata, splits, ``metadata.yaml``.
+
+    ROS-free (the node hands it bytes and times). ``split_size_bytes`` / ``split_duration_ns``
+    (0: off) start a new file ``<name>_<k>.mcap`` with every channel registered again.
+    """
+
+    def __init__(self, bag_dir: Path, *, chunk_size: int = bag.DEFAULT_CHUNK_SIZE,
+                 compression: CompressionType = CompressionType.ZSTD,
+                 split_size_bytes: int = 0, split_duration_ns: int = 0,
+                 library: str = 'nv_estimator.recorder') -> None:
+        self.bag_dir = Path(bag_dir)
+        self.bag_dir.mkdir(parents=True, exist_ok=True)
+        self._chunk_size = chunk_size
+        self._compression = compression
+        self._split_size = split_size_bytes
+        self._split_duration = split_duration_ns
+        self._library = library
+        self.topics: Dict[str, _Topic] = {}
+        self.files: List[Dict[str, Any]] = []
+        self.run: Dict[str, str] = {}
+        self.bytes = 0
+        self.messages = 0
+        self._stream: Any = None
+        self._writer: Optional[Writer] = None
+        self._schemas: Dict[str, int] = {}
+        self._channels: Dict[str, int] = {}
+        self._file: Dict[str, Any] = {}
+        self.closed = False
+        self._open(0)
+
+    @property
+    def path(self) -> Path:
+        """Return the MCAP file being written."""
+        return self.bag_dir / self._file['path']
+
+    def _open(self, index: int) -> None:
+        name = bag.split_file_name(self.bag_dir, index)
+        self._stream = (self.bag_dir / name).open('wb')
+        self._writer = Writer(self._stream, chunk_size=self._chunk_size,
+                              compression=self._compression)
+        self._writer.start(profile=bag.PROFILE, library=self._library)
+        self._schemas, self._channels = {}, {}
+        self._file = {'path': name, 'index': index, 'first': None, 'last': None,
+                      'counts': {}}
+        for topic in self.topics.values():
+            self._register(topic)
+        if self.run:
+            self._writer.add_metadata(bag.RUN_METADATA_NAME, dict(self.run))
+
+    def _register(self, topic: _Topic) -> None:
+        if topic.type_name not in self._schemas:
+            self._schemas[topic.type_name] = self._writer.register_schema(
+                topic.type_name, bag.SCHEMA_ENCODING, topic.definition.encode())
+        self._channels[topic.name] = self._writer.register_channel(
+            topic.name, bag.MESSAGE_ENCODING, self._schemas[topic.type_name],
+            dict(topic.metadata))
+
+    def add_topic(self, name: str, type_name: str, definition: str,
+                  metadata: Dict[str, str]) -> None:
+        """Register a topic (its schema once per type) in the current and later files."""
+        topic = _Topic(name, type_name, definition, metadata)
+        self.topics[name] = topic
+        self._register(topic)
+
+    def write(self, name: str, data: bytes, log_time_ns: int, publish_time_ns: int) -> None:
+        """Write one message of topic ``name`` (registered); split first if due."""
+        first = self._file['first']
+        if (self._split_duration and first is not None
+                and log_time_ns - first >= self._split_duration):
+            self._split()
+        topic = self.topics[name]
+        topic.count += 1
+        self._writer.add_message(self._channels[name], log_time_ns, data, publish_time_ns,
+                                 topic.count & 0xFFFFFFFF)
+        self.messages += 1
+        self.bytes += len(data)
+        record = self._file
+        record['first'] = log_time_ns if first is None else min(first, log_time_ns)
+        last = record['last']
+        record['last'] = log_time_ns if last is None else max(last, log_time_ns)
+        record['counts'][name] = record['counts'].get(name, 0) + 1
+        if self._split_size and self._stream.tell() >= self._split_size:
+            self._split()
+
+    def set_run_metadata(self, run: Dict[str, str]) -> None:
+        """Write the run metadata record (again) into the current file."""
+        self.run = dict(run)
+        self._writer.add_metadata(bag.RUN_METADATA_NAME, dict(self.run))
+
+    def flush(self) -> None:
+        """Write the chunk in progress (if any) and hand the file's bytes to the OS."""
+        self._writer.flush()
+
+    def _file_entry(self) -> Dict[str, Any]:
+        record = self._file
+        first = record['first'] or 0
+        return {'path': record['path'], 'starting_time_ns': first,
+                'duration_ns': (record['last'] - first) if record['last'] else 0,
+                'message_count': sum(record['counts'].values()), 'counts': record['counts']}
+
+    def _topic_entries(self, counts: Dict[str, int]) -> List[Dict[str, Any]]:
+        return [{'name': t.name, 'type': t.type_name, 'message_count': counts.get(t.name, 0),
+                 'offered_qos_profiles': t.metadata.get('offered_qos_profiles', ''),
+                 'type_description_hash': t.metadata.get('topic_type_hash', '')}
+                for t in self.topics.values()]
+
+    def _finish_file(self) -> None:
+        entry = self._file_entry()
+        # rosbag2's own record, so that the bare .mcap describes itself as rosbag2 writes it.
+        metadata = bag.metadata_dict([entry], self._topic_entries(entry['counts']),
+                                     entry['starting_time_ns'], entry['duration_ns'],
+                                     self.run)
+        self._writer.add_metadata(bag.ROSBAG2_METADATA_NAME, {
+            'serialized_metadata': bag.dump_metadata(metadata)})
+        self._writer.finish()
+        self._stream.close()
+        self.files.append(entry)
+
+    def _split(self) -> None:
+        self._finish_file()
+        self._open(self._file['index'] + 1)
+
+    def close(self) -> Path:
+        """Finish the current file and write ``metadata.yaml``; return its path."""
+        if self.closed:
+            return self.bag_dir / bag.METADATA_FILE
+        self.closed = True
+        self._finish_file()
+        totals: Dict[str, int] = {}
+        for entry in self.files:
+            for name, count in entry['counts'].items():
+                totals[name] = totals.get(name, 0) + count
+        timed = [f for f in self.files if f['message_count']]
+        start = min((f['starting_time_ns'] for f in timed), default=0)
+        end = max((f['starting_time_ns'] + f['duration_ns'] for f in timed), default=0)
+        return bag.write_metadata(self.bag_dir, self.files, self._topic_entries(totals), start,
+                                  end - start if timed else 0, self.run)
+
+
+class RecorderNode(Node):
+    """Subscribes to every topic of the namespace and writes them to a bag."""
+
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__('nv_recorder', namespace='nv', **node_options)
+        self._bag: Optional[BagWriter] = None
+        values = declare_parameters(self, PARAMETERS, check=check_parameters)
+        self._namespace = (values['namespace_filter'] or self.get_namespace()).rstrip('/')
+        output = Path(values['output'] or default_output())
+        flush_period = values['flush_period_s']
+        self._recorded: Dict[str, Any] = {}
+        self._skipped: Set[str] = set()
+        self._nodes: Set[str] = set()
+        self._pending: Dict[str, Any] = {}
+        self._node_parameters: Dict[str, Dict[str, Any]] = {}
+        self._started_utc = datetime.datetime.now(datetime.timezone.utc).isoformat()
+        self._versions = bag.package_versions(VERSION_PACKAGES)
+        self._commit = bag.git_commit(Path(__file__).resolve().parent)
+        try:
+            self._bag = BagWriter(
+                output, chunk_size=values['chunk_size_bytes'],
+                compression=COMPRESSIONS[values['compression']],
+                split_size_bytes=values['split_size_bytes'],
+                split_duration_ns=int(round(values['split_duration_s'] * 1e9)))
+        except OSError as error:
+            self.destroy_node()
+            raise InvalidParameterError('output', f'cannot create {str(output)!r}: '
+                                        f'{error}') from None
+        self._node_parameters[self.get_fully_qualified_name()] = parameter_values(self, PARAMETERS)
+        self._write_run_metadata()
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                                      DEFAULT_QOS)
+        self._discovery_timer = self.create_timer(values['discovery_period_s'], self._discover)
+        self._flush_timer = (self.create_timer(flush_period, self._flush)
+                             if flush_period > 0.0 else None)
+        self._diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S,
+                                                    self._publish_diagnostics)
+        self._discover()
+        self.get_logger().info(
+            f'recording {self._namespace}/* and /diagnostics to {self._bag.path} (chunks of '
+            f'{values["chunk_size_bytes"]} bytes, flushed every {flush_period} s)')
+
+    # -- discovery ------------------------------------------------------------------------
+
+    def _wanted(self, topic: str) -> bool:
+        return topic in EXTRA_TOPICS or topic.startswith(self._namespace + '/')
+
+    def _discover(self) -> None:
+        if self._bag is None or self._bag.closed:
+            return
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._recorded or not self._wanted(topic):
+                continue
+            if len(types) != 1:
+                if topic not in self._skipped:
+                    self._skipped.add(topic)
+                    self.get_logger().warning(f'not recording {topic}: several types {types}')
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if publishers:
+                self._subscribe(topic, types[0], publishers)
+        self._discover_nodes()
+
+    def _subscribe(self, topic: str, type_name: str, publishers: List[Any]) -> None:
+        try:
+            msg_type = message_class(type_name)
+            definition = bag.message_definition(type_name)
+        except (ImportError, AttributeError, bag.BagError) as error:
+            if topic not in self._skipped:
+                self._skipped.add(topic)
+                self.get_logger().warning(f'not recording {topic} ({type_name}): {error}')
+            return
+        offered = [p.qos_profile for p in publishers]
+        type_hash = bag.type_description_hash(type_name) or _hash_text(publishers)
+        with signals_held():
+            self._bag.add_topic(topic, type_name, definition, bag.channel_metadata(
+                [qos_to_dict(q) for q in offered], type_hash))
+        qos = subscription_qos(offered)
+        callbacks = SubscriptionEventCallbacks(
+            message_lost=lambda info, name=topic: self._on_lost(name, info),
+            matched=lambda info, name=topic: self._on_matched(name, info))
+        # (rclpy skips the message-lost event where the middleware does not support it.)
+        subscription = self.create_subscription(
+            msg_type, topic, lambda data, info, name=topic: self._on_message(name, data, info),
+            qos, raw=True, event_callbacks=callbacks)
+        self._recorded[topic] = subscription
+        self.get_logger().info(
+            f'recording {topic} ({type_name}, {qos.reliability.name.lower()}, '
+            f'{qos.durability.name.lower()})')
+
+    def _discover_nodes(self) -> None:
+        # Every node of the namespace that appears is asked for its parameters once its
+        # parameter services answer (asked again if it disappears and comes back).
+        present = set()
+        for name, namespace in self.get_node_names_and_namespaces():
+            full = f'{namespace.rstrip("/")}/{name}'
+            if full != self.get_fully_qualified_name() and (
+                    namespace.rstrip('/') == self._namespace
+                    or namespace.startswith(self._namespace + '/')):
+                present.add(full)
+        for full in sorted(present - self._nodes):
+            self._drop_pending(full)
+            self._pending[full] = {
+                'list': self.create_client(ListParameters, f'{full}/list_parameters'),
+                'get': self.create_client(GetParameters, f'{full}/get_parameters'),
+                'asked': False}
+        for full, pending in list(self._pending.items()):
+            if full not in present:
+                self._drop_pending(full)
+            elif not pending['asked'] and pending['list'].service_is_ready() and (
+                    pending['get'].service_is_ready()):
+                pending['asked'] = True
+                future = pending['list'].call_async(ListParameters.Request())
+                future.add_done_callback(lambda f, n=full: self._on_list(n, f))
+        self._nodes = present
+
+    def _on_list(self, full: str, future: Any) -> None:
+        if full not in self._pending or future.result() is None:
+            return
+        names = list(future.result().result.names)
+        reply = self._pending[full]['get'].call_async(GetParameters.Request(names=names))
+        reply.add_done_callback(lambda f, n=full, k=names: self._on_get(n, k, f))
+
+    def _on_get(self, full: str, names: List[str], future: Any) -> None:
+        if full not in self._pending or future.result() is None:
+            return
+        values = [parameter_value_to_python(v) for v in future.result().values]
+        self._node_parameters[full] = dict(zip(names, values))
+        self._drop_pending(full)
+        if self._bag is not None and not self._bag.closed:
+            self._write_run_metadata()
+            self.get_logger().info(f'parameters of {full} recorded ({len(names)})')
+
+    def _drop_pending(self, full: str) -> None:
+        pending = self._pending.pop(full, None)
+        if pending is not None:
+            self.destroy_client(pending['list'])
+            self.destroy_client(pending['get'])
+
+    def run_metadata(self) -> Dict[str, str]:
+        """Return the current run metadata map (``nv_run``)."""
+        seeds = {f'{node}/{name}': value for node, values in self._node_parameters.items()
+                 for name, value in values.items() if name == 'seed' or name.endswith('_seed')}
+        return bag.run_metadata(
+            parameters=self._node_parameters, seeds=seeds, versions=self._versions,
+            commit=self._commit, recorder=self.get_fully_qualified_name(),
+            namespace=self._namespace, started_utc=self._started_utc)
+
+    def _write_run_metadata(self) -> None:
+        with signals_held():
+            self._bag.set_run_metadata(self.run_metadata())
+
+    # -- recording ------------------------------------------------------------------------
+
+    def _on_message(self, topic: str, data: bytes, info: Any) -> None:
+        if self._bag is None or self._bag.closed:
+            return
+        received = _info_time(info, 'received_timestamp') or time.time_ns()
+        source = _info_time(info, 'source_timestamp') or received
+        with signals_held():
+            self._bag.write(topic, data, received, source)
+
+    def _on_lost(self, topic: str, info: Any) -> None:
+        if self._bag is not None and topic in self._bag.topics:
+            self._bag.topics[topic].lost += int(getattr(info, 'total_count_change', 0))
+
+    def _on_matched(self, topic: str, info: Any) -> None:
+        # From here on the publishers' messages reach the bag (a test's barrier, too).
+        if int(getattr(info, 'current_count_change', 0)) > 0:
+            self.get_logger().info(f'matched {topic} ({info.current_count} publishers)')
+
+    def _flush(self) -> None:
+        if self._bag is not None and not self._bag.closed:
+            with signals_held():
+                self._bag.flush()
+
+    def _publish_diagnostics(self) -> None:
+        if self._bag is None or self._bag.closed:
+            return
+        lost = sum(t.lost for t in self._bag.topics.values())
+        text = (f'recording to {self._bag.path}: {len(self._bag.topics)} topics, '
+                f'{self._bag.messages} messages, {self._bag.bytes} bytes'
+                + (f', {lost} messages lost' if lost else ''))
+        array = health(self, DiagnosticStatus.WARN if lost else DiagnosticStatus.OK, text,
+                       'nv_recorder')
+        values = {'file': str(self._bag.path), 'topics': len(self._bag.topics),
+                  'messages': self._bag.messages, 'bytes': self._bag.bytes, 'lost': lost}
+        values.update({f'count {t.name}': t.count for t in self._bag.topics.values()})
+        values.update({f'lost {t.name}': t.lost for t in self._bag.topics.values() if t.lost})
+        array.status[0].values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        self._diagnostics_pub.publish(array)
+
+    def close(self) -> Optional[Path]:
+        """Finish the bag (idempotent); return the path of ``metadata.yaml``."""
+        if self._bag is None or self._bag.closed:
+            return None
+        with signals_held():
+            path = self._bag.close()
+        self.get_logger().info(f'recorded {self._bag.messages} messages on '
+                               f'{len(self._bag.topics)} topics to {self._bag.bag_dir}')
+        return path
+
+    def destroy_node(self) -> None:
+        """Finish the bag, then destroy the node."""
+        self.close()
+        super().destroy_node()
+
+
+def _info_time(info: Any, key: str) -> int:
+    if isinstance(info, dict):
+        return int(info.get(key) or 0)
+    return int(getattr(info, key, 0) or 0)
+
+
+def _hash_text(publishers: List[Any]) -> str:
+    for publisher in publishers:
+        text = str(getattr(publisher, 'topic_type_hash', '') or '')
+        if text.startswith('RIHS'):
+            return text
+    return ''
+
+
+def main(args: Optional[List[str]] = None) -> int:
+    """Entry point of ``ros2 run nv_estimator recorder``."""
+    return run_node(RecorderNode, program=PROGRAM, description=DESCRIPTION,
+                    parameters=PARAMETERS, args=args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,279 @@
+# Copyright 2026 The NV Thermometry Suite Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+A recording written without ROS, for the ROS-free replay tests.
+
+:func:`write_bag` writes a bag in the rosbag2 layout (``metadata.yaml`` + ``<name>_0.mcap``,
+profile ``ros2``, ``ros2msg`` schemas with their dependencies from
+:func:`nv_estimator.bag.message_definition`, channels with their QoS metadata, zstd chunks)
+with ``mcap.writer.Writer`` and the CDR encoder of ``mcap_ros2`` (dict -> CDR). Its content
+is what the suite's nodes publish in a run: the sequencer's programs (a program change half
+way), the backend's ``program_status``, ``counts`` (``SimulatedSensor``, seeded) and
+``sim/true_temperature`` (a ramp), and the estimator's ``estimate``, ``temperature``,
+``fisher`` and ``/diagnostics``, computed here as the estimator node does
+(``TemperatureFilter.update(program, histogram, lab_time_end_s=, lab_span_s=)`` per batch, a
+publication at ``publish_period_s`` of lab time), with settings different from the node's
+defaults, stated in the run metadata (``nv_run`` record and ``custom_data``). One batch is
+missing from the counts (a gap: the estimator never saw it, the truth is there).
+"""
+
+import dataclasses
+from pathlib import Path
+import shutil
+import sys
+from typing import Any, Dict, List
+
+from mcap.writer import CompressionType, Writer
+from mcap_ros2._dynamic import serialize_dynamic
+import numpy as np
+from nv_core import library
+from nv_core.inference import TemperatureFilter
+from nv_core.inference.diagnostics import fisher_diagnostics, fisher_record
+from nv_core.simulation import RampTrajectory, SimulatedSensor
+from nv_estimator import bag
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+MSG_DIR = ROOT / 'ros_ws' / 'src' / 'nv_msgs_py' / 'msg'
+ZERO_CELSIUS_K = 273.15
+START_NS = 1_767_000_000 * 10 ** 9
+#: The estimator's settings of the recorded run (not the node's defaults).
+ESTIMATOR = {'prior_low_k': 304.9, 'prior_high_k': 305.1, 'grid_points': 512,
+             'drift_k2_per_s': 2e-4, 'credible_level': 0.9, 'jump_batches': 3,
+             'publish_period_s': 0.012}
+BATCHES_PER_PROGRAM = 30
+SHOTS = 2000
+LOST_BATCH = 17          # batch_seq missing from the counts (a gap)
+RAMP = (304.99, 0.05)    # true temperature [K] at lab time 0, ramp [K/s]
+TYPES = {
+    'program': 'nv_msgs_py/msg/PulseProgram',
+    'program_status': 'nv_msgs_py/msg/ProgramStatus',
+    'counts': 'nv_msgs_py/msg/PhotonCounts',
+    'sim/true_temperature': 'sensor_msgs/msg/Temperature',
+    'estimate': 'nv_msgs_py/msg/TemperatureEstimate',
+    'temperature': 'sensor_msgs/msg/Temperature',
+    'fisher': 'nv_msgs_py/msg/FisherDiagnostics',
+}
+
+
+def header(stamp_ns: int, frame_id: str = 'nv') -> Dict[str, Any]:
+    """Return a std_msgs/Header dict."""
+    return {'stamp': {'sec': stamp_ns // 10 ** 9, 'nanosec': stamp_ns % 10 ** 9},
+            'frame_id': frame_id}
+
+
+def lab_ns(lab_s: float) -> int:
+    """Return lab time [s] as the nodes stamp it [ns]."""
+    return int(round(lab_s * 1e9))
+
+
+def program_msg(program, program_id: str, stamp_ns: int) -> Dict[str, Any]:
+    """Return the PulseProgram message dict of an nv_core program."""
+    plain = program.to_dict()
+    euler = np.asarray(plain.pop('euler_rad'), dtype=float)
+    return {'header': header(stamp_ns), 'program_id': program_id,
+            'content_hash': program.content_hash(), **plain,
+            'alpha_rad': euler[:, 0].tolist(), 'beta_rad': euler[:, 1].tolist(),
+            'gamma_rad': euler[:, 2].tolist()}
+
+
+@dataclasses.dataclass
+class RecordedRun:
+    """A written bag and what the fixture put into it."""
+
+    path: Path
+    estimates: List[Dict[str, Any]]     # as published: stamp_ns + the posterior summary
+    fisher: List[Dict[str, Any]]
+    truth: List[Dict[str, Any]]         # stamp_ns, temperature_k
+    batches: List[Dict[str, Any]]       # the counts written
+    programs: List[Any]
+    counts: Dict[str, int]              # messages per topic
+    estimator: Dict[str, Any] = dataclasses.field(default_factory=lambda: dict(ESTIMATOR))
+    lost_batch: int = LOST_BATCH
+    ramp: tuple = RAMP
+
+
+class BagWriter:
+    """Dicts -> CDR -> an MCAP file in the rosbag2 layout (schemas, channels with QoS)."""
+
+    def __init__(self, path: Path, share_prefix: Path) -> None:
+        self._fh = open(path, 'wb')
+        self._writer = Writer(self._fh, chunk_size=16 * 1024,
+                              compression=CompressionType.ZSTD)
+        self._writer.start(profile=bag.PROFILE, library='nv tests')
+        self._prefixes = [share_prefix, Path(sys.prefix)]
+        self._channels: Dict[str, Any] = {}
+        self._schemas: Dict[str, int] = {}
+        self._encoders: Dict[str, Any] = {}
+        self.counts: Dict[str, int] = {}
+        self.types: Dict[str, str] = {}
+        self.first_ns = None
+        self.last_ns = None
+
+    def _channel(self, topic: str, type_name: str) -> int:
+        if topic not in self._channels:
+            if type_name not in self._schemas:
+                text = bag.message_definition(type_name, self._prefixes)
+                self._schemas[type_name] = self._writer.register_schema(
+                    type_name, bag.SCHEMA_ENCODING, text.encode())
+                self._encoders[type_name] = serialize_dynamic(type_name, text)[type_name]
+            metadata = bag.channel_metadata([bag.qos_dict(depth=100)], bag.type_description_hash(
+                type_name, self._prefixes))
+            self._channels[topic] = self._writer.register_channel(
+                topic, bag.MESSAGE_ENCODING, self._schemas[type_name], metadata)
+            self.counts[topic] = 0
+            self.types[topic] = type_name
+        return self._channels[topic]
+
+    def write(self, topic: str, type_name: str, message: Dict[str, Any], log_ns: int) -> None:
+        channel = self._channel(topic, type_name)
+        data = self._encoders[type_name](message)
+        self._writer.add_message(channel, log_time=log_ns, data=data, publish_time=log_ns,
+                                 sequence=self.counts[topic])
+        self.counts[topic] += 1
+        self.first_ns = log_ns if self.first_ns is None else min(self.first_ns, log_ns)
+        self.last_ns = log_ns if self.last_ns is None else max(self.last_ns, log_ns)
+
+    def metadata(self, name: str, data: Dict[str, str]) -> None:
+        self._writer.add_metadata(name, data)
+
+    def finish(self) -> None:
+        self._writer.finish()
+        self._fh.close()
+
+
+def run_metadata() -> Dict[str, str]:
+    """Return the run metadata of the recorded run (as the recorder writes it)."""
+    return bag.run_metadata(
+        parameters={'/nv/nv_estimator': dict(ESTIMATOR),
+                    '/nv/nv_sim_backend': {'true_temperature_k': RAMP[0],
+                                           'ramp_k_per_s': RAMP[1], 'seed': 7}},
+        seeds={'/nv/nv_sim_backend': 7}, versions={'nv_core': '0.1.0'}, commit='0' * 40)
+
+
+def write_bag(bag_dir: Path, share_prefix: Path) -> RecordedRun:
+    """Write the recording of the module docstring into ``bag_dir``; return what it holds."""
+    bag_dir.mkdir(parents=True)
+    mcap_file = bag_dir / bag.split_file_name(bag_dir, 0)
+    out = BagWriter(mcap_file, share_prefix)
+    meta = run_metadata()
+    out.metadata(bag.RUN_METADATA_NAME, meta)   # first: a truncated file still holds it
+    programs = [
+        library.build_program('ramsey', interrogation_time_s=1e-6, shots=SHOTS,
+                              operating_temperature_k=305.0),
+        library.build_program('qsp', depth=3, t_over_t2star=0.5, shots=SHOTS,
+                              operating_temperature_k=305.0)]
+    sensor = SimulatedSensor(RampTrajectory(*RAMP), np.random.default_rng(7))
+    filt = TemperatureFilter(
+        ESTIMATOR['prior_low_k'], ESTIMATOR['prior_high_k'],
+        grid_points=ESTIMATOR['grid_points'], drift_k2_per_s=ESTIMATOR['drift_k2_per_s'],
+        credible_level=ESTIMATOR['credible_level'], jump_batches=ESTIMATOR['jump_batches'])
+    wall = START_NS
+    estimates, fisher, truth, batches = [], [], [], []
+    last_published = None
+    for index, program in enumerate(programs):
+        program_id = f'target/{index}'
+        wall += 5_000_000
+        out.write('/nv/program', TYPES['program'], program_msg(program, program_id, wall), wall)
+        sensor.arm(program)
+        out.write('/nv/program_status', TYPES['program_status'], {
+            'header': header(wall), 'program_id': program_id,
+            'content_hash': program.content_hash(), 'accepted': True, 'field': '',
+            'reason': 'accepted'}, wall + 1000)
+        for _ in range(BATCHES_PER_PROGRAM):
+            batch = sensor.run()
+            wall += 7_000_000
+            mid = 0.5 * (batch.lab_start_s + batch.lab_end_s)
+            hist = [int(n) for n in batch.histogram]
+            counts = {
+                'header': header(wall), 'program': program_msg(program, program_id, wall),
+                'backend_instance_id': 'backend-1', 'batch_seq': batch.batch_seq,
+                'shots': batch.shots, 'count_histogram': hist,
+                'total_photons': int(np.dot(np.arange(len(hist)), hist)),
+                'lab_time_start_s': batch.lab_start_s, 'lab_time_end_s': batch.lab_end_s}
+            if batch.batch_seq != LOST_BATCH:
+                out.write('/nv/counts', TYPES['counts'], counts, wall)
+                batches.append(counts)
+            true_c = batch.true_temperature_k - ZERO_CELSIUS_K
+            out.write('/nv/sim/true_temperature', TYPES['sim/true_temperature'],
+                      {'header': header(lab_ns(mid)), 'temperature': true_c, 'variance': 0.0},
+                      wall + 10)
+            truth.append({'stamp_ns': lab_ns(mid), 'temperature_k': batch.true_temperature_k})
+            if batch.batch_seq == LOST_BATCH:
+                continue
+            # The estimator node: update, then publish when due (lab-time period).
+            end = float(batch.lab_end_s)
+            filt.update(program, np.asarray(hist), lab_time_end_s=end,
+                        lab_span_s=end - float(batch.lab_start_s))
+            if last_published is not None and end - last_published < ESTIMATOR[
+                    'publish_period_s']:
+                continue
+            last_published = end
+            summary = filt.summary()
+            stamp = lab_ns(end)
+            log = wall + 500_000
+            fields = {k: getattr(summary, k) for k in (
+                'mean_k', 'std_k', 'mode_k', 'modes', 'main_mode_probability',
+                'credible_level', 'credible_low_k', 'credible_high_k', 'shots_used',
+                'lab_time_used_s', 'content_hash')}
+            out.write('/nv/estimate', TYPES['estimate'], {'header': header(stamp), **fields},
+                      log)
+            out.write('/nv/temperature', TYPES['temperature'], {
+                'header': header(stamp), 'temperature': summary.mean_k - ZERO_CELSIUS_K,
+                'variance': summary.std_k ** 2}, log + 10)
+            record = fisher_record(fisher_diagnostics(program, summary.mean_k), summary)
+            out.write('/nv/fisher', TYPES['fisher'], {'header': header(stamp), **record},
+                      log + 20)
+            estimates.append({'stamp_ns': stamp, **fields})
+            fisher.append({'stamp_ns': stamp, **record})
+            if len(estimates) % 10 == 1:
+                out.write('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', {
+                    'header': header(log), 'status': [{
+                        'level': 0, 'name': 'nv_estimator', 'hardware_id': 'nv',
+                        'message': f'{len(estimates)} estimates',
+                        'values': [{'key': 'efficiency', 'value': str(record['efficiency'])}],
+                    }]}, log + 30)
+    out.finish()
+    topics = [{'name': name, 'type': out.types[name], 'message_count': n,
+               'offered_qos_profiles': [bag.qos_dict(depth=100)]}
+              for name, n in sorted(out.counts.items())]
+    bag.write_metadata(bag_dir, [{'path': mcap_file.name, 'starting_time_ns': out.first_ns,
+                                  'duration_ns': out.last_ns - out.first_ns,
+                                  'message_count': sum(out.counts.values())}],
+                       topics, out.first_ns, out.last_ns - out.first_ns, meta)
+    return RecordedRun(bag_dir, estimates, fisher, truth, batches, programs, dict(out.counts))
+
+
+@pytest.fixture(scope='session')
+def share_prefix(tmp_path_factory) -> Path:
+    """Return a prefix whose share/nv_msgs_py/msg holds the source tree's .msg files."""
+    prefix = tmp_path_factory.mktemp('prefix')
+    target = prefix / 'share' / 'nv_msgs_py' / 'msg'
+    shutil.copytree(MSG_DIR, target)
+    return prefix
+
+
+@pytest.fixture(scope='session')
+def recorded(tmp_path_factory, share_prefix) -> RecordedRun:
+    """Return a recording written by :func:`write_bag` (once per session; do not modify)."""
+    return write_bag(tmp_path_factory.mktemp('bags') / 'run', share_prefix)
+
+
+@pytest.fixture
+def recorded_copy(tmp_path, recorded) -> RecordedRun:
+    """Return a private copy of the recording (for tests that change or damage it)."""
+    path = tmp_path / recorded.path.name
+    shutil.copytree(recorded.path, path)
+    return dataclasses.replace(recorded, path=path)
