@@ -222,7 +222,7 @@ def test_fuzzed_programs_are_answered_and_the_backend_survives(ros_processes, ro
 
     # The flood: 1000 programs within about a second, without waiting for answers, from a
     # sender that keeps them all (a keep-last-1 sender like the sequencer's latch would
-    # replace unacknowledged ones). The backend queues 100 (PROGRAM_SUBSCRIPTION_QOS) and
+    # replace unacknowledged ones). The backend queues 1000 (PROGRAM_SUBSCRIPTION_QOS) and
     # judges ~3000 a second, so every one must be answered, none accepted.
     flood_publisher = ros_probe.publisher(
         PulseProgramMsg, '/nv/program',

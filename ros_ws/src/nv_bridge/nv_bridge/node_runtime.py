@@ -35,6 +35,7 @@ destroyed and rclpy shut down whatever happened.
 import argparse
 import signal
 import sys
+import time
 from typing import Any, Callable, Dict, List, Mapping, NamedTuple, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -42,6 +43,7 @@ from nv_core.errors import FieldError
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
+from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -201,6 +203,26 @@ def _interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt(f'signal {signum}')
 
 
+#: Longest wait for the subscribers to acknowledge what a stopping node published [s].
+FLUSH_TIMEOUT_S = 1.0
+
+
+def flush_publishers(node: Node, timeout_s: float = FLUSH_TIMEOUT_S) -> bool:
+    """
+    Wait until every reliable subscriber has acknowledged what ``node`` published.
+
+    A stopping node (SIGINT, SIGTERM) otherwise exits with its last messages still in flight,
+    and a subscriber (a recorder) may miss them. Waits at most ``timeout_s`` in all; returns
+    whether everything was acknowledged.
+    """
+    deadline = time.monotonic() + timeout_s
+    done = True
+    for publisher in list(node.publishers):
+        left = max(0.0, deadline - time.monotonic())
+        done = publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and done
+    return done
+
+
 def run_node(node_factory: Callable[[], Node], *, program: str, description: str,
              parameters: ParameterTable, args: Optional[List[str]] = None) -> int:
     """Run one node until SIGINT or SIGTERM; return the process exit code."""
@@ -227,6 +249,7 @@ def run_node(node_factory: Callable[[], Node], *, program: str, description: str
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         if node is not None:
             node.get_logger().info('shutting down')
+            flush_publishers(node)
             node.destroy_node()
         rclpy.try_shutdown()
     return exit_code

@@ -30,7 +30,7 @@ topic                     QoS                                                   
 
 ``program`` is *latched*: the sequencer's publisher keeps its current program (depth 1,
 transient-local durability), so a backend that starts, or restarts after a crash, later than the
-sequencer receives the running program at once; the backend subscribes with a queue of 100
+sequencer receives the running program at once; the backend subscribes with a queue of 1000
 (:data:`PROGRAM_SUBSCRIPTION_QOS`), so a burst of programs is answered one by one. A
 subscriber must ask for transient-local durability too to get the latched program (a volatile
 subscriber still receives new programs). ``counts`` and the
@@ -52,10 +52,10 @@ def reliable(depth: int, *, latched: bool = False) -> QoSProfile:
 #: ``program``: reliable, transient-local, keep last 1 (the sequencer latches its program).
 PROGRAM_QOS = reliable(1, latched=True)
 #: ``program`` on the backend's side: reliable, transient-local (it receives the latched
-#: program), keep last 100, so that a burst of programs is queued and every one is judged and
-#: answered instead of being coalesced into the latest (the queue bounds the memory a flood
-#: can take).
-PROGRAM_SUBSCRIPTION_QOS = reliable(100, latched=True)
+#: program), keep last 1000, so that a burst of programs is queued and every one is judged and
+#: answered instead of being coalesced into the latest, even while the backend is slowed by a
+#: loaded machine (the queue bounds the memory a flood can take: ~1 MB of programs).
+PROGRAM_SUBSCRIPTION_QOS = reliable(1000, latched=True)
 #: ``program_status``: reliable, keep last 1000 (a verdict for every program of a burst).
 STATUS_QOS = reliable(1000)
 #: ``counts`` and ``sim/true_temperature``: reliable, keep last 100.

@@ -24,7 +24,7 @@ between two batches). The running program repeats, batch after batch, until repl
 
 Topics (relative to the node's namespace, default ``/nv``):
 
-- subscribes ``program`` (``nv_msgs_py/msg/PulseProgram``, latched, queue of 100:
+- subscribes ``program`` (``nv_msgs_py/msg/PulseProgram``, latched, queue of 1000:
   ``PROGRAM_SUBSCRIPTION_QOS``)
 - publishes ``program_status`` (``nv_msgs_py/msg/ProgramStatus``), one per received program
 - publishes ``counts`` (``nv_msgs_py/msg/PhotonCounts``), one per batch (``COUNTS_QOS``),
