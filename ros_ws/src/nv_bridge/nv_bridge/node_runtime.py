@@ -25,16 +25,20 @@ request: rclpy checks type, range and read-only, then ``check`` sees the values 
 be after the change. A bad start-up value (wrong type, out of range, failing ``check``) raises
 :class:`InvalidParameterError`, which :func:`run_node` reports as one line and exit code 2.
 
-An executable's ``main`` is one call to :func:`run_node`, which implements the Jazzy idiom:
-SIGINT and SIGTERM both raise ``KeyboardInterrupt`` in the main thread (rclpy's own handlers
-shut the context down from another thread, which races with the executor), the executor waits
-at most :data:`SPIN_PERIOD_S` so that the exception is acted upon promptly, and the node is
-destroyed and rclpy shut down whatever happened.
+An executable's ``main`` is one call to :func:`run_node`: SIGINT and SIGTERM only set a stop
+flag (rclpy's own handlers shut the context down from another thread, which races with the
+executor; an exception raised by the handler would land inside a running callback and leave
+its work half done, e.g. a batch published without its truth), the executor waits at most
+:data:`SPIN_PERIOD_S` so that the flag is acted upon promptly, between two callbacks; then the
+node waits (at most :data:`FLUSH_TIMEOUT_S`) for its reliable subscribers to acknowledge what
+it published, and is destroyed and rclpy shut down whatever happened. (A signal during the
+node's construction stops it once constructed.)
 """
 
 import argparse
 import signal
 import sys
+import threading
 import time
 from typing import Any, Callable, Dict, List, Mapping, NamedTuple, Optional, Tuple
 
@@ -199,8 +203,14 @@ def parse_help(program: str, description: str, table: ParameterTable,
     return parser.parse_args(argv)
 
 
-def _interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt(f'signal {signum}')
+#: Set by SIGINT / SIGTERM: the node stops between two callbacks, never inside one.
+_STOP = threading.Event()
+
+
+def _request_stop(signum: int, frame: object) -> None:
+    # Only a flag: an exception raised here would land inside a running callback (e.g.
+    # between the two publications of one batch) and leave its work half done.
+    _STOP.set()
 
 
 #: Longest wait for the subscribers to acknowledge what a stopping node published [s].
@@ -229,15 +239,16 @@ def run_node(node_factory: Callable[[], Node], *, program: str, description: str
     argv = sys.argv if args is None else args
     parse_help(program, description, parameters, remove_ros_args(argv)[1:])
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, _interrupt)
+    _STOP.clear()
+    signal.signal(signal.SIGINT, _request_stop)
+    signal.signal(signal.SIGTERM, _request_stop)
     node = None
     exit_code = 0
     try:
         node = node_factory()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while rclpy.ok():
+        while rclpy.ok() and not _STOP.is_set():
             executor.spin_once(timeout_sec=SPIN_PERIOD_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
