@@ -45,7 +45,6 @@ from nv_msgs_py.msg import PhotonCounts, TemperatureEstimate
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
-from rosidl_runtime_py.convert import message_to_ordereddict
 from sensor_msgs.msg import Temperature
 
 TRUE_K = 305.0
@@ -70,6 +69,16 @@ QOS = {
 }
 TYPES = {COUNTS: 'nv_msgs_py/msg/PhotonCounts', PROGRAM: 'nv_msgs_py/msg/PulseProgram',
          TRUTH: 'sensor_msgs/msg/Temperature'}
+
+
+def message_to_dict(msg):
+    """Return a ROS message as nested plain values (what mcap_ros2's writer encodes)."""
+    if hasattr(msg, 'get_fields_and_field_types'):
+        return {name: message_to_dict(getattr(msg, name))
+                for name in msg.get_fields_and_field_types()}
+    if isinstance(msg, (list, tuple)) or type(msg).__name__ in ('array', 'ndarray'):
+        return [message_to_dict(v) for v in msg]
+    return msg
 
 
 class Recording:
@@ -108,7 +117,7 @@ class Recording:
         schemas = {topic: writer.register_msgdef(TYPES[topic], bag.message_definition(
             TYPES[topic])) for topic in TYPES}
         for topic, log_ns, msg in self.messages:
-            writer.write_message(topic, schemas[topic], message_to_ordereddict(msg),
+            writer.write_message(topic, schemas[topic], message_to_dict(msg),
                                  log_time=log_ns)
         writer.finish()
         buffer.seek(0)

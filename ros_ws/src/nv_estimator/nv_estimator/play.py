@@ -46,6 +46,7 @@ its reliable subscribers acknowledged every message, logs a summary and exits wi
 (SIGINT or SIGTERM stop it earlier, also with 0; an unreadable bag or a bad parameter: 2).
 """
 
+import importlib
 import math
 from pathlib import Path
 import signal
@@ -64,7 +65,6 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
-from rosidl_runtime_py.utilities import get_message
 import yaml
 
 #: Name of the executable (console script).
@@ -114,6 +114,20 @@ class Topic(NamedTuple):
 
 
 # ------------------------------------------------------------------------------ the recording
+
+def get_message(type_name: str) -> Any:
+    """
+    Return the message class of ``pkg/msg/Type`` (as rosidl_runtime_py's get_message does).
+
+    Raises ``ValueError`` for a name that is not of that form, ``ImportError`` /
+    ``AttributeError`` for a type that is not installed.
+    """
+    parts = type_name.split('/')
+    if len(parts) != 3 or parts[1] != 'msg' or not all(parts):
+        raise ValueError(f'expected a message type pkg/msg/Type, got {type_name!r}')
+    return getattr(importlib.import_module(f'{parts[0]}.msg'), parts[2])
+
+
 def mcap_files(bag: str) -> List[Path]:
     """
     Return the ``.mcap`` files of a recording, in the order to play them.
