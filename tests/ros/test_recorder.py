@@ -366,3 +366,23 @@ def test_split_by_size_gives_several_files_read_as_one_bag(ros_processes, ros_pr
     metadata = bag.read_metadata(bag_dir)
     assert sum(f['message_count'] for f in metadata['files']) == metadata['message_count']
     assert metadata['message_count'] == sum(_counts(decoded).values())
+
+
+def test_split_by_duration_gives_files_of_bounded_span(ros_processes, ros_probe, tmp_path):
+    # Once the first message of a new file took the previous file's start time: every later
+    # message then opened a file of its own.
+    bag_dir = tmp_path / 'timed'
+    processes, inboxes, diagnostics = _start_loop(
+        ros_processes, ros_probe, bag_dir, '-p', 'split_duration_s:=1.0')
+    _stop_publishers(ros_probe, processes, inboxes, diagnostics)
+    assert processes[0].stop(signal.SIGINT) == 0
+    paths = bag.mcap_paths(bag_dir)
+    metadata = bag.read_metadata(bag_dir)
+    spans = [entry['duration']['nanoseconds'] for entry in metadata['files']]
+    assert 3 <= len(paths) <= 30, spans                # ~5-10 s recorded, a file per second
+    assert all(span < 1.0e9 for span in spans), spans
+    assert sum(entry['message_count'] for entry in metadata['files'][:-1]) > 10 * len(paths[:-1])
+    decoded = _check_readers(bag_dir, paths)
+    recorded = decoded['/nv/counts']
+    assert [m.batch_seq for m in recorded] == list(range(
+        inboxes['/nv/counts'].messages[-1].batch_seq + 1))

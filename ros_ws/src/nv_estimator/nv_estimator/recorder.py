@@ -274,6 +274,7 @@ class BagWriter:
         if (self._split_duration and first is not None
                 and log_time_ns - first >= self._split_duration):
             self._split()
+            first = self._file['first']         # the new file's (none yet)
         topic = self.topics[name]
         topic.count += 1
         self._writer.add_message(self._channels[name], log_time_ns, data, publish_time_ns,
