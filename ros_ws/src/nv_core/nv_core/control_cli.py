@@ -41,20 +41,15 @@ import os
 import sys
 from typing import NoReturn, Optional, Sequence
 
+from nv_core.command_line import OneLineParser, report_error
 from nv_core.errors import NVCoreError, OptionError
-
-
-class _Parser(argparse.ArgumentParser):
-
-    def error(self, message: str) -> None:          # one line and exit code 2, in main()
-        raise OptionError(message)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of the command."""
-    parser = _Parser(prog='python -m nv_core.control',
-                     description='ROS-free optimal control commands of nv_core.')
-    sub = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)
+    parser = OneLineParser(prog='python -m nv_core.control',
+                           description='ROS-free optimal control commands of nv_core.')
+    sub = parser.add_subparsers(dest='command', required=True, parser_class=OneLineParser)
     auto = sub.add_parser('auto', help='protocol, depth and t of the largest Fisher rate')
     auto.add_argument('--t-ovh-s', type=float, required=True,
                       help='overhead t_init + t_read + t_dead [s] (>= 0)')
@@ -115,9 +110,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     try:
         result = _auto(build_parser().parse_args(argv))
     except NVCoreError as exc:
-        text = ' '.join(str(exc).split())
-        print(f'error: {text}', file=sys.stderr)
-        return 2
+        return report_error(exc)
     json.dump(result, sys.stdout, separators=(',', ':'))
     sys.stdout.write('\n')
     return 0

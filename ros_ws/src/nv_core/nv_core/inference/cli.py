@@ -43,6 +43,7 @@ import json
 import sys
 from typing import Dict, List, Optional, Sequence
 
+from nv_core.command_line import OneLineParser, report_error
 from nv_core.errors import NVCoreError, OptionError
 
 #: Keys of every output line, in order.
@@ -50,19 +51,13 @@ OUTPUT_KEYS = ('run', 'mean_k', 'std_k', 'mode_k', 'credible_low_k', 'credible_h
                'credible_level', 'modes', 'shots_used')
 
 
-class _Parser(argparse.ArgumentParser):
-
-    def error(self, message: str) -> None:          # one line and exit code 2, in main()
-        raise OptionError(message)
-
-
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of the command."""
     from nv_core.inference.filter import DEFAULT_GRID_POINTS
 
-    parser = _Parser(prog='python -m nv_core.inference',
-                     description='ROS-free Bayesian temperature filter.')
-    sub = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)
+    parser = OneLineParser(prog='python -m nv_core.inference',
+                           description='ROS-free Bayesian temperature filter.')
+    sub = parser.add_subparsers(dest='command', required=True, parser_class=OneLineParser)
     est = sub.add_parser('estimate', help='estimate the temperature of runs of batches')
     est.add_argument('--batches', required=True, help="JSON-lines file of batches ('-': stdin)")
     est.add_argument('--grid-low-k', type=float, default=295.0,
@@ -157,6 +152,4 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     try:
         return _estimate(build_parser().parse_args(argv))
     except NVCoreError as exc:
-        text = ' '.join(str(exc).split())
-        print(f'error: {text}', file=sys.stderr)
-        return 2
+        return report_error(exc)

@@ -35,20 +35,15 @@ import json
 import sys
 from typing import Optional, Sequence
 
-from nv_core.errors import NVCoreError, OptionError
-
-
-class _Parser(argparse.ArgumentParser):
-
-    def error(self, message: str) -> None:          # one line and exit code 2, in main()
-        raise OptionError(message)
+from nv_core.command_line import OneLineParser, report_error
+from nv_core.errors import NVCoreError
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of the command."""
-    parser = _Parser(prog='python -m nv_core.simulation',
-                     description='ROS-free sampler of the simulated NV sensor.')
-    sub = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)
+    parser = OneLineParser(prog='python -m nv_core.simulation',
+                           description='ROS-free sampler of the simulated NV sensor.')
+    sub = parser.add_subparsers(dest='command', required=True, parser_class=OneLineParser)
     sample = sub.add_parser('sample', help='draw count histograms of a program')
     sample.add_argument('--program', required=True, help='program JSON file')
     sample.add_argument('--temperature-k', type=float, required=True,
@@ -101,9 +96,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     try:
         result = _sample(build_parser().parse_args(argv))
     except NVCoreError as exc:
-        text = ' '.join(str(exc).split())
-        print(f'error: {text}', file=sys.stderr)
-        return 2
+        return report_error(exc)
     json.dump(result, sys.stdout, separators=(',', ':'))
     sys.stdout.write('\n')
     return 0
