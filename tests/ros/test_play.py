@@ -310,7 +310,10 @@ def test_a_start_offset_skips_the_start_but_keeps_the_latched_program(
     assert [data for _, data in program.items] == [d for _, d in recording.cdr(PROGRAM)]
 
 
-def test_loop_plays_the_recording_again_until_sigint(ros_processes, ros_probe, recording):
+@pytest.mark.parametrize('stop_signal', [signal.SIGINT, signal.SIGTERM],
+                         ids=['SIGINT', 'SIGTERM'])
+def test_loop_plays_the_recording_again_until_a_signal(ros_processes, ros_probe, recording,
+                                                       stop_signal):
     counts = Arrivals(ros_probe, PhotonCounts, COUNTS, COUNTS_QOS)
     play = _start_play(ros_processes, recording, '-p', 'rate:=10.0', '-p', 'loop:=true',
                        '-p', f'topics:={COUNTS}', '-p', 'wait_for_subscribers:=1')
@@ -319,8 +322,9 @@ def test_loop_plays_the_recording_again_until_sigint(ros_processes, ros_probe, r
     recorded = [data for _, data in recording.cdr(COUNTS)]
     assert [data for _, data in counts.items[:2 * BATCHES]] == recorded + recorded
     assert play.returncode is None
-    assert play.stop(signal.SIGINT) == 0
+    assert play.stop(stop_signal) == 0
     assert 'play stopped' in play.log()
+    assert 'shutting down' in play.log()
 
 
 def test_a_missing_bag_exits_with_code_2(ros_processes, tmp_path):

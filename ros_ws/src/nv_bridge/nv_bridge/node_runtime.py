@@ -234,8 +234,20 @@ def flush_publishers(node: Node, timeout_s: float = FLUSH_TIMEOUT_S) -> bool:
 
 
 def run_node(node_factory: Callable[[], Node], *, program: str, description: str,
-             parameters: ParameterTable, args: Optional[List[str]] = None) -> int:
-    """Run one node until SIGINT or SIGTERM; return the process exit code."""
+             parameters: ParameterTable, args: Optional[List[str]] = None,
+             body: Optional[Callable[[Node, SingleThreadedExecutor, threading.Event], None]]
+             = None,
+             fatal_errors: Tuple[type, ...] = ()) -> int:
+    """
+    Run one node until SIGINT or SIGTERM (or until ``body`` returns); return the exit code.
+
+    ``body(node, executor, stop)``, when given, replaces the default loop (spin until
+    ``stop`` is set); it must look at ``stop`` between its steps and return soon after it is
+    set. An error of a type in ``fatal_errors`` (raised by the factory or the body) is logged
+    as fatal, in one line, and gives exit code :data:`EXIT_INVALID_PARAMETER`, as an invalid
+    parameter does. Either way the node's reliable subscribers are given
+    :data:`FLUSH_TIMEOUT_S` to acknowledge what it published before it is destroyed.
+    """
     argv = sys.argv if args is None else args
     parse_help(program, description, parameters, remove_ros_args(argv)[1:])
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
@@ -248,12 +260,18 @@ def run_node(node_factory: Callable[[], Node], *, program: str, description: str
         node = node_factory()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while rclpy.ok() and not _STOP.is_set():
-            executor.spin_once(timeout_sec=SPIN_PERIOD_S)
+        if body is not None:
+            body(node, executor, _STOP)
+        else:
+            while rclpy.ok() and not _STOP.is_set():
+                executor.spin_once(timeout_sec=SPIN_PERIOD_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except InvalidParameterError as error:
         rclpy.logging.get_logger(program).fatal(f'invalid parameter {error}')
+        exit_code = EXIT_INVALID_PARAMETER
+    except fatal_errors as error:
+        rclpy.logging.get_logger(program).fatal(f'cannot run: {error}')
         exit_code = EXIT_INVALID_PARAMETER
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -49,22 +49,19 @@ its reliable subscribers acknowledged every message, logs a summary and exits wi
 import importlib
 import math
 from pathlib import Path
-import signal
 import sys
+import threading
 import time
 from typing import Any, Dict, Iterable, Iterator, List, NamedTuple, Optional, Sequence, Tuple
 
 from mcap.reader import make_reader
-from nv_bridge.node_runtime import declare_parameters, EXIT_INVALID_PARAMETER, \
-    InvalidParameterError, ParameterSpec, parse_help, SPIN_PERIOD_S
+from nv_bridge.node_runtime import declare_parameters, InvalidParameterError, ParameterSpec, \
+    run_node, SPIN_PERIOD_S
 from nv_estimator import bag as bag_module
-import rclpy
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
-from rclpy.utilities import remove_ros_args
 import yaml
 
 #: Name of the executable (console script).
@@ -349,13 +346,20 @@ def _check(values: Dict[str, Any]) -> None:
 class Player:
     """The playback loop of a :class:`PlayNode` (waits spin the executor)."""
 
-    def __init__(self, node: PlayNode, executor: SingleThreadedExecutor) -> None:
+    def __init__(self, node: PlayNode, executor: SingleThreadedExecutor,
+                 stop: Optional[threading.Event] = None) -> None:
         self.node = node
         self.executor = executor
+        self.stop = threading.Event() if stop is None else stop
+
+    def _check_stop(self) -> None:
+        if self.stop.is_set():
+            raise _Stopped()
 
     def wait_until(self, deadline: float) -> None:
         """Wait until monotonic time ``deadline``, serving the node's services meanwhile."""
         while True:
+            self._check_stop()
             left = deadline - time.monotonic()
             if left <= 0.0:
                 return
@@ -368,6 +372,7 @@ class Player:
         """Spin until ``condition()`` holds, logging every 5 s what it waits for."""
         next_log = time.monotonic()
         while not condition():
+            self._check_stop()
             if time.monotonic() >= next_log:
                 self.node.get_logger().info(f'waiting for {what}')
                 next_log += 5.0
@@ -397,6 +402,8 @@ class Player:
                 t0 = time.monotonic()
             if node.rate > 0.0:
                 self.wait_until(t0 + (offset - node.start_offset_ns) / NS_PER_S / node.rate)
+            else:
+                self._check_stop()
             node.publish(topic, data)
             sent += 1
         if sent == 0:
@@ -409,8 +416,8 @@ class Player:
         """
         Wait for the subscribers, play (again if ``loop``), wait for the acknowledgements.
 
-        SIGINT or SIGTERM (``KeyboardInterrupt``) stop the playback; the summary is logged
-        either way.
+        SIGINT or SIGTERM (the ``stop`` event) stop the playback between two messages; the
+        summary is logged either way.
         """
         node = self.node
         started = time.monotonic()
@@ -431,7 +438,7 @@ class Player:
             wall = time.monotonic() - started
             acked = node.wait_for_acks()
             verb = 'finished'
-        except KeyboardInterrupt:
+        except _Stopped:
             wall = time.monotonic() - started
             verb = 'stopped'
         total = sum(node.published.values())
@@ -441,39 +448,18 @@ class Player:
             + ('' if acked else '; not every message was acknowledged'))
 
 
-def _interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt(f'signal {signum}')
+class _Stopped(Exception):
+    """The playback was asked to stop (SIGINT or SIGTERM)."""
+
+
+def _play(node: PlayNode, executor: SingleThreadedExecutor, stop: threading.Event) -> None:
+    Player(node, executor, stop).run()
 
 
 def main(args: Optional[List[str]] = None) -> int:
     """Entry point of ``ros2 run nv_estimator play``: play the bag, then exit."""
-    argv = sys.argv if args is None else args
-    parse_help(PROGRAM, DESCRIPTION, PARAMETERS, remove_ros_args(argv)[1:])
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, _interrupt)
-    node = None
-    exit_code = 0
-    try:
-        node = PlayNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        Player(node, executor).run()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except InvalidParameterError as error:
-        rclpy.logging.get_logger(PROGRAM).fatal(f'invalid parameter {error}')
-        exit_code = EXIT_INVALID_PARAMETER
-    except (PlayError, OSError) as error:
-        rclpy.logging.get_logger(PROGRAM).fatal(f'cannot play: {error}')
-        exit_code = EXIT_INVALID_PARAMETER
-    finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return exit_code
+    return run_node(PlayNode, program=PROGRAM, description=DESCRIPTION, parameters=PARAMETERS,
+                    args=args, body=_play, fatal_errors=(PlayError, OSError))
 
 
 if __name__ == '__main__':
