@@ -32,14 +32,13 @@ and this process's, and the ratio against the aim of 1000 batches/s. Results go 
 """
 
 import _common
+from _ros import Children, cpu_seconds, executable_path, spin_for, spin_until
 
 import os  # noqa: I100, I202
 import statistics
-import subprocess
 import sys
 import time
 
-from ament_index_python.packages import get_package_prefix
 from nv_bridge.conversions import program_to_msg
 from nv_bridge.qos import COUNTS_QOS, PROGRAM_QOS
 from nv_core.angle_table import load_default_angle_table
@@ -56,14 +55,6 @@ DOMAIN_ID = os.environ.get('NV_BENCH_DOMAIN', '97')
 BACKEND_ARGS = ['-p', 'time_scale:=0.0', '-p', 'random_walk_k2_per_s:=0.01', '-p', 'seed:=1']
 
 
-def cpu_seconds(pid):
-    """Return utime + stime [s] of process ``pid`` from ``/proc/<pid>/stat``."""
-    with open(f'/proc/{pid}/stat', encoding='ascii') as fh:
-        fields = fh.read().rsplit(')', 1)[1].split()
-    # Fields 14 and 15 of proc(5); fields[0] here is field 3 (the state).
-    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
-
-
 class Counter:
     """The subscriber's callback: counts batches and keeps the last ``batch_seq``."""
 
@@ -76,29 +67,12 @@ class Counter:
         self.last_seq = msg.batch_seq
 
 
-def spin_until(executor, condition, timeout, what):
-    """Spin ``executor`` until ``condition()``; raise after ``timeout`` seconds."""
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise RuntimeError(f'timed out after {timeout} s waiting for {what}')
-        executor.spin_once(timeout_sec=0.01)
-
-
-def spin_for(executor, seconds):
-    """Spin ``executor`` for ``seconds`` of wall time."""
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        executor.spin_once(timeout_sec=0.01)
-
-
 def main():
     """Run the benchmark and write its JSON."""
     _common.header('(g) backend node end to end: batches/s, d = 10, 10^4 shots, time_scale 0')
     os.environ['ROS_DOMAIN_ID'] = DOMAIN_ID
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    executable = os.path.join(get_package_prefix('nv_sim_backend'), 'lib', 'nv_sim_backend',
-                              'sim_backend')
+    executable = executable_path('nv_sim_backend', 'sim_backend')
     program = load_default_angle_table().lookup(10, 3.0).program().replace(shots=SHOTS)
     rclpy.init()
     node = rclpy.create_node('nv_bench_backend_node')
@@ -107,9 +81,8 @@ def main():
     counter = Counter()
     sub = node.create_subscription(PhotonCounts, '/nv/counts', counter, COUNTS_QOS)
     publisher = node.create_publisher(PulseProgramMsg, '/nv/program', PROGRAM_QOS)
-    backend = subprocess.Popen([executable, '--ros-args', *BACKEND_ARGS],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                               env=dict(os.environ))
+    children = Children()
+    backend = children.start([executable, '--ros-args', *BACKEND_ARGS])
     runs = []
     try:
         spin_until(executor, lambda: sub.get_publisher_count() >= 1
@@ -136,12 +109,7 @@ def main():
                   f'{run["backend_cpu_share"]:.2f}, subscriber CPU '
                   f'{run["subscriber_cpu_share"]:.2f}', flush=True)
     finally:
-        backend.terminate()
-        try:
-            backend.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            backend.kill()
-            backend.wait()
+        children.close()
         node.destroy_node()
         rclpy.shutdown()
     if backend.returncode not in (0, -15):

@@ -50,6 +50,7 @@ batches/s at 10^3 shots, 40 at 10^4. Results go to ``bench/results/bench_estimat
 """
 
 import _common
+from _ros import Children, cpu_seconds, executable_path, spin_until
 
 import json  # noqa: I100, I202
 import math
@@ -62,7 +63,6 @@ import tempfile
 import threading
 import time
 
-from ament_index_python.packages import get_package_prefix
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from nv_bridge.conversions import photon_counts_to_msg, program_to_msg
@@ -114,19 +114,6 @@ def bench_program(shots):
 def natural_rate(program):
     """Return the real sensor's batches/s for ``program``: 1 / (shots x t_cyc)."""
     return 1.0 / (program.shots * program.cycle_time_s)
-
-
-def cpu_seconds(pid):
-    """Return utime + stime [s] of process ``pid`` from ``/proc/<pid>/stat``."""
-    with open(f'/proc/{pid}/stat', encoding='ascii') as fh:
-        fields = fh.read().rsplit(')', 1)[1].split()
-    # Fields 14 and 15 of proc(5); fields[0] here is field 3 (the state).
-    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
-
-
-def executable_path(package, name):
-    """Return the path where ``ros2 run`` finds an executable (the ament index)."""
-    return os.path.join(get_package_prefix(package), 'lib', package, name)
 
 
 # ------------------------------------------------------------------------- the feed process
@@ -237,17 +224,13 @@ class Bench:
         self.diagnostics = Diagnostics(self.node)
         self.params = self.node.create_client(SetParameters,
                                               f'{ESTIMATOR_NAME}/set_parameters')
-        self.children = []
+        self.children = Children()
         #: Batches the estimator had counted (used, lost, rejected) before the feed began.
         self.accounted_offset = 0
 
     def spin_until(self, condition, timeout, what):
         """Spin until ``condition()``; raise after ``timeout`` seconds."""
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                raise RuntimeError(f'timed out after {timeout} s waiting for {what}')
-            self.executor.spin_once(timeout_sec=0.01)
+        spin_until(self.executor, condition, timeout, what)
 
     def wait_diagnostics(self, count, timeout=30.0):
         """Spin until ``count`` more estimator diagnostics arrived; return the last entry."""
@@ -259,10 +242,9 @@ class Bench:
     def start(self, role, argv, log):
         """Start a child process (its output in ``log``) and watch its CPU time."""
         feed = role == 'feed'
-        process = subprocess.Popen(argv, stdin=subprocess.PIPE if feed else subprocess.DEVNULL,
-                                   stdout=subprocess.PIPE if feed else log, stderr=log,
-                                   env=dict(os.environ), text=True)
-        self.children.append(process)
+        process = self.children.start(
+            argv, log, stdin=subprocess.PIPE if feed else subprocess.DEVNULL,
+            stdout=subprocess.PIPE if feed else log, text=True)
         self.diagnostics.pids[role] = process.pid
         return process
 
@@ -283,14 +265,7 @@ class Bench:
 
     def close(self):
         """Stop the children (by their own ids) and the node."""
-        for process in self.children:
-            if process.poll() is None:
-                process.terminate()
-                try:
-                    process.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    process.kill()
-                    process.wait()
+        self.children.close()
         self.node.destroy_node()
         rclpy.shutdown()
 

@@ -49,15 +49,14 @@ the new working point). Results go to
 """
 
 import _common
+from _ros import Children, executable_path, spin_until
 
 import os  # noqa: I100, I202
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 
-from ament_index_python.packages import get_package_prefix
 import numpy as np
 from nv_bridge.conversions import program_to_msg
 from nv_bridge.qos import PROGRAM_SUBSCRIPTION_QOS, RESULTS_QOS
@@ -87,11 +86,6 @@ SPLIT_RUNS = 3
 SEQUENCER_ARGS = ['-p', 'protocol:=qsp', '-p', 'depth:=10', '-p', 'localise:=false',
                   '-p', 'min_retune_interval_s:=0.0']
 OVERRIDES = {'protocol': 'qsp', 'depth': 10, 'localise': False, 'min_retune_interval_s': 0.0}
-
-
-def executable_path(package, name):
-    """Return the path where ``ros2 run`` finds an executable (the ament index)."""
-    return os.path.join(get_package_prefix(package), 'lib', package, name)
 
 
 def walk(count, seed=SEED):
@@ -154,26 +148,18 @@ class Probe:
                                               RESULTS_QOS)
         self.sub = self.node.create_subscription(PulseProgramMsg, '/nv/program',
                                                  self._on_program, PROGRAM_SUBSCRIPTION_QOS)
-        self.children = []
+        self.children = Children()
 
     def _on_program(self, msg):
         self.programs.append((time.perf_counter(), msg))
 
     def spin_until(self, condition, timeout):
         """Spin until ``condition()``; return False after ``timeout`` seconds."""
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.001)
-        return True
+        return spin_until(self.executor, condition, timeout, period=0.001)
 
     def start(self, argv, log):
         """Start a child process (its output in ``log``)."""
-        process = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=log,
-                                   env=dict(os.environ))
-        self.children.append(process)
-        return process
+        return self.children.start(argv, log)
 
     def send(self, mean):
         """Publish one estimate; return (latency [s] or None after the timeout, the program)."""
@@ -192,14 +178,7 @@ class Probe:
 
     def close(self):
         """Stop the children (by their own ids) and the node."""
-        for process in self.children:
-            if process.poll() is None:
-                process.terminate()
-                try:
-                    process.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    process.kill()
-                    process.wait()
+        self.children.close()
         self.node.destroy_node()
         rclpy.shutdown()
 
