@@ -164,3 +164,19 @@ def test_help_lists_one_parameter_per_line(package, executable, ros_executable):
             assert f'{name} ({kind}, default {spec.default!r}, ' \
                    f'range [{spec.bounds[0]!r}, {spec.bounds[1]!r}]' in lines[0]
         assert lines[0].endswith(spec.description)
+
+
+def test_the_sequencers_target_memo_stays_bounded():
+    from nv_sequencer import sequencer_node
+
+    values = {name: spec.default for name, spec in SEQUENCER_PARAMETERS.items()}
+    values.update(protocol='ramsey', tau_s=1e-7)
+    first, _ = sequencer_node.build_target(dict(values, operating_temperature_k=300.0))
+    again, _ = sequencer_node.build_target(dict(values, operating_temperature_k=300.0))
+    assert again is first
+    for step in range(3 * sequencer_node.TARGETS_MEMO_SIZE):
+        sequencer_node.build_target(dict(values, operating_temperature_k=301.0 + 0.01 * step))
+    assert len(sequencer_node._TARGETS) == sequencer_node.TARGETS_MEMO_SIZE
+    program, _ = sequencer_node.build_target(dict(values, operating_temperature_k=300.0))
+    assert program is not first                  # dropped from the memo, built again
+    assert program == first

@@ -53,7 +53,8 @@ import sys
 for _var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
     os.environ.setdefault(_var, '1')
 
-import time  # noqa: E402, I100, I202
+from collections import OrderedDict  # noqa: E402, I100, I202
+import time  # noqa: E402
 from typing import Any, Dict, List, Optional, Tuple  # noqa: E402
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
@@ -125,7 +126,10 @@ PARAMETERS = {
 TARGET_PARAMETERS = ('protocol', 'depth', 'tau_s', 't_over_t2star', 't_p_s', 't_init_s',
                      't_read_s', 't_dead_s', 't_dose_s', 'shots', 'operating_temperature_k')
 
-_TARGETS: Dict[Tuple, Tuple[PulseProgram, str]] = {}
+#: Target programs built for the last parameter values (least recently used dropped first).
+_TARGETS: 'OrderedDict[Tuple, Tuple[PulseProgram, str]]' = OrderedDict()
+#: Most entries of :data:`_TARGETS` (a script setting parameters in a loop must not grow it).
+TARGETS_MEMO_SIZE = 16
 
 
 def build_target(values: Dict[str, Any]) -> Tuple[PulseProgram, str]:
@@ -140,6 +144,7 @@ def build_target(values: Dict[str, Any]) -> Tuple[PulseProgram, str]:
     key = tuple(values[name] for name in PARAMETERS if name in TARGET_PARAMETERS
                 or name in ('max_depth', 'optical_duty_max', 'microwave_duty_max'))
     if key in _TARGETS:
+        _TARGETS.move_to_end(key)
         return _TARGETS[key]
     protocol = values['protocol']
     if protocol not in PROTOCOL_CHOICES:
@@ -181,6 +186,8 @@ def build_target(values: Dict[str, Any]) -> Tuple[PulseProgram, str]:
         raise FieldError(error.field, f'{error.reason} (the backend limits configured here)'
                          ) from None
     _TARGETS[key] = (program, text)
+    while len(_TARGETS) > TARGETS_MEMO_SIZE:
+        _TARGETS.popitem(last=False)
     return program, text
 
 
