@@ -112,6 +112,7 @@ from typing import Any, Callable, Dict, Optional, Tuple
 
 import numpy as np
 from nv_core.analysis import optimize_readout_phase
+from nv_core.checks import option_error, real_number
 from nv_core.errors import AnalysisError, OptionError
 from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
 from nv_core.programs import PulseProgram, ramsey, resonant_frequency_hz
@@ -258,10 +259,7 @@ def schedule_taus(first_tau_s: float, ratio: float, max_tau_s: float) -> Tuple[f
 
 # --------------------------------------------------------------------------- configuration
 def _number(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(
-            value):
-        raise OptionError(f'{name}: expected a finite real number, got {value!r}')
-    return float(value)
+    return real_number(name, value, option_error)
 
 
 @dataclass(frozen=True)

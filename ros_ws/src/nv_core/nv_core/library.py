@@ -52,13 +52,13 @@ Every malformed setting raises :class:`~nv_core.errors.ProgramError` (a
 
 from dataclasses import dataclass
 import functools
-import math
 import numbers
 from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 from nv_core import analysis, control
 from nv_core.angle_table import AngleEntry, AngleTable, load_default_angle_table
+from nv_core.checks import real_number
 from nv_core.errors import OptionError, ProgramError
 from nv_core.information import cycle_time_s
 from nv_core.parameters import (DEFAULT_PARAMETERS, DEFAULT_T_DEAD_S, DEFAULT_T_DOSE_S,
@@ -90,16 +90,7 @@ _XATOL_S = 1e-10
 
 # ----------------------------------------------------------------------- validation
 def _number(field: str, value: Any, *, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ProgramError(field, f'expected a real number, got {value!r}')
-    value = float(value)
-    if not math.isfinite(value):
-        raise ProgramError(field, f'expected a finite number, got {value!r}')
-    if positive and value <= 0.0:
-        raise ProgramError(field, f'expected a value > 0, got {value!r}')
-    if not positive and value < 0.0:
-        raise ProgramError(field, f'expected a value >= 0, got {value!r}')
-    return value
+    return real_number(field, value, ProgramError, positive=positive, nonnegative=True)
 
 
 def _depth(value: Any) -> int:

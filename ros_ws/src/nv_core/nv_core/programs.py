@@ -49,6 +49,7 @@ from typing import Any, Dict, Optional, Sequence
 
 import numpy as np
 
+from nv_core.checks import real_number
 from nv_core.errors import ProgramError
 from nv_core.parameters import (DEFAULT_PARAMETERS, DEFAULT_T_DEAD_S,  # noqa: F401 (re-export)
                                 DEFAULT_T_DOSE_S, DEFAULT_T_INIT_S, DEFAULT_T_P_S,
@@ -79,12 +80,8 @@ def resonant_frequency_hz(temperature_k: float,
 
 
 def _real(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ProgramError(name, f'expected a real number, got {value!r}')
-    value = float(value)
-    if not math.isfinite(value):
-        raise ProgramError(name, f'expected a finite number, got {value!r}')
-    return value + 0.0      # normalise -0.0 so that equal programs hash equally
+    # + 0.0 normalises -0.0, so that equal programs hash equally.
+    return real_number(name, value, ProgramError) + 0.0
 
 
 def _all_real(obj: Any) -> bool:

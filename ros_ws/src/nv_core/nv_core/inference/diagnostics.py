@@ -62,11 +62,11 @@ the same definitions as :class:`nv_core.inference.TemperatureFilter`'s summary).
 from dataclasses import asdict, dataclass
 import functools
 import math
-import numbers
 from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 from nv_core.analysis import optimize_readout_phase
+from nv_core.checks import real_number
 from nv_core.errors import ParameterError, ProgramError
 from nv_core.information import figures_of_merit
 from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
@@ -142,10 +142,7 @@ def _params(value: Any) -> NVParameters:
 
 
 def _number(name: str, value: Any) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real) or \
-            math.isnan(value):
-        raise ParameterError(name, f'expected a real number, got {value!r}')
-    return float(value)
+    return real_number(name, value, ParameterError, finite=False)
 
 
 def _temperature(value: Any) -> float:

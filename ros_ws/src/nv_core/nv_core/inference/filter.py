@@ -82,6 +82,7 @@ import numbers
 from typing import Deque, Dict, List, Optional, Tuple
 
 import numpy as np
+from nv_core.checks import option_error, real_number
 from nv_core.errors import FieldError, HistogramError, OptionError, ProgramError
 from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
 from nv_core.photons import (fisher_photon_exact, log_count_probabilities, mean_photons,
@@ -132,10 +133,7 @@ def recommended_drift_k2_per_s(ramp_k_per_s: float, info_per_second_k2_s: float)
 
 
 def _real(name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(
-            value):
-        raise OptionError(f'{name}: expected a finite real number, got {value!r}')
-    return float(value)
+    return real_number(name, value, option_error)
 
 
 @dataclass(frozen=True)

@@ -54,6 +54,7 @@ from typing import Callable, Optional
 
 import numpy as np
 from nv_core.analysis import scale_amplitude
+from nv_core.checks import real_number
 from nv_core.errors import LimitError, NotArmedError, SimulationError
 from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
 from nv_core.photons import sample_histogram
@@ -68,12 +69,7 @@ EFFICIENCY_DRIFTS = ('none', 'linear', 'random_walk')
 
 
 def _number(name: str, value, *, nonnegative: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(
-            value):
-        raise SimulationError(name, f'expected a finite real number, got {value!r}')
-    if nonnegative and value < 0.0:
-        raise SimulationError(name, f'expected >= 0, got {value!r}')
-    return float(value)
+    return real_number(name, value, SimulationError, nonnegative=nonnegative)
 
 
 @dataclass(frozen=True)
