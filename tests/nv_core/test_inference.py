@@ -294,6 +294,45 @@ def test_a_ramp_is_tracked_with_the_recommended_drift():
     assert ramp_coverage(0.0) < 0.6
 
 
+@pytest.mark.parametrize('walking', [False, True], ids=['fixed-truth', 'random-walk-truth'])
+def test_with_drift_the_bound_is_the_random_walk_recursion_and_the_posterior_meets_it(walking):
+    # D > 0: the information of old batches fades; the filter's bound must be the random-walk
+    # recursion J_k = J_{k-1} / (1 + 2 D dt J_{k-1}) + n F_k (steady at a fixed temperature:
+    # J = nF/2 + sqrt((nF/2)^2 + nF/(2 D dt))), not the sum of all the batches (that would put the efficiency at ~J / (N n F) << 1). The posterior variance
+    # meets it (efficiency ~1) either way. The error of the mean: for a truth that walks with
+    # that D, mean squared error x J ~ 1; for a fixed truth the filter (gain K = nF / J) only
+    # averages noise, and the error variance is P / (2 - K) (e_k = (1 - K) e_{k-1} + K noise).
+    program = qsp_program(16_000)
+    n_f = program.shots * fisher_per_shot(program)
+    dt = program.shots * program.cycle_time_s
+    drift = 0.005 / (n_f * dt)                # steady information ~10 batches' worth
+    steady = n_f / 2 + math.sqrt((n_f / 2) ** 2 + n_f / (2 * drift * dt))
+    assert 9 * n_f < steady < 0.1 * n_f * 120  # far below the no-drift sum of 120 batches
+    bounds, efficiencies, errors = [], [], []
+    for seed in range(12):
+        trajectory = make_trajectory('random_walk', temperature_k=TRUE_K,
+                                     diffusion_k2_per_s=drift,
+                                     rng=np.random.default_rng([53, seed])) if walking else None
+        s = sensor(program, [47, seed], trajectory)
+        filt = TemperatureFilter(304.948, 305.137, drift_k2_per_s=drift)
+        ideal = 0.0              # the recursion with F at the true temperature of each batch
+        for index in range(120):
+            batch = s.run()
+            filt.update(program, batch.histogram, lab_time_end_s=batch.lab_end_s)
+            ideal = ideal / (1 + 2 * drift * dt * ideal) + program.shots * fisher_per_shot(
+                program, batch.true_temperature_k)
+            if index >= 40:
+                summary = filt.summary()
+                bounds.append(summary.fisher_information_k2 / ideal)
+                efficiencies.append(summary.efficiency)
+                errors.append(summary.mean_k - batch.true_temperature_k)
+    # The filter evaluates F at its posterior mean, the ideal recursion at the truth.
+    np.testing.assert_allclose(np.median(bounds), 1.0, rtol=0.03)
+    assert 0.85 < float(np.mean(efficiencies)) < 1.15
+    expected = 1.0 if walking else 1.0 / (2.0 - n_f / steady)
+    np.testing.assert_allclose(float(np.mean(np.square(errors))) * steady, expected, rtol=0.3)
+
+
 def test_recommended_drift_formula():
     assert math.isclose(recommended_drift_k2_per_s(0.01, 2e4),
                         0.5 * 0.02 ** (4 / 3) * 2e4 ** (-1 / 3), rel_tol=1e-14)

@@ -58,6 +58,17 @@ deviation (the truth then stays inside the 95 % interval in ~93 % of the updates
 D >= (2 r)^(4/3) I^(-1/3) / 2 (:func:`recommended_drift_k2_per_s`). D = 0 (the default) is
 the constant-temperature model, whose posterior is the exact Bayes posterior of all the data.
 
+With drift the information of old batches fades, and the bound the posterior is compared with
+(``fisher_information_k2``, ``cramer_rao_variance_k2``, ``efficiency`` of the summary) is that of
+the random-walk model: the posterior Cramér-Rao recursion J_k = J_{k-1} / (1 + 2 D dt_k J_{k-1})
++ n_k F_k (Tichavský, Muravchik and Nehorai, IEEE Trans. Signal Process. 46, 1386 (1998), for a
+random walk observed through batches of n_k shots of photon Fisher information F_k per shot),
+F_k evaluated at the posterior mean when the batch enters (again only when the mean has moved
+by more than :data:`FISHER_REFRESH_SD` posterior standard deviations since the program's last
+evaluation). At a fixed program and dt it converges to J = n F / 2 + sqrt((n F / 2)^2
++ n F / (2 D dt)), the steady Kalman information. With D = 0 the bound is the sum over every
+batch of n_k F_k at the current mean.
+
 Jumps
 -----
 Before each batch enters, its total photon count S is compared with the posterior predictive
@@ -75,7 +86,7 @@ batch is s (in units of the batch's predictive sd) is flagged after about (h + 1
 batches (the CUSUM's delay), plus ``jump_batches`` - 1.
 """
 
-from collections import deque
+from collections import deque, OrderedDict
 from dataclasses import asdict, dataclass
 import math
 import numbers
@@ -110,6 +121,11 @@ COARSE_FACTOR = 2.5
 EDGE_CELLS = 2
 #: Most batches kept for the replay after a jump.
 REPLAY_BATCHES = 256
+#: With drift: a program's Fisher information is evaluated again at the posterior mean when the
+#: mean has moved by more than this many posterior standard deviations.
+FISHER_REFRESH_SD = 0.25
+#: With drift: most programs whose Fisher information is kept (least recently used dropped).
+FISHER_MEMO_SIZE = 64
 #: Most programs whose likelihood tables are cached per grid.
 CACHE_PROGRAMS = 32
 #: Default number of grid points.
@@ -263,6 +279,8 @@ class TemperatureFilter:
         self.jump_threshold, self.jump_slack = threshold, slack
         self.jump_batches = int(jump_batches)
         self._k_cut = photon_cutoff(params)
+        #: Per program (content hash): (temperature [K], photon Fisher information per shot).
+        self._fisher_memo: 'OrderedDict[str, Tuple[float, float]]' = OrderedDict()
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -275,6 +293,7 @@ class TemperatureFilter:
         self._lab_used = 0.0
         self._last_end: Optional[float] = None
         self._programs: Dict[str, Tuple[PulseProgram, int]] = {}
+        self._drift_information = 0.0
         self._last_hash = ''
         self._cusum = [0.0, 0.0]
         self._excursion = [0, 0]
@@ -300,7 +319,12 @@ class TemperatureFilter:
 
     @property
     def fisher_information_k2(self) -> float:
-        """Sum over the batches used of shots x photon Fisher information at the mean [1/K^2]."""
+        """
+        Return the information of the bound [1/K^2] (the efficiency's Cramér-Rao variance).
+
+        Without drift: the sum over the batches used of shots x photon Fisher information at
+        the posterior mean; with drift: the random-walk recursion of the module docstring.
+        """
         return self.summary().fisher_information_k2
 
     def masses(self) -> Tuple[np.ndarray, np.ndarray]:
@@ -376,7 +400,7 @@ class TemperatureFilter:
         self._replay.append((self._seen, z_score, program, h, float(span), end))
         self._seen += 1
         regridded = self._absorb(program, h, table)
-        self._account(program, shots, float(span))
+        self._account(program, shots, float(span), dt)
         self._last_end = end
         widened = False
         if flagged:
@@ -390,10 +414,15 @@ class TemperatureFilter:
         return UpdateReport(shots=shots, predictive_z=z_score, flagged=flagged,
                             widened=widened, regridded=regridded, cache_hit=hit)
 
-    def _account(self, program: PulseProgram, shots: int, span: float) -> None:
+    def _account(self, program: PulseProgram, shots: int, span: float, dt: float) -> None:
         key = program.content_hash()
         old = self._programs.get(key, (program, 0))[1]
         self._programs[key] = (program, old + shots)
+        if self.drift_k2_per_s > 0.0:
+            info = self._drift_information
+            if dt > 0.0:
+                info /= 1.0 + 2.0 * self.drift_k2_per_s * dt * info
+            self._drift_information = info + shots * self._fisher_per_shot(program, key)
         self._shots += shots
         self._batches += 1
         self._lab_used += span
@@ -606,6 +635,25 @@ class TemperatureFilter:
         log_p = np.maximum(log_p, LOG_FLOOR)
         self._log_p = log_p - log_p.max()
 
+    def _fisher_per_shot(self, program: PulseProgram, key: str) -> float:
+        # The photon Fisher information per shot of ``program`` at the posterior mean, kept
+        # until the mean moves by more than FISHER_REFRESH_SD posterior sd.
+        m = self._mass()
+        mean = float(np.dot(m, self._grid.x))
+        sd = math.sqrt(max(float(np.dot(m, (self._grid.x - mean) ** 2)), 0.0))
+        memo = self._fisher_memo.get(key)
+        if memo is not None and abs(memo[0] - mean) <= FISHER_REFRESH_SD * sd:
+            self._fisher_memo.move_to_end(key)
+            return memo[1]
+        res = response(program, mean, self.params)
+        fisher = float(fisher_photon_exact(np.clip(res.z, -1.0, 1.0), res.dz_dt_per_k,
+                                           self.params))
+        self._fisher_memo[key] = (mean, fisher)
+        self._fisher_memo.move_to_end(key)
+        while len(self._fisher_memo) > FISHER_MEMO_SIZE:
+            self._fisher_memo.popitem(last=False)
+        return fisher
+
     # ------------------------------------------------------------------- jump
     def _widen(self) -> None:
         # Back to the prior, then the batches of the excursion that revealed the jump.
@@ -622,10 +670,11 @@ class TemperatureFilter:
         self.reset()
         for _, _, program, h, span, end in replay:
             self._summary = None
-            self._diffuse(0.0 if self._last_end is None else max(0.0, end - self._last_end))
+            dt = 0.0 if self._last_end is None else max(0.0, end - self._last_end)
+            self._diffuse(dt)
             table, _ = self._table(program, h.size - 1)
             self._absorb(program, h, table)
-            self._account(program, int(h.sum()), span)
+            self._account(program, int(h.sum()), span, dt)
             self._last_end = end
             self._maybe_regrid()
 
@@ -644,11 +693,14 @@ class TemperatureFilter:
         tail = 0.5 * (1.0 - self.credible_level)
         low, high = self._quantile(m, tail), self._quantile(m, 1.0 - tail)
         modes, main = self._modes(m)
-        fisher = 0.0
-        for program, shots in self._programs.values():
-            res = response(program, mean, self.params)
-            fisher += shots * float(fisher_photon_exact(np.clip(res.z, -1.0, 1.0),
-                                                        res.dz_dt_per_k, self.params))
+        if self.drift_k2_per_s > 0.0:
+            fisher = self._drift_information
+        else:
+            fisher = 0.0
+            for program, shots in self._programs.values():
+                res = response(program, mean, self.params)
+                fisher += shots * float(fisher_photon_exact(np.clip(res.z, -1.0, 1.0),
+                                                            res.dz_dt_per_k, self.params))
         crv = 1.0 / fisher if fisher > 0.0 else math.inf
         eff = crv / var if var > 0.0 and math.isfinite(crv) else 0.0
         return PosteriorSummary(
