@@ -16,14 +16,16 @@
 # what it needs: the virtual environment (.venv) and the colcon workspace (ros_ws/install).
 #
 #   make test    set up, build, run the whole test suite (tests/ and the packages' lint tests)
-#   make demo    set up, build, run the three nodes for DEMO_SECONDS seconds
+#   make demo    set up, build, run the closed-loop thermometry demo (nv-demo: the suite on the
+#                simulated backend, recorded to recordings/, then the replay report);
+#                DEMO_ARGS=--compare runs the Ramsey/QSP comparison instead
 #   make setup   only create/update .venv;  make build  only build ros_ws
 #   make lint    only the packages' lint tests;  make clean  remove build products and .venv
 
 SHELL := /bin/bash
 PYTHON ?= python3
 VENV := .venv
-DEMO_SECONDS ?= 8
+DEMO_ARGS ?=
 # pytest-xdist workers for `make test` (0 = in one process).
 TEST_JOBS ?= 2
 PYTEST_ARGS ?=
@@ -55,7 +57,7 @@ lint: build
 	TEST_JOBS=0 bash scripts/run_tests.sh -m linter ros_ws/src/*/test
 
 demo: build
-	source scripts/env.sh && python scripts/supervisor.py --duration $(DEMO_SECONDS)
+	source scripts/env.sh && python -m nv_sequencer.demo $(DEMO_ARGS)
 
 # Re-pin requirements/constraints.txt from a fresh resolution of requirements/dev.txt
 # (in a scratch venv; review the diff before committing it).

@@ -21,9 +21,12 @@ localhost discovery.
 
 (a) A feed in this process publishes pre-serialized messages (``Publisher.publish`` of the
 CDR bytes, so the feed is not the bottleneck) at a set rate for ``STEP_S`` seconds on absolute
-deadlines: ``PhotonCounts`` of the d = 10 program (``lookup(10, 3.0)``, 10^4 shots, a
-histogram from the simulated sensor at 305 K, program embedded) on ``/nv/counts``
-(``COUNTS_QOS``), or ``TemperatureEstimate`` on ``/nv/estimate`` (``RESULTS_QOS``). For each
+deadlines, realistic ones (their compression is that of a run): ``PhotonCounts`` of the
+d = 10 program (``lookup(10, 3.0)``, 10^4 shots, program embedded), ``POOL`` consecutive
+batches of the simulated sensor at 305 K (histograms, ``batch_seq`` and lab times of a run),
+on ``/nv/counts`` (``COUNTS_QOS``), or ``TemperatureEstimate`` on ``/nv/estimate``
+(``RESULTS_QOS``), the posterior summaries of ``TemperatureFilter`` over those batches; the
+pool is cycled with the header stamp of each message set anew (unique, as in a run). For each
 rate a new ``recorder`` process (default parameters: zstd chunks of 1 MiB, flush every 1 s)
 records into a new bag; after the step and ``SETTLE_S`` it gets SIGINT and finishes the file;
 the messages in the bag (its summary statistics) are compared with those sent. Sustained: none
@@ -33,8 +36,8 @@ recorder's CPU share (``/proc/<pid>/stat``, utime + stime over the step's wall t
 Compared with the suite's own peak rate: the backend at ``time_scale:=0`` makes ~1500
 batches/s (bench (g)); the real sensor at 10^4 shots ~40.
 
-(b) The default demo (``scripts/supervisor.py``: sequencer, backend at real time, estimator,
-``nv_suite.yaml``) with a recorder, for ``DEMO_S`` seconds: bytes of the bag per hour of lab
+(b) The default demo (``nv-suite`` = ``python -m nv_sequencer.supervisor --no-record``:
+sequencer, backend at real time, estimator, ``nv_suite.yaml``) with this bench's recorder, for ``DEMO_S`` seconds: bytes of the bag per hour of lab
 time (the lab time covered by the recorded ``/nv/counts``), and per topic.
 Results go to ``bench/results/bench_recorder.json``.
 """
@@ -44,6 +47,7 @@ import _common
 import os  # noqa: I100, I202
 from pathlib import Path
 import signal
+import struct
 import subprocess
 import sys
 import tempfile
@@ -56,6 +60,7 @@ import numpy as np
 from nv_bridge.conversions import photon_counts_to_msg
 from nv_bridge.qos import COUNTS_QOS, RESULTS_QOS
 from nv_core.angle_table import load_default_angle_table
+from nv_core.inference import TemperatureFilter
 from nv_core.simulation import SimulatedSensor
 from nv_core.simulation.trajectories import ConstantTrajectory
 from nv_estimator import bag
@@ -71,6 +76,9 @@ KEEP_UP = 0.97
 RATES = (250, 500, 1000, 1500, 2000, 3000, 4000, 6000, 8000, 12000)
 DEMO_S = 30.0
 SHOTS = 10_000
+#: Distinct messages of each kind in the feed (cycled, with unique stamps).
+POOL = 3000
+STAMP = struct.Struct('<iI')
 
 
 def executable_path(package, name):
@@ -86,24 +94,39 @@ def cpu_seconds(pid):
 
 
 def sample_messages():
-    """Return the serialized ``PhotonCounts`` and ``TemperatureEstimate`` of the feed."""
+    """Return the serialized ``PhotonCounts`` and ``TemperatureEstimate`` pools of the feed."""
     program = load_default_angle_table().lookup(10, 3.0).program().replace(shots=SHOTS)
     sensor = SimulatedSensor(ConstantTrajectory(305.0), np.random.default_rng(5))
     sensor.arm(program)
-    batch = sensor.run()
-    counts = photon_counts_to_msg(program, batch.histogram, batch_seq=0,
-                                  backend_instance_id='bench-recorder-feed',
-                                  lab_time_start_s=batch.lab_start_s,
-                                  lab_time_end_s=batch.lab_end_s, program_id='bench/d10')
-    counts.header.frame_id = 'nv'
-    estimate = TemperatureEstimate(mean_k=305.0, std_k=0.01, mode_k=305.0, modes=1,
-                                   main_mode_probability=1.0, credible_level=0.95,
-                                   credible_low_k=304.98, credible_high_k=305.02,
-                                   shots_used=10 ** 6, lab_time_used_s=1.0,
-                                   content_hash='0' * 64)
-    estimate.header.frame_id = 'nv'
-    return {'/nv/counts': (PhotonCounts, COUNTS_QOS, serialize_message(counts)),
-            '/nv/estimate': (TemperatureEstimate, RESULTS_QOS, serialize_message(estimate))}
+    filt = TemperatureFilter(295.0, 315.0)
+    counts_pool, estimate_pool = [], []
+    for _ in range(POOL):
+        batch = sensor.run()
+        counts = photon_counts_to_msg(program, batch.histogram, batch_seq=batch.batch_seq,
+                                      backend_instance_id='bench-recorder-feed',
+                                      lab_time_start_s=batch.lab_start_s,
+                                      lab_time_end_s=batch.lab_end_s, program_id='bench/d10')
+        counts.header.frame_id = 'nv'
+        counts_pool.append(serialize_message(counts))
+        filt.update(program, batch.histogram, lab_time_end_s=batch.lab_end_s,
+                    lab_span_s=batch.lab_end_s - batch.lab_start_s)
+        summary = filt.summary()
+        estimate = TemperatureEstimate(
+            mean_k=summary.mean_k, std_k=summary.std_k, mode_k=summary.mode_k,
+            modes=summary.modes, main_mode_probability=summary.main_mode_probability,
+            credible_level=summary.credible_level, credible_low_k=summary.credible_low_k,
+            credible_high_k=summary.credible_high_k, shots_used=summary.shots_used,
+            lab_time_used_s=summary.lab_time_used_s, content_hash=summary.content_hash)
+        estimate.header.frame_id = 'nv'
+        estimate_pool.append(serialize_message(estimate))
+    return {'/nv/counts': (PhotonCounts, COUNTS_QOS, counts_pool),
+            '/nv/estimate': (TemperatureEstimate, RESULTS_QOS, estimate_pool)}
+
+
+def stamped(data, index):
+    """Return CDR bytes ``data`` with the header stamp set to ``index`` ms (unique)."""
+    # Little-endian CDR: 4 bytes of encapsulation, then header.stamp.sec, .nanosec.
+    return data[:4] + STAMP.pack(index // 1000, (index % 1000) * 1_000_000) + data[12:]
 
 
 def bag_counts(bag_dir):
@@ -162,7 +185,7 @@ def stop(process, sig=signal.SIGINT, timeout=60.0):
     return process.returncode
 
 
-def one_step(bench, publisher, data, topic, rate, workdir, log):
+def one_step(bench, publisher, pool, topic, rate, workdir, log):
     """Record ``rate`` messages/s for ``STEP_S`` s; return the step's record."""
     output = Path(workdir) / f'{topic.strip("/").replace("/", "_")}_{rate}'
     recorder = start_recorder(output, log)
@@ -171,6 +194,7 @@ def one_step(bench, publisher, data, topic, rate, workdir, log):
                          'the recorder subscribed')
         bench.executor.spin_once(timeout_sec=0.5)
         count = int(round(rate * STEP_S))
+        messages = [stamped(pool[i % len(pool)], i) for i in range(count)]
         cpu0 = cpu_seconds(recorder.pid)
         t0 = time.perf_counter()
         last = t0
@@ -179,7 +203,7 @@ def one_step(bench, publisher, data, topic, rate, workdir, log):
             if delay > 0.0:
                 time.sleep(delay)
             last = time.perf_counter()
-            publisher.publish(data)
+            publisher.publish(messages[i])
         sent_wall = last - t0
         end = time.monotonic() + SETTLE_S
         while time.monotonic() < end:
@@ -193,7 +217,8 @@ def one_step(bench, publisher, data, topic, rate, workdir, log):
     achieved = (count - 1) / sent_wall if sent_wall > 0 else float('inf')
     record = {'topic': topic, 'rate_per_s': rate, 'sent': count, 'recorded': got,
               'lost': count - got, 'achieved_per_s': round(achieved, 1),
-              'message_bytes': len(data), 'data_mb_per_s': round(rate * len(data) / 1e6, 4),
+              'message_bytes': len(pool[0]),
+              'data_mb_per_s': round(rate * len(pool[0]) / 1e6, 4),
               'file_bytes': size, 'file_mb_per_s': round(size / STEP_S / 1e6, 4),
               'recorder_cpu_share': round(cpu / wall, 3), 'recorder_exit_code': code,
               'sustained': got == count and achieved >= KEEP_UP * rate and code == 0}
@@ -208,11 +233,11 @@ def part_a(bench, workdir, log):
     """Run (a) for both message kinds; return the records and the best rates."""
     _common.header('(a) recorder: sustained rate without loss')
     records, best = [], {}
-    for topic, (msg_type, qos, data) in sample_messages().items():
+    for topic, (msg_type, qos, pool) in sample_messages().items():
         publisher = bench.node.create_publisher(msg_type, topic, qos)
         best[topic] = 0
         for rate in RATES:
-            record = one_step(bench, publisher, data, topic, rate, workdir, log)
+            record = one_step(bench, publisher, pool, topic, rate, workdir, log)
             records.append(record)
             if not record['sustained']:
                 break
@@ -227,8 +252,8 @@ def part_b(workdir, log):
     output = Path(workdir) / 'demo'
     recorder = start_recorder(output, log)
     supervisor = subprocess.Popen(
-        [sys.executable, str(Path(_common.__file__).resolve().parents[1] / 'scripts' /
-                             'supervisor.py'), '--duration', str(DEMO_S)],
+        [sys.executable, '-m', 'nv_sequencer.supervisor', '--duration', str(DEMO_S),
+         '--no-record'],
         stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ),
         start_new_session=True)
     try:

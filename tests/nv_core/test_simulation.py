@@ -43,6 +43,7 @@ from nv_core.simulation import (apply_limits, Backend, BackendLimits, ConstantTr
                                 microwave_duty, optical_duty, ProgramRateLimiter,
                                 RampTrajectory, RandomWalkTrajectory, SimulatedSensor,
                                 SinusoidTrajectory, StepTrajectory, TRAJECTORIES)
+from nv_core.simulation.trajectories import PiecewiseTrajectory
 import pytest
 from scipy.stats import chi2
 
@@ -218,8 +219,48 @@ class TestTrajectories:
         np.testing.assert_allclose(batch.true_z, float(response(RAMSEY, 310.0).z), atol=1e-14)
 
     def test_registry(self):
-        assert sorted(TRAJECTORIES) == ['constant', 'external', 'ramp', 'random_walk',
-                                        'sinusoid', 'step']
+        assert sorted(TRAJECTORIES) == ['constant', 'external', 'piecewise', 'ramp',
+                                        'random_walk', 'sinusoid', 'step']
+
+    def test_piecewise_is_linear_between_waypoints_and_constant_outside(self):
+        traj = make_trajectory('piecewise', waypoints=[(1.0, 304.5), (5.0, 306.5),
+                                                        (7.0, 306.5), (9.0, 305.5)])
+        t = np.array([0.0, 1.0, 2.0, 4.5, 5.0, 6.0, 7.0, 8.5, 9.0, 100.0])
+        expected = np.interp(t, [1.0, 5.0, 7.0, 9.0], [304.5, 306.5, 306.5, 305.5])
+        np.testing.assert_allclose([traj.temperature_k(x) for x in t], expected, rtol=1e-15)
+        assert traj.temperature_k(0.0) == 304.5 and traj.temperature_k(100.0) == 305.5
+
+    def test_piecewise_repeated_time_is_a_step(self):
+        # 305 K until 2 s, a step to 306 K at 2 s (as StepTrajectory), then a ramp to 307 K.
+        traj = PiecewiseTrajectory([(0.0, 305.0), (2.0, 305.0), (2.0, 306.0), (4.0, 307.0)])
+        step = StepTrajectory(305.0, 2.0, 306.0)
+        for t in (1.999, 2.0):
+            assert traj.temperature_k(t) == step.temperature_k(t)
+        np.testing.assert_allclose(traj.temperature_k(3.0), 306.5, rtol=1e-15)
+        assert traj.temperature_k(4.0) == 307.0
+
+    def test_piecewise_step_at_the_end_holds_the_last_value(self):
+        traj = PiecewiseTrajectory([(0.0, 305.0), (3.0, 305.0), (3.0, 304.0)])
+        assert [traj.temperature_k(t) for t in (2.9, 3.0, 50.0)] == [305.0, 304.0, 304.0]
+
+    def test_piecewise_single_waypoint_is_constant(self):
+        traj = PiecewiseTrajectory([(2.0, 303.0)])
+        assert [traj.temperature_k(t) for t in (-1.0, 2.0, 9.0)] == [303.0] * 3
+
+    def test_piecewise_from_flat(self):
+        traj = PiecewiseTrajectory.from_flat([0.0, 305.0, 2.0, 307.0])
+        assert traj.times_s == (0.0, 2.0) and traj.temperatures_k == (305.0, 307.0)
+        np.testing.assert_allclose(traj.temperature_k(0.5), 305.5, rtol=1e-15)
+
+    def test_piecewise_drives_the_sensor(self):
+        traj = PiecewiseTrajectory([(0.0, 305.0), (1e-3, 305.0), (1e-3, 306.0)])
+        sensor = SimulatedSensor(traj, np.random.default_rng(0))
+        sensor.arm(RAMSEY)
+        first = sensor.run(100)
+        assert first.true_temperature_k == 305.0
+        while sensor.lab_time_s < 1e-3:
+            sensor.run(100)
+        assert sensor.run(100).true_temperature_k == 306.0
 
 
 class TestTrajectoryErrors:
@@ -245,6 +286,31 @@ class TestTrajectoryErrors:
     def test_bad_parameters(self, make):
         with pytest.raises(SimulationError):
             make()
+
+    @pytest.mark.parametrize('waypoints, reason', [
+        pytest.param([], 'at least one', id='empty'),
+        pytest.param(305.0, 'sequence of', id='not-a-sequence'),
+        pytest.param('0,305', 'sequence of', id='string'),
+        pytest.param([(0.0, 305.0, 1.0)], 'waypoint 0: expected a pair', id='triple'),
+        pytest.param([(0.0, 305.0), (float('nan'), 306.0)], 'waypoint 1 t_s', id='nan-time'),
+        pytest.param([(0.0, 305.0), (1.0, -2.0)], 'waypoint 1 temperature_k', id='negative'),
+        pytest.param([(0.0, 305.0), (1.0, True)], 'waypoint 1 temperature_k', id='bool'),
+        pytest.param([(2.0, 305.0), (1.0, 306.0)], 'non-decreasing', id='decreasing'),
+        pytest.param([(1.0, 305.0), (1.0, 306.0), (1.0, 307.0)], 'three times', id='triple-time'),
+    ])
+    def test_bad_piecewise(self, waypoints, reason):
+        with pytest.raises(SimulationError, match=reason) as info:
+            PiecewiseTrajectory(waypoints)
+        assert info.value.field == 'waypoints'
+
+    @pytest.mark.parametrize('flat', [
+        pytest.param([], id='empty'),
+        pytest.param([0.0, 305.0, 1.0], id='odd'),
+        pytest.param(3.0, id='scalar'),
+    ])
+    def test_bad_piecewise_flat(self, flat):
+        with pytest.raises(SimulationError, match='waypoints'):
+            PiecewiseTrajectory.from_flat(flat)
 
     def test_ramp_below_zero_kelvin(self):
         traj = RampTrajectory(10.0, -1.0)

@@ -256,6 +256,48 @@ def write_bag(bag_dir: Path, share_prefix: Path) -> RecordedRun:
     return RecordedRun(bag_dir, estimates, fisher, truth, batches, programs, dict(out.counts))
 
 
+def write_long_bag(bag_dir: Path, share_prefix: Path, batches: int) -> int:
+    """
+    Write a bag of ``batches`` batches fast (no filter): counts, truth and an estimate each.
+
+    The estimates are stand-ins (not the filter's): for measuring what the replay keeps in
+    memory per message. Returns the number of messages.
+    """
+    bag_dir.mkdir(parents=True)
+    mcap_file = bag_dir / bag.split_file_name(bag_dir, 0)
+    out = BagWriter(mcap_file, share_prefix)
+    out.metadata(bag.RUN_METADATA_NAME, run_metadata())
+    program = library.build_program('qsp', depth=3, t_over_t2star=0.5, shots=SHOTS,
+                                    operating_temperature_k=305.0)
+    sensor = SimulatedSensor(RampTrajectory(*RAMP), np.random.default_rng(3))
+    sensor.arm(program)
+    wall = START_NS
+    for _ in range(batches):
+        batch = sensor.run()
+        wall += 3_500_000
+        hist = [int(n) for n in batch.histogram]
+        out.write('/nv/counts', TYPES['counts'], {
+            'header': header(wall), 'program': program_msg(program, 'target/0', wall),
+            'backend_instance_id': 'backend-1', 'batch_seq': batch.batch_seq,
+            'shots': batch.shots, 'count_histogram': hist,
+            'total_photons': int(np.dot(np.arange(len(hist)), hist)),
+            'lab_time_start_s': batch.lab_start_s, 'lab_time_end_s': batch.lab_end_s}, wall)
+        mid = lab_ns(0.5 * (batch.lab_start_s + batch.lab_end_s))
+        out.write('/nv/sim/true_temperature', TYPES['sim/true_temperature'], {
+            'header': header(mid), 'variance': 0.0,
+            'temperature': batch.true_temperature_k - ZERO_CELSIUS_K}, wall + 10)
+        mean = batch.true_temperature_k + 1e-3 * np.sin(batch.batch_seq)
+        out.write('/nv/estimate', TYPES['estimate'], {
+            'header': header(lab_ns(batch.lab_end_s)), 'mean_k': mean, 'std_k': 0.01,
+            'mode_k': mean, 'modes': 1, 'main_mode_probability': 1.0, 'credible_level': 0.95,
+            'credible_low_k': mean - 0.02, 'credible_high_k': mean + 0.02,
+            'shots_used': SHOTS * (batch.batch_seq + 1),
+            'lab_time_used_s': batch.lab_end_s, 'content_hash': program.content_hash()},
+            wall + 500_000)
+    out.finish()
+    return sum(out.counts.values())
+
+
 @pytest.fixture(scope='session')
 def share_prefix(tmp_path_factory) -> Path:
     """Return a prefix whose share/nv_msgs_py/msg holds the source tree's .msg files."""
@@ -269,6 +311,13 @@ def share_prefix(tmp_path_factory) -> Path:
 def recorded(tmp_path_factory, share_prefix) -> RecordedRun:
     """Return a recording written by :func:`write_bag` (once per session; do not modify)."""
     return write_bag(tmp_path_factory.mktemp('bags') / 'run', share_prefix)
+
+
+@pytest.fixture(scope='session')
+def long_recording(tmp_path_factory, share_prefix):
+    """Return ``(bag path, messages)`` of :func:`write_long_bag` with 600 batches."""
+    path = tmp_path_factory.mktemp('bags') / 'long'
+    return path, write_long_bag(path, share_prefix, 600)
 
 
 @pytest.fixture

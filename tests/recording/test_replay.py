@@ -25,6 +25,7 @@ import os
 from pathlib import Path
 import subprocess
 import sys
+import tracemalloc
 
 import numpy as np
 from nv_estimator import replay
@@ -329,6 +330,103 @@ def test_repair_rebuilds_a_truncated_recording(capsys, recorded_copy):
     est = run_json(capsys, 'estimate', path)
     assert est['comparison']['matched'] == est['comparison']['recorded'] > 0
     assert est['comparison']['max_abs_diff_mean_k'] <= 1e-12
+
+
+# ------------------------------------------------------------------------------ progress bar
+def bar_lines(err):
+    """Return the progress-bar updates tqdm wrote (it redraws the line after a CR)."""
+    return [part for part in err.replace('\n', '\r').split('\r') if 'msg' in part]
+
+
+@pytest.mark.parametrize('verb', ['info', 'estimate', 'export'])
+def test_progress_asked_goes_to_stderr_beside_the_json(capsys, recorded, tmp_path, verb):
+    extra = ['--out', tmp_path / 'out'] if verb == 'export' else []
+    code, out, err = run(capsys, verb, recorded.path, '--progress', *extra)
+    assert code == 0, err
+    json.loads(out)                                   # stdout stays clean JSON
+    lines = bar_lines(err)
+    assert lines, err
+    total = sum(recorded.counts.values())
+    assert all(recorded.path.name in line for line in lines)
+    assert f'/{total}' in lines[0]                    # of the summaries' message count
+
+
+def test_progress_shows_on_a_terminal_only(capsys, recorded, monkeypatch):
+    code, out, err = run(capsys, 'info', recorded.path)
+    assert (code, err) == (0, '')                     # not a terminal: no bar
+    monkeypatch.setattr(sys.stderr, 'isatty', lambda: True)
+    code, out, err = run(capsys, 'info', recorded.path)
+    assert code == 0 and bar_lines(err)
+    json.loads(out)
+    code, out, err = run(capsys, 'info', recorded.path, '--quiet')
+    assert (code, err) == (0, '')
+
+
+def test_progress_and_quiet_exclude_each_other(capsys, recorded):
+    code, out, err = run(capsys, 'info', recorded.path, '--quiet', '--progress')
+    assert (code, out) == (2, '')
+    assert err.startswith('error: ') and 'not allowed with' in err
+
+
+# ------------------------------------------------------------------------------ memory
+def test_a_recording_is_read_into_compact_tables(long_recording):
+    # Once the pass kept every decoded message and a dict per message (~1.4 kB a message
+    # retained, with the counts); the tables keep ~0.1 kB.
+    path, messages = long_recording
+    bag = replay.Bag(str(path))
+    tracemalloc.start()
+    try:
+        rec = replay.Recording(bag, keep_counts=True)
+        retained, _ = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert rec.batches == len(rec.counts) == len(rec.truth) == len(rec.estimates) == 600
+    assert retained / messages < 400, retained / messages
+    # What the tables hold reads back as written.
+    first = rec.estimates.row(0)
+    assert isinstance(first['mean_k'], float) and first['modes'] == 1
+    assert rec.estimates_with_truth().column('true_temperature_k')[-1] == pytest.approx(
+        rec.truth.column('temperature_k')[-1], abs=1e-9)
+
+
+class TestTable:
+
+    def test_columns_keep_their_type_and_order(self):
+        table = replay.Table()
+        table.append({'a': 1.5, 'b': 2, 'c': 'x'})
+        table.append({'a': 2.5, 'b': 3, 'c': 'y'})
+        assert table.columns == ['a', 'b', 'c'] and len(table) == 2
+        assert list(table.rows()) == [{'a': 1.5, 'b': 2, 'c': 'x'}, {'a': 2.5, 'b': 3, 'c': 'y'}]
+        np.testing.assert_array_equal(table.floats('a'), [1.5, 2.5])
+
+    def test_other_types_missing_and_new_keys(self):
+        table = replay.Table()
+        table.append({'a': 1.0, 'b': 1})
+        table.append({'a': None, 'b': 2 ** 70, 'c': [1, 2]})
+        table.append({'a': 3, 'b': True})
+        assert list(table.rows()) == [{'a': 1.0, 'b': 1, 'c': None},
+                                      {'a': None, 'b': 2 ** 70, 'c': [1, 2]},
+                                      {'a': 3, 'b': True, 'c': None}]
+        assert type(table.row(2)['b']) is bool
+        np.testing.assert_array_equal(table.floats('a'), [1.0, np.nan, 3.0])
+
+    def test_with_columns_and_take(self):
+        table = replay.Table()
+        for i in range(4):
+            table.append({'i': i})
+        extended = table.with_columns({'square': [i * i for i in range(4)]})
+        assert table.columns == ['i'] and extended.columns == ['i', 'square']
+        taken = extended.take([3, 1])
+        assert list(taken.rows()) == [{'i': 3, 'square': 9}, {'i': 1, 'square': 1}]
+
+
+class TestTableErrors:
+
+    def test_a_column_of_the_wrong_length_is_refused(self):
+        table = replay.Table()
+        table.append({'i': 0})
+        with pytest.raises(ValueError, match='1 rows'):
+            table.set_column('j', [1, 2])
 
 
 # ------------------------------------------------------------------------------ no ROS

@@ -38,7 +38,7 @@ NODES = {
     ('nv_estimator', 'estimator'): ESTIMATOR_PARAMETERS,
 }
 #: A value of the wrong type for each parameter type, as typed on the command line.
-WRONG_TYPE = {int: '1.5', float: 'abc', str: '1.5', bool: 'abc'}
+WRONG_TYPE = {int: '1.5', float: 'abc', str: '1.5', bool: 'abc', list: 'abc'}
 
 
 def _refused(node, name):
@@ -156,7 +156,8 @@ def test_help_lists_one_parameter_per_line(package, executable, ros_executable):
         lines = [line for line in done.stdout.splitlines()
                  if re.match(rf'\s+{name} \(', line)]
         assert len(lines) == 1, done.stdout
-        kind = {int: 'integer', float: 'double', str: 'string', bool: 'bool'}[
+        kind = {int: 'integer', float: 'double', str: 'string', bool: 'bool',
+                list: 'double_array'}[
             type(spec.default)]
         if spec.bounds is None:
             assert f'{name} ({kind}, default {spec.default!r}' in lines[0]

@@ -24,6 +24,8 @@ report (the backend's ``batch_seq``, the estimator's batches used), and the prob
 must be the recorded ones (or their tail, when the probe matched a publisher later).
 A recorder killed with SIGKILL leaves a file that a stream reader reads up to its last
 complete chunk, and ``bag.repair`` makes it a bag that the same readers read completely.
+The other chunk compressions (``lz4``, ``none``) are recorded from a short synthetic feed and
+read by the same readers.
 """
 
 import collections
@@ -38,12 +40,16 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
+import numpy as np
+from nv_bridge.conversions import photon_counts_to_msg
 from nv_bridge.qos import COUNTS_QOS, PROGRAM_QOS, RESULTS_QOS, STATUS_QOS
+from nv_core import library
 from nv_estimator import bag
 from nv_estimator.recorder import message_class
 from nv_msgs_py.msg import FisherDiagnostics, PhotonCounts, ProgramStatus
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 from nv_msgs_py.msg import TemperatureEstimate
+import pytest
 from rclpy.serialization import deserialize_message
 from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import Temperature
@@ -386,3 +392,49 @@ def test_split_by_duration_gives_files_of_bounded_span(ros_processes, ros_probe,
     recorded = decoded['/nv/counts']
     assert [m.batch_seq for m in recorded] == list(range(
         inboxes['/nv/counts'].messages[-1].batch_seq + 1))
+
+
+#: Batches of the synthetic feed of the compression test.
+FEED_BATCHES = 60
+
+
+@pytest.mark.parametrize('compression', ['lz4', 'none'])
+def test_other_compressions_are_read_by_the_three_readers(ros_processes, ros_probe, tmp_path,
+                                                          compression):
+    # A short feed of varied batches (random histograms of one program) straight from the
+    # probe: the chunks are written with the asked compression and every reader reads them.
+    bag_dir = tmp_path / compression
+    diagnostics = ros_probe.subscribe(DiagnosticArray, '/diagnostics')
+    publisher = ros_probe.publisher(PhotonCounts, '/nv/counts', COUNTS_QOS)
+    recorder = ros_processes.start('nv_estimator', 'recorder', '-p', f'output:={bag_dir}',
+                                   '-p', 'discovery_period_s:=0.1', '-p',
+                                   f'compression:={compression}', '-p', 'chunk_size_bytes:=4096')
+    recorder.wait_for_log('matched /nv/counts ')
+    ros_probe.wait_for_subscribers(publisher)
+    program = library.build_program('ramsey', interrogation_time_s=1e-6, shots=1000)
+    rng = np.random.default_rng(4)
+    sent = []
+    for seq in range(FEED_BATCHES):
+        hist = rng.multinomial(1000, [0.96, 0.035, 0.005])
+        msg = photon_counts_to_msg(program, hist, batch_seq=seq, backend_instance_id='feed',
+                                   lab_time_start_s=seq * 0.01,
+                                   lab_time_end_s=(seq + 1) * 0.01)
+        publisher.publish(msg)
+        sent.append(list(msg.count_histogram))
+    ros_probe.spin_until(
+        lambda: _recorder_counts(diagnostics).get('count /nv/counts') == str(FEED_BATCHES),
+        what=f'{FEED_BATCHES} batches recorded: {_recorder_counts(diagnostics)}')
+    assert recorder.stop(signal.SIGINT) == 0
+    paths = bag.mcap_paths(bag_dir)
+    with open(paths[0], 'rb') as stream:
+        summary = make_reader(stream).get_summary()
+    assert len(summary.chunk_indexes) >= 2                 # several chunks of 4 KiB
+    assert {c.compression for c in summary.chunk_indexes} == {
+        '' if compression == 'none' else compression}
+    decoded = _check_readers(bag_dir, paths)
+    assert [list(m.count_histogram) for m in decoded['/nv/counts']] == sent
+    metadata = bag.read_metadata(bag_dir)
+    topics = {t['topic_metadata']['name']: t['message_count']
+              for t in metadata['topics_with_message_count']}
+    assert topics == {topic: n for topic, n in _counts(decoded).items() if n}
+    assert topics['/nv/counts'] == FEED_BATCHES

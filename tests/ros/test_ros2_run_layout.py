@@ -24,10 +24,7 @@ file starts the same executables as the pip-only supervisor.
 import ast
 from pathlib import Path
 import re
-import signal
 import subprocess
-import sys
-import time
 
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
 import pytest
@@ -35,9 +32,10 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 README = (ROOT / 'README.md').read_text(encoding='utf-8')
 NODE_PACKAGES = ('nv_sequencer', 'nv_sim_backend', 'nv_estimator')
-DOCUMENTED = sorted(set(re.findall(r'^ros2 run (\w+) (\w+)', README, re.MULTILINE)))
+DOCUMENTED = sorted(set(re.findall(r'^ros2 run (\w+) ([\w-]+)', README, re.MULTILINE)))
 #: Executables that are tools, not nodes of the running suite (the demo does not start them).
-TOOLS = {('nv_estimator', 'recorder'), ('nv_estimator', 'play')}
+TOOLS = {('nv_estimator', 'play'), ('nv_estimator', 'nv-replay'), ('nv_sequencer', 'nv-suite'),
+         ('nv_sequencer', 'nv-demo')}
 
 
 def _console_scripts(package):
@@ -46,7 +44,7 @@ def _console_scripts(package):
     scripts = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Constant) and isinstance(node.value, str) and \
-                re.fullmatch(r'\w+ = [\w.]+:\w+', node.value):
+                re.fullmatch(r'[\w-]+ = [\w.]+:\w+', node.value):
             scripts.append(node.value.split(' = ')[0])
     return scripts
 
@@ -76,42 +74,13 @@ def test_documented_executable_is_where_ros2_run_looks(package, executable):
     assert f'usage: {executable}' in done.stdout
 
 
-def test_launch_file_and_supervisor_start_the_documented_nodes():
+def test_the_suite_description_starts_the_documented_nodes():
+    # The launch file and the supervisor both start suite.SUITE (tests/ros/test_launch_parity.py
+    # proves it); here: SUITE is what the README documents, less the tools.
+    from nv_sequencer import suite
+
     share = Path(get_package_share_directory('nv_sequencer'))
-    launch = (share / 'launch' / 'nv_suite.launch.py').read_text()
+    assert (share / 'launch' / 'nv_suite.launch.py').is_file()
     assert (share / 'config' / 'nv_suite.yaml').is_file()
-    sys.path.insert(0, str(ROOT / 'scripts'))
-    try:
-        import supervisor
-    finally:
-        sys.path.pop(0)
-    assert sorted(supervisor.NODES) == sorted(set(DOCUMENTED) - TOOLS)
-    for package, executable in sorted(set(DOCUMENTED) - TOOLS):
-        assert f"('{package}', '{executable}')" in launch
-
-
-def test_demo_supervisor_runs_and_stops_the_nodes(ros_domain, tmp_path):
-    # Wait until every node has said it started (no fixed duration: on a loaded machine a node
-    # can take seconds to start), then stop the supervisor as Ctrl-C would.
-    log_path = tmp_path / 'supervisor.log'
-    with open(log_path, 'w') as log:
-        supervisor = subprocess.Popen([sys.executable, str(ROOT / 'scripts' / 'supervisor.py'),
-                                       '--duration', '300'], env=ros_domain.env, stdout=log,
-                                      stderr=subprocess.STDOUT, text=True)
-        try:
-            deadline = time.monotonic() + 90.0
-            started = ('sequencer started', 'sim_backend started', 'estimator started')
-            while not all(text in log_path.read_text() for text in started):
-                assert supervisor.poll() is None, log_path.read_text()
-                assert time.monotonic() < deadline, log_path.read_text()
-                time.sleep(0.1)
-            supervisor.send_signal(signal.SIGTERM)
-            returncode = supervisor.wait(timeout=60)
-        finally:
-            if supervisor.poll() is None:
-                supervisor.kill()
-                supervisor.wait()
-    out = log_path.read_text()
-    assert returncode == 0, out
-    for executable in ('sequencer', 'sim_backend', 'estimator'):
-        assert f'[supervisor] {executable} exited with code 0' in out
+    assert sorted((n.package, n.executable) for n in suite.SUITE) == sorted(
+        set(DOCUMENTED) - TOOLS)

@@ -4,8 +4,9 @@
   <name>nv_sequencer</name>
   <version>0.1.0</version>
   <description>
-    Sequencer node of the NV thermometry suite (chooses the pulse program to run next) and the
-    suite's launch file and parameter file.
+    Sequencer node of the NV thermometry suite (chooses the pulse program to run next), the
+    suite's description (nv_sequencer.suite), its launch file and parameter file, and the
+    pip-only supervisor nv-suite that starts the same nodes as processes.
   </description>
   <maintainer email="maintainers@nv-suite.invalid">NV thermometry suite maintainers</maintainer>
   <license>Apache-2.0</license>
@@ -16,8 +17,11 @@
   <exec_depend>nv_msgs_py</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <!-- Used by launch/nv_suite.launch.py only: the nodes it starts (never imported), and the
-       launch packages (not on the pip-only set-up). -->
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- The nodes that launch/nv_suite.launch.py and nv-suite start (never imported), the
+       ament index that finds them, and the launch packages (launch file only; not on the
+       pip-only set-up). -->
   <exec_depend>nv_estimator</exec_depend>
   <exec_depend>nv_sim_backend</exec_depend>
   <exec_depend>ament_index_python</exec_depend>

@@ -34,12 +34,15 @@ setup(
     zip_safe=True,
     maintainer='NV thermometry suite maintainers',
     maintainer_email='maintainers@nv-suite.invalid',
-    description='Sequencer node of the NV thermometry suite, its launch and parameter files.',
+    description=("Sequencer node of the NV thermometry suite, the suite's description, launch "
+                 'and parameter files, and its pip-only supervisor (nv-suite).'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'sequencer = nv_sequencer.sequencer_node:main',
+            'nv-suite = nv_sequencer.supervisor:main',
+            'nv-demo = nv_sequencer.demo:main',
         ],
     },
 )

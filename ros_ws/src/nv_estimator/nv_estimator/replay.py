@@ -17,7 +17,7 @@
 
 ::
 
-    nv-replay info BAG
+    nv-replay info BAG [--quiet | --progress]
     nv-replay estimate BAG [--prior-low-k L] [--prior-high-k H] [--grid-points N]
         [--drift-k2-per-s D] [--credible-level C] [--jump-batches J] [--publish-period-s P]
         [--out CSV]
@@ -56,10 +56,17 @@ by :mod:`nv_bridge.records` (the nodes' own, duck-typed code).
 
 A bad input (no such path, not a bag, a corrupt file, a bad option) prints one line
 ``error: ...`` on stderr and exits with code 2. A progress bar goes to stderr while reading
-when stderr is a terminal (``--quiet`` turns it off).
+when stderr is a terminal or ``--progress`` asks for it (``--quiet`` turns it off); stdout
+holds the JSON only.
+
+Memory. The recording is read once, in file order, with mcap's stream reader (one chunk at a
+time), and each message becomes at once a row of a compact column table (:class:`Table`);
+``estimate`` runs the filter during that pass. What is kept is ~0.1 kB per message, not the
+messages (an hour of the default demo is about a million batches).
 """
 
 import argparse
+import array
 import collections
 import csv
 import json
@@ -67,17 +74,20 @@ import math
 from pathlib import Path
 import struct
 import sys
-from typing import Any, Deque, Dict, Iterator, List, Optional, Sequence, Tuple
+from typing import Any, Dict, Iterator, List, Mapping, Optional, Sequence, Tuple
 
 from mcap.exceptions import McapError
-from mcap.reader import make_reader
+from mcap.reader import make_reader, NonSeekingReader
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
 from nv_bridge.records import FISHER_DIAGNOSTICS, header_to_dict, MSG_TO_DICT, PHOTON_COUNTS, \
     photon_counts_from_msg, PROGRAM_STATUS, PULSE_PROGRAM, pulse_program_msg_to_dict, \
     TEMPERATURE_ESTIMATE
-from nv_core.errors import NVCoreError
+from nv_core.errors import FieldError, NVCoreError
 from nv_core.inference import TemperatureFilter
+from nv_estimator import streams
+from nv_estimator.streams import check_settings, FILTER_DEFAULTS, lab_span, publication_due, \
+    StreamTracker
 from tqdm import tqdm
 import zstandard
 
@@ -92,15 +102,6 @@ RUN_METADATA = 'nv_run'
 #: The other message types the replay reads.
 TEMPERATURE = 'sensor_msgs/msg/Temperature'
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
-
-#: The estimator's filter parameters, with the node's defaults (``estimator_node.PARAMETERS``,
-#: which imports rclpy and cannot be imported here).
-FILTER_DEFAULTS: Dict[str, Any] = {
-    'prior_low_k': 295.0, 'prior_high_k': 315.0, 'grid_points': 1024,
-    'drift_k2_per_s': 0.0, 'credible_level': 0.95, 'jump_batches': 2,
-    'publish_period_s': 0.0,
-}
-_INTEGER_SETTINGS = ('grid_points', 'jump_batches')
 
 #: Fields of an estimate compared with the replay.
 COMPARED_FIELDS = ('mean_k', 'std_k', 'mode_k', 'credible_low_k', 'credible_high_k')
@@ -201,9 +202,9 @@ class Bag:
                     run.update(_decode_values(record.metadata))
         return run
 
-    def message_count(self) -> Optional[int]:
-        """Return the number of messages the files' summaries state (``None`` if unknown)."""
-        total = 0
+    def _summaries(self) -> Optional[List[Any]]:
+        # The files' summaries (None if one has none, or cannot be read).
+        summaries = []
         for name in self.files:
             with open(name, 'rb') as fh:
                 try:
@@ -212,17 +213,65 @@ class Bag:
                     return None
             if summary is None or summary.statistics is None:
                 return None
-            total += summary.statistics.message_count
-        return total
+            summaries.append(summary)
+        return summaries
 
-    def messages(self, quiet: bool = True) -> Iterator[Tuple[str, str, int, Any]]:
-        """Yield ``(topic, type name, log time [ns], decoded message)`` in file order."""
+    def message_count(self) -> Optional[int]:
+        """Return the number of messages the files' summaries state (``None`` if unknown)."""
+        summaries = self._summaries()
+        if summaries is None:
+            return None
+        return sum(s.statistics.message_count for s in summaries)
+
+    def topic_counts(self) -> Optional[Dict[str, int]]:
+        """Return the messages per topic the summaries state (``None`` if unknown)."""
+        summaries = self._summaries()
+        if summaries is None:
+            return None
+        counts: Dict[str, int] = {}
+        for summary in summaries:
+            for channel_id, n in summary.statistics.channel_message_counts.items():
+                channel = summary.channels.get(channel_id)
+                if channel is not None:
+                    counts[channel.topic] = counts.get(channel.topic, 0) + n
+        return counts
+
+    def counts_topic(self) -> Optional[str]:
+        """
+        Return the topic of the count batches (from the summaries' channels).
+
+        The ``PhotonCounts`` topic whose name ends in ``/counts`` (else the first by name);
+        ``/nv/counts`` if the files have no summary; ``None`` if no topic has that type.
+        """
+        summaries = self._summaries()
+        if summaries is None:
+            return '/nv/counts'
+        topics = set()
+        for summary in summaries:
+            for channel in summary.channels.values():
+                schema = summary.schemas.get(channel.schema_id)
+                if schema is not None and schema.name == PHOTON_COUNTS:
+                    topics.add(channel.topic)
+        topics = sorted(topics)
+        return next((t for t in topics if t.endswith('/counts')), topics[0] if topics else None)
+
+    def messages(self, quiet: bool = True, progress: bool = False
+                 ) -> Iterator[Tuple[str, str, int, Any]]:
+        """
+        Yield ``(topic, type name, log time [ns], decoded message)`` in file order.
+
+        A progress bar (tqdm, messages read of the summaries' count) goes to stderr when
+        stderr is a terminal or ``progress`` is set, unless ``quiet``.
+        """
         bar = tqdm(total=self.message_count(), unit='msg', file=sys.stderr, leave=False,
-                   disable=quiet or not sys.stderr.isatty(), desc=self.path.name)
+                   disable=quiet or not (progress or sys.stderr.isatty()),
+                   desc=self.path.name, mininterval=0.5)
         try:
             for name in self.files:
                 with open(name, 'rb') as fh:
-                    reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+                    # A stream reader: one chunk at a time, in file order (mcap's seeking
+                    # reader, in file order, decompresses and queues the whole file first).
+                    reader = NonSeekingReader(fh, decoder_factories=[DecoderFactory()])
                     try:
                         for schema, channel, message, decoded in reader.iter_decoded_messages(
                                 log_time_order=False):
@@ -268,142 +317,336 @@ def _one_line(error: BaseException) -> str:
     return f'{type(error).__name__}: {text}' if text else type(error).__name__
 
 
-class Recording:
-    """Everything of a bag the analysis uses, read in one pass (file order)."""
+# ============================================================================ tables
+def _new_column(value: Any) -> Any:
+    if isinstance(value, float):
+        return array.array('d')
+    if type(value) is int:
+        return array.array('q')
+    return []
 
-    def __init__(self, bag: Bag, quiet: bool = True) -> None:
+
+class Table:
+    """
+    Rows of one kind (dicts with the same keys), stored by column.
+
+    A float column is an ``array('d')``, an integer column an ``array('q')`` (a value of
+    another type turns the column into a list), anything else a list: an hour of recording
+    holds about a million rows per topic, which as dicts would take ~10 times the memory.
+    Columns keep their order of first appearance; a row without a column holds ``None``.
+    """
+
+    def __init__(self) -> None:
+        self.columns: List[str] = []
+        self._data: Dict[str, Any] = {}
+        self._length = 0
+        self._strings: Dict[str, str] = {}
+
+    def __len__(self) -> int:
+        return self._length
+
+    def append(self, row: Mapping[str, Any]) -> None:
+        """Append one row."""
+        for name in row:
+            if name not in self._data:
+                self.columns.append(name)
+                self._data[name] = ([None] * self._length if self._length
+                                    else _new_column(row[name]))
+        for name in self.columns:
+            self._put(name, row.get(name))
+        self._length += 1
+
+    def _put(self, name: str, value: Any) -> None:
+        column = self._data[name]
+        if isinstance(column, array.array):
+            if column.typecode == 'd' and isinstance(value, float):
+                column.append(value)
+                return
+            if column.typecode == 'q' and type(value) is int and -2 ** 63 <= value < 2 ** 63:
+                column.append(value)
+                return
+            column = self._data[name] = list(column)
+        if type(value) is str and len(self._strings) < 4096:
+            value = self._strings.setdefault(value, value)     # one copy of repeated text
+        column.append(value)
+
+    def column(self, name: str) -> Sequence[Any]:
+        """Return the values of column ``name`` (``None`` for each row if absent; read-only)."""
+        return self._data[name] if name in self._data else [None] * self._length
+
+    def floats(self, name: str) -> np.ndarray:
+        """Return column ``name`` as a float array (``None`` -> nan)."""
+        return np.array([np.nan if v is None else v for v in self.column(name)], dtype=float)
+
+    def row(self, index: int) -> Dict[str, Any]:
+        """Return row ``index`` as a dict."""
+        return {name: self._data[name][index] for name in self.columns}
+
+    def rows(self) -> Iterator[Dict[str, Any]]:
+        """Yield the rows as dicts, in order."""
+        columns = [self._data[name] for name in self.columns]
+        for index in range(self._length):
+            yield dict(zip(self.columns, (column[index] for column in columns)))
+
+    def set_column(self, name: str, values: Sequence[Any]) -> None:
+        """Replace (or add, last) column ``name`` by ``values`` (one per row)."""
+        if len(values) != self._length:
+            raise ValueError(f'{name}: {len(values)} values for {self._length} rows')
+        if name not in self._data:
+            self.columns.append(name)
+        self._data[name] = list(values)
+
+    def with_columns(self, extra: Mapping[str, Sequence[Any]]) -> 'Table':
+        """Return a table of these rows with the columns ``extra`` added (shared storage)."""
+        table = Table()
+        table.columns, table._data, table._length = list(self.columns), dict(self._data), len(
+            self)
+        for name, values in extra.items():
+            table.set_column(name, values)
+        return table
+
+    def take(self, indices: Sequence[int]) -> 'Table':
+        """Return a table of the rows at ``indices``."""
+        table = Table()
+        table.columns, table._length = list(self.columns), len(indices)
+        table._data = {name: [self._data[name][i] for i in indices] for name in self.columns}
+        return table
+
+
+class _MultiMap:
+    # key -> values in order of insertion, taken first in first out; compact (most keys hold
+    # one value: stored bare, a list only for repeated keys).
+
+    def __init__(self) -> None:
+        self._table: Dict[Any, Any] = {}
+
+    def add(self, key: Any, value: Any) -> None:
+        if key not in self._table:
+            self._table[key] = value
+            return
+        held = self._table[key]
+        if isinstance(held, _Repeated):
+            held.append(value)
+        else:
+            self._table[key] = _Repeated([held, value])
+
+    def take(self, key: Any) -> Any:
+        if key not in self._table:
+            return None
+        held = self._table[key]
+        if isinstance(held, _Repeated):
+            value = held.pop(0)
+            if not held:
+                del self._table[key]
+            return value
+        del self._table[key]
+        return held
+
+
+class _Repeated(list):
+    pass
+
+
+# ============================================================================ recording
+_NO_STAMP = -2 ** 63
+
+
+def _lab_key(lab_s: float) -> int:
+    return _lab_ns(lab_s) if math.isfinite(lab_s) else _NO_STAMP
+
+
+class Recording:
+    """
+    Everything of a bag the analysis uses, read in one pass in file order, kept compact.
+
+    Each message becomes, on arrival, a row of its table (:class:`Table`) and is then
+    dropped, so a long recording is never held whole in memory. ``replay`` (a
+    :class:`Replay`) sees every batch of the counts topic during the pass;
+    ``keep_counts`` keeps the counts' rows (``counts.csv``).
+    """
+
+    def __init__(self, bag: Bag, quiet: bool = True, *, replay: Optional['Replay'] = None,
+                 keep_counts: bool = False, progress: bool = False) -> None:
         self.bag = bag
         self.topics: Dict[str, Dict[str, Any]] = {}
         self.first_log_ns: Optional[int] = None
         self.last_log_ns: Optional[int] = None
-        self.counts: List[Dict[str, Any]] = []        # one per batch, with the raw message
-        self.estimates: List[Dict[str, Any]] = []
-        self.fisher: List[Dict[str, Any]] = []
-        self.programs: List[Dict[str, Any]] = []
-        self.status: List[Dict[str, Any]] = []
-        self.truth: List[Dict[str, Any]] = []
-        self.temperature: List[Dict[str, Any]] = []
-        self.diagnostics: List[Dict[str, Any]] = []
-        by_type: Dict[str, List[Tuple[str, int, Any]]] = collections.defaultdict(list)
-        for topic, type_name, log_ns, msg in bag.messages(quiet):
-            entry = self.topics.setdefault(topic, {'type': type_name, 'count': 0})
-            entry['count'] += 1
-            self.first_log_ns = log_ns if self.first_log_ns is None else min(
-                self.first_log_ns, log_ns)
-            self.last_log_ns = log_ns if self.last_log_ns is None else max(
-                self.last_log_ns, log_ns)
-            by_type[type_name].append((topic, log_ns, msg))
-        counts_topics = sorted(t for t, e in self.topics.items() if e['type'] == PHOTON_COUNTS)
-        self.counts_topic = next((t for t in counts_topics if t.endswith('/counts')),
-                                 counts_topics[0] if counts_topics else None)
+        self.batches = 0
+        self.first_lab_start_s: Optional[float] = None
+        self.last_lab_end_s: Optional[float] = None
+        self.counts = Table()          # one row per batch (with keep_counts)
+        self.estimates = Table()
+        self.fisher = Table()
+        self.programs = Table()
+        self.status = Table()
+        self.truth = Table()
+        self.temperature = Table()
+        self.diagnostics = Table()
+        self._replay = replay
+        self._keep_counts = keep_counts
+        self._batch_mid_ns = array.array('q')
+        self._batch_end_ns = array.array('q')
+        self._batch_program = array.array('l')      # index into self._used
+        self._used: Dict[str, Dict[str, Any]] = {}   # programs run, by content hash
+        self._program_index: Dict[str, int] = {}     # content hash -> index in self._used
+        self._first_batch: Dict[str, Any] = {}       # content hash -> its first message
+        self._changes: List[Dict[str, Any]] = []
+        self._estimates_with_truth: Optional[Table] = None
+        self.counts_topic = bag.counts_topic()
         ns = self.counts_topic.rsplit('/', 1)[0] if self.counts_topic else '/nv'
         self.namespace = ns or '/'
+        self._wanted = {
+            (PHOTON_COUNTS, self.counts_topic): self._on_counts,
+            (TEMPERATURE_ESTIMATE, f'{ns}/estimate'): self._on_result(
+                TEMPERATURE_ESTIMATE, self.estimates),
+            (FISHER_DIAGNOSTICS, f'{ns}/fisher'): self._on_result(
+                FISHER_DIAGNOSTICS, self.fisher),
+            (PROGRAM_STATUS, f'{ns}/program_status'): self._on_result(
+                PROGRAM_STATUS, self.status),
+            (PULSE_PROGRAM, f'{ns}/program'): self._on_program,
+            (TEMPERATURE, f'{ns}/sim/true_temperature'): self._on_temperature(self.truth),
+            (TEMPERATURE, f'{ns}/temperature'): self._on_temperature(self.temperature),
+        }
         try:
-            self._convert(by_type, ns)
+            for topic, type_name, log_ns, msg in bag.messages(quiet, progress):
+                entry = self.topics.get(topic)
+                if entry is None:
+                    entry = self.topics[topic] = {'type': type_name, 'count': 0}
+                entry['count'] += 1
+                if self.first_log_ns is None or log_ns < self.first_log_ns:
+                    self.first_log_ns = log_ns
+                if self.last_log_ns is None or log_ns > self.last_log_ns:
+                    self.last_log_ns = log_ns
+                handler = self._wanted.get((type_name, topic))
+                if handler is not None:
+                    handler(log_ns, msg)
+                elif type_name == DIAGNOSTIC_ARRAY:
+                    for row in _diagnostics_to_dicts(msg):
+                        self.diagnostics.append({'log_time_ns': log_ns, **row})
         except NVCoreError as error:
             raise ReplayError(f'{bag.path}: a message does not convert ({error})') from None
 
-    def _convert(self, by_type: Dict[str, List[Tuple[str, int, Any]]], ns: str) -> None:
-        def on(type_name, topic):
-            return [(log_ns, msg) for t, log_ns, msg in by_type.get(type_name, ())
-                    if t == topic]
+    # ------------------------------------------------------------------ handlers
+    def _on_counts(self, log_ns: int, msg: Any) -> None:
+        record = MSG_TO_DICT[PHOTON_COUNTS](msg)
+        embedded = record['program']
+        program = embedded['program']
+        key = embedded['content_hash']
+        start, end = record['lab_time_start_s'], record['lab_time_end_s']
+        row = self._used.get(key)
+        if row is None:
+            row = self._used[key] = {
+                'content_hash': key, 'program_id': embedded['program_id'],
+                'protocol': program['protocol'], 'depth': program['depth'],
+                'tau_s': program['tau_s'],
+                'operating_temperature_k': program['operating_temperature_k'],
+                'mw_frequency_hz': program['mw_frequency_hz'], 'shots': program['shots'],
+                't_init_s': program['t_init_s'], 't_read_s': program['t_read_s'],
+                't_dead_s': program['t_dead_s'], 't_dose_s': program['t_dose_s'],
+                't_p_s': program['t_p_s'], 'batches': 0, 'shots_run': 0,
+                'first_lab_time_s': start, 'last_lab_time_s': end}
+            self._first_batch[key] = msg
+        row['batches'] += 1
+        row['shots_run'] += record['shots']
+        row['last_lab_time_s'] = end
+        if not self._changes or self._changes[-1]['content_hash'] != key:
+            self._changes.append({'lab_time_s': start, 'content_hash': key,
+                                  'program_id': embedded['program_id'],
+                                  'protocol': program['protocol'], 'depth': program['depth'],
+                                  'tau_s': program['tau_s'],
+                                  'operating_temperature_k': program[
+                                      'operating_temperature_k']})
+        index = self.batches
+        self.batches += 1
+        if self.first_lab_start_s is None:
+            self.first_lab_start_s = start
+        self.last_lab_end_s = end
+        self._batch_mid_ns.append(_lab_key(0.5 * (start + end)))
+        self._batch_end_ns.append(_lab_key(end))
+        self._batch_program.append(self._program_index.setdefault(key,
+                                                                  len(self._program_index)))
+        if self._keep_counts:
+            shots = record['shots']
+            self.counts.append({
+                'log_time_ns': log_ns, 'stamp_ns': record['header']['stamp_ns'],
+                'frame_id': record['header']['frame_id'],
+                'backend_instance_id': record['backend_instance_id'],
+                'batch_seq': record['batch_seq'], 'shots': shots,
+                'total_photons': record['total_photons'],
+                'mean_photons_per_shot': record['total_photons'] / shots if shots else None,
+                'lab_time_start_s': start, 'lab_time_end_s': end,
+                'content_hash': key, 'program_id': embedded['program_id'],
+                'count_histogram': json.dumps(record['count_histogram'])})
+        if self._replay is not None:
+            self._replay.feed(record, msg, index)
 
-        for log_ns, msg in on(PHOTON_COUNTS, self.counts_topic):
-            record = MSG_TO_DICT[PHOTON_COUNTS](msg)
-            record['log_time_ns'] = log_ns
-            record['raw'] = msg
-            self.counts.append(record)
-        for target, type_name, name in ((self.estimates, TEMPERATURE_ESTIMATE, 'estimate'),
-                                        (self.fisher, FISHER_DIAGNOSTICS, 'fisher'),
-                                        (self.status, PROGRAM_STATUS, 'program_status')):
-            for log_ns, msg in on(type_name, f'{ns}/{name}'):
-                record = MSG_TO_DICT[type_name](msg)
-                header = record.pop('header')
-                target.append({'log_time_ns': log_ns, 'stamp_ns': header['stamp_ns'],
-                               'frame_id': header['frame_id'], **record})
-        for log_ns, msg in on(PULSE_PROGRAM, f'{ns}/program'):
-            record = pulse_program_msg_to_dict(msg)
-            self.programs.append({'log_time_ns': log_ns,
-                                  'stamp_ns': record['header']['stamp_ns'],
-                                  'program_id': record['program_id'],
-                                  'content_hash': record['content_hash'],
-                                  **record['program']})
-        for target, name in ((self.truth, 'sim/true_temperature'),
-                             (self.temperature, 'temperature')):
-            for log_ns, msg in on(TEMPERATURE, f'{ns}/{name}'):
-                record = _temperature_to_dict(msg)
-                target.append({'log_time_ns': log_ns,
-                               'stamp_ns': record['header']['stamp_ns'],
-                               'temperature_k': record['temperature'] + ZERO_CELSIUS_K,
-                               'temperature_c': record['temperature'],
-                               'variance': record['variance']})
-        for _, log_ns, msg in by_type.get(DIAGNOSTIC_ARRAY, ()):
-            for row in _diagnostics_to_dicts(msg):
-                self.diagnostics.append({'log_time_ns': log_ns, **row})
+    @staticmethod
+    def _on_result(type_name: str, table: Table):
+        convert = MSG_TO_DICT[type_name]
+
+        def handler(log_ns: int, msg: Any) -> None:
+            record = convert(msg)
+            header = record.pop('header')
+            table.append({'log_time_ns': log_ns, 'stamp_ns': header['stamp_ns'],
+                          'frame_id': header['frame_id'], **record})
+        return handler
+
+    def _on_program(self, log_ns: int, msg: Any) -> None:
+        record = pulse_program_msg_to_dict(msg)
+        self.programs.append({'log_time_ns': log_ns, 'stamp_ns': record['header']['stamp_ns'],
+                              'program_id': record['program_id'],
+                              'content_hash': record['content_hash'], **record['program']})
+
+    @staticmethod
+    def _on_temperature(table: Table):
+        def handler(log_ns: int, msg: Any) -> None:
+            record = _temperature_to_dict(msg)
+            table.append({'log_time_ns': log_ns, 'stamp_ns': record['header']['stamp_ns'],
+                          'temperature_k': record['temperature'] + ZERO_CELSIUS_K,
+                          'temperature_c': record['temperature'],
+                          'variance': record['variance']})
+        return handler
 
     # ------------------------------------------------------------------ derived
-    def truth_by_stamp(self) -> Dict[int, Deque[float]]:
-        """Return the true temperatures [K] by stamp [ns] (in order, for repeated stamps)."""
-        table: Dict[int, Deque[float]] = collections.defaultdict(collections.deque)
-        for row in self.truth:
-            table[row['stamp_ns']].append(row['temperature_k'])
-        return table
-
     def batch_truth(self) -> List[Optional[float]]:
         """Return the truth of each batch (stamped at its lab midpoint), ``None`` if absent."""
-        table = self.truth_by_stamp()
-        out = []
-        for batch in self.counts:
-            key = _lab_ns(0.5 * (batch['lab_time_start_s'] + batch['lab_time_end_s']))
-            values = table.get(key)
-            out.append(values.popleft() if values else None)
-        return out
+        table = _MultiMap()
+        for stamp, value in zip(self.truth.column('stamp_ns'),
+                                self.truth.column('temperature_k')):
+            table.add(stamp, value)
+        return [table.take(key) for key in self._batch_mid_ns]
+
+    def batch_programs(self) -> Sequence[int]:
+        """Return, per batch, the index of its program in :meth:`programs_used`."""
+        return self._batch_program
+
+    def first_batch(self, content_hash: str) -> Any:
+        """Return the first recorded ``PhotonCounts`` message of program ``content_hash``."""
+        return self._first_batch[content_hash]
+
+    def estimates_with_truth(self) -> Table:
+        """Return the recorded estimates, each with the truth of the batch it ends."""
+        if self._estimates_with_truth is None:
+            table = _MultiMap()
+            for key, truth in zip(self._batch_end_ns, self.batch_truth()):
+                table.add(key, truth)
+            self._estimates_with_truth = self.estimates.with_columns({
+                'true_temperature_k': [table.take(s) for s in self.estimates.column(
+                    'stamp_ns')]})
+        return self._estimates_with_truth
 
     def programs_used(self) -> List[Dict[str, Any]]:
         """Return one row per program run (from the counts), in order of first use."""
-        ids = {}
-        for row in self.programs:
-            ids.setdefault(row['content_hash'], row['program_id'])
-        used: Dict[str, Dict[str, Any]] = {}
-        for batch in self.counts:
-            embedded = batch['program']
-            program = embedded['program']
-            key = embedded['content_hash']
-            row = used.get(key)
-            if row is None:
-                row = used[key] = {
-                    'content_hash': key,
-                    'program_id': embedded['program_id'] or ids.get(key, ''),
-                    'protocol': program['protocol'], 'depth': program['depth'],
-                    'tau_s': program['tau_s'],
-                    'operating_temperature_k': program['operating_temperature_k'],
-                    'mw_frequency_hz': program['mw_frequency_hz'], 'shots': program['shots'],
-                    't_init_s': program['t_init_s'], 't_read_s': program['t_read_s'],
-                    't_dead_s': program['t_dead_s'], 't_dose_s': program['t_dose_s'],
-                    't_p_s': program['t_p_s'], 'batches': 0, 'shots_run': 0,
-                    'first_lab_time_s': batch['lab_time_start_s'],
-                    'last_lab_time_s': batch['lab_time_end_s']}
-            row['batches'] += 1
-            row['shots_run'] += batch['shots']
-            row['last_lab_time_s'] = batch['lab_time_end_s']
-        return list(used.values())
+        ids: Dict[str, str] = {}
+        for key, program_id in zip(self.programs.column('content_hash'),
+                                   self.programs.column('program_id')):
+            ids.setdefault(key, program_id)
+        return [{**row, 'program_id': row['program_id'] or ids.get(key, '')}
+                for key, row in self._used.items()]
 
     def program_changes(self) -> List[Dict[str, Any]]:
         """Return the batches where the running program changed: lab time, hash, protocol."""
-        changes = []
-        last = None
-        for batch in self.counts:
-            key = batch['program']['content_hash']
-            if key != last:
-                program = batch['program']['program']
-                changes.append({'lab_time_s': batch['lab_time_start_s'], 'content_hash': key,
-                                'program_id': batch['program']['program_id'],
-                                'protocol': program['protocol'], 'depth': program['depth'],
-                                'tau_s': program['tau_s'],
-                                'operating_temperature_k': program[
-                                    'operating_temperature_k']})
-                last = key
-        return changes
+        return [dict(change) for change in self._changes]
 
 
 # ============================================================================ settings
@@ -433,7 +676,12 @@ def _find_estimator_parameters(value: Any) -> Optional[Dict[str, Any]]:
 
 def resolve_settings(run: Dict[str, Any], flags: Dict[str, Any]
                      ) -> Tuple[Dict[str, Any], Dict[str, str]]:
-    """Return the filter settings and where each came from (flag, recording, default)."""
+    """
+    Return the filter settings and where each came from (flag, recording, default).
+
+    The settings and their defaults are the estimator node's
+    (:data:`nv_estimator.streams.ESTIMATOR_SETTINGS`), checked as the node checks them.
+    """
     recorded = _find_estimator_parameters(run) or {}
     settings, sources = {}, {}
     for name, default in FILTER_DEFAULTS.items():
@@ -444,152 +692,137 @@ def resolve_settings(run: Dict[str, Any], flags: Dict[str, Any]
         else:
             value, source = default, 'default'
         try:
-            value = int(value) if name in _INTEGER_SETTINGS else float(value)
+            value = int(value) if type(default) is int else float(value)
         except (TypeError, ValueError):
             raise ReplayError(f'{name}: expected a number, got {value!r} ({source})') from None
         settings[name], sources[name] = value, source
+    try:
+        check_settings(settings)
+    except FieldError as error:
+        raise ReplayError(f'{error} ({sources[error.field]})') from None
     return settings, sources
 
 
 def build_filter(settings: Dict[str, Any]) -> TemperatureFilter:
-    """Return a new filter for ``settings`` (as ``estimator_node.build_filter``)."""
+    """Return a new filter for ``settings`` (:func:`nv_estimator.streams.build_filter`)."""
     try:
-        return TemperatureFilter(
-            settings['prior_low_k'], settings['prior_high_k'],
-            grid_points=settings['grid_points'], drift_k2_per_s=settings['drift_k2_per_s'],
-            credible_level=settings['credible_level'], jump_batches=settings['jump_batches'])
+        return streams.build_filter(settings)
     except NVCoreError as error:
         raise ReplayError(str(error)) from None
 
 
 # ============================================================================ the replay
-class _StreamTracker:
-    # The estimator node's StreamTracker (estimator_node imports rclpy): batches of one
-    # backend instance need increasing batch_seq; a new instance id is a restart.
-
-    def __init__(self) -> None:
-        self.instance_id: Optional[str] = None
-        self.next_seq = 0
-        self.gaps = 0
-        self.lost_batches = 0
-        self.restarts = 0
-
-    def see(self, instance_id: str, batch_seq: int) -> bool:
-        if instance_id != self.instance_id:
-            self.restarts += self.instance_id is not None
-        elif batch_seq < self.next_seq:
-            return False
-        elif batch_seq > self.next_seq:
-            self.gaps += 1
-            self.lost_batches += batch_seq - self.next_seq
-        self.instance_id = instance_id
-        self.next_seq = batch_seq + 1
-        return True
-
-
 class Replay:
-    """The estimator node's treatment of the recorded counts, with ``settings``."""
+    """
+    The estimator node's treatment of the recorded counts, with ``settings``.
 
-    def __init__(self, recording: Recording, settings: Dict[str, Any],
-                 fisher: bool = False) -> None:
-        from nv_core.inference.diagnostics import fisher_diagnostics, fisher_record
+    Fed batch by batch during the pass over the recording (:meth:`feed`), with the node's
+    rules from :mod:`nv_estimator.streams`: the validation, the stream tracker, the lab
+    span, the filter update and the publication schedule. :attr:`rows` has one row per batch
+    used; :meth:`finish` adds the truth of each.
+    """
 
+    def __init__(self, settings: Dict[str, Any], fisher: bool = False) -> None:
         self.settings = settings
-        self.rows: List[Dict[str, Any]] = []     # one per batch used
+        self.rows = Table()                      # one per batch used
         self.rejected: Dict[str, int] = {}
         self.widened = 0
-        self.fisher: List[Dict[str, Any]] = []
-        filt = build_filter(settings)
-        stream = _StreamTracker()
-        period = settings['publish_period_s']
-        last_published: Optional[float] = None
-        last_end: Optional[float] = None
-        truths = recording.batch_truth()
-        for batch, truth in zip(recording.counts, truths):
-            msg = batch['raw']
-            try:
-                checked = photon_counts_from_msg(msg)
-                error = None
-            except NVCoreError as bad:
-                checked, error = None, bad
-            in_order = stream.see(batch['backend_instance_id'], batch['batch_seq'])
-            start, end = batch['lab_time_start_s'], batch['lab_time_end_s']
-            if not in_order:
-                kind = 'batch_seq'
-            elif error is not None:
-                kind = str(getattr(error, 'field', '')) or type(error).__name__
-            elif not (math.isfinite(start) and math.isfinite(end) and end >= start):
-                kind = 'lab_time_end_s'
-            else:
-                kind = ''
-            if not kind:
-                try:
-                    report = filt.update(checked.program, checked.histogram,
+        self.fisher = Table()
+        self._want_fisher = fisher
+        self._filter = build_filter(settings)
+        self._stream = StreamTracker()
+        self._last_published: Optional[float] = None
+        self._last_end: Optional[float] = None
+        self._batch_index = array.array('q')     # the batch of each row
+        self.gaps = self.lost_batches = self.restarts = 0
+
+    def feed(self, batch: Dict[str, Any], msg: Any, index: int) -> None:
+        """Treat one recorded batch (its dict, its message, its index in the recording)."""
+        from nv_core.inference.diagnostics import fisher_diagnostics, fisher_record
+
+        error: Optional[NVCoreError] = None
+        try:
+            checked = photon_counts_from_msg(msg)
+        except NVCoreError as bad:
+            error = bad
+        start, end = batch['lab_time_start_s'], batch['lab_time_end_s']
+        try:
+            # Every batch counts for the stream tracking, used or rejected (as the node).
+            self._stream.see(batch['backend_instance_id'], batch['batch_seq'])
+            if error is not None:
+                raise error
+            report = self._filter.update(checked.program, checked.histogram,
                                          lab_time_end_s=float(end),
-                                         lab_span_s=float(end) - float(start))
-                except NVCoreError as bad:
-                    kind = str(getattr(bad, 'field', '')) or type(bad).__name__
-            if kind:
-                self.rejected[kind] = self.rejected.get(kind, 0) + 1
-                continue
-            self.widened += report.widened
-            due = (last_published is None or period == 0.0
-                   or (last_end is not None and end < last_end)
-                   or end - last_published >= period)
-            row = {'batch_seq': batch['batch_seq'],
-                   'backend_instance_id': batch['backend_instance_id'],
-                   'lab_time_start_s': start, 'lab_time_end_s': end,
-                   'stamp_ns': _lab_ns(end), 'published': due, 'widened': report.widened,
-                   'true_temperature_k': truth}
-            if due:
-                last_published = end
-                summary = filt.summary()
-                row.update(summary.as_dict())
-                if fisher:
-                    try:
-                        record = fisher_record(fisher_diagnostics(checked.program,
-                                                                  summary.mean_k), summary)
-                    except NVCoreError:
-                        record = None
-                    if record is not None:
-                        self.fisher.append({'stamp_ns': row['stamp_ns'], **record})
-            last_end = end
-            self.rows.append(row)
-        self.gaps, self.lost_batches = stream.gaps, stream.lost_batches
-        self.restarts = stream.restarts
+                                         lab_span_s=lab_span(start, end))
+        except NVCoreError as bad:
+            kind = str(getattr(bad, 'field', '')) or type(bad).__name__
+            self.rejected[kind] = self.rejected.get(kind, 0) + 1
+            return
+        finally:
+            self.gaps, self.lost_batches = self._stream.gaps, self._stream.lost_batches
+            self.restarts = self._stream.restarts
+        self.widened += report.widened
+        due = publication_due(end, self.settings['publish_period_s'], self._last_published,
+                              self._last_end)
+        row = {'batch_seq': batch['batch_seq'],
+               'backend_instance_id': batch['backend_instance_id'],
+               'lab_time_start_s': start, 'lab_time_end_s': end,
+               'stamp_ns': _lab_ns(end), 'published': due, 'widened': report.widened,
+               'true_temperature_k': None}
+        if due:
+            self._last_published = end
+            summary = self._filter.summary()
+            row.update(summary.as_dict())
+            if self._want_fisher:
+                try:
+                    record = fisher_record(fisher_diagnostics(checked.program,
+                                                              summary.mean_k), summary)
+                except NVCoreError:
+                    record = None
+                if record is not None:
+                    self.fisher.append({'stamp_ns': row['stamp_ns'], **record})
+        self._last_end = end
+        self.rows.append(row)
+        self._batch_index.append(index)
 
-    def published(self) -> List[Dict[str, Any]]:
+    def finish(self, truths: Sequence[Optional[float]]) -> 'Replay':
+        """Set each row's truth from ``truths`` (one per batch of the recording)."""
+        self.rows.set_column('true_temperature_k', [truths[i] for i in self._batch_index])
+        return self
+
+    def published(self) -> Table:
         """Return the rows of the batches after which the node publishes an estimate."""
-        return [row for row in self.rows if row['published']]
+        return self.rows.take([i for i, due in enumerate(self.rows.column('published'))
+                               if due])
 
 
-def compare_with_recorded(published: List[Dict[str, Any]], recorded: List[Dict[str, Any]]
-                          ) -> Dict[str, Any]:
-    """Pair the replayed and the recorded estimates by stamp; return the largest differences."""
-    table: Dict[int, Deque[Dict[str, Any]]] = collections.defaultdict(collections.deque)
-    for row in recorded:
-        table[row['stamp_ns']].append(row)
+def compare_with_recorded(published: Table, recorded: Table
+                          ) -> Tuple[Dict[str, Any], List[Optional[int]]]:
+    """
+    Pair the replayed and the recorded estimates by stamp; return the largest differences.
+
+    Also returns, per published row, the index of its recorded estimate (``None``: none).
+    """
+    table = _MultiMap()
+    for index, stamp in enumerate(recorded.column('stamp_ns')):
+        table.add(stamp, index)
+    pairs = [table.take(stamp) for stamp in published.column('stamp_ns')]
     diffs = dict.fromkeys(COMPARED_FIELDS, 0.0)
-    matched = 0
-    for row in published:
-        queue = table.get(row['stamp_ns'])
-        if not queue:
-            row['recorded'] = None
-            continue
-        other = queue.popleft()
-        row['recorded'] = other
-        matched += 1
-        for name in COMPARED_FIELDS:
-            diffs[name] = max(diffs[name], abs(row[name] - other[name]))
+    matched = sum(p is not None for p in pairs)
+    for name in COMPARED_FIELDS:
+        mine, theirs = published.column(name), recorded.column(name)
+        for i, j in enumerate(pairs):
+            if j is not None:
+                diffs[name] = max(diffs[name], abs(mine[i] - theirs[j]))
     result = {'recorded': len(recorded), 'replayed': len(published), 'matched': matched,
               'unmatched_recorded': len(recorded) - matched,
               'unmatched_replayed': len(published) - matched}
     result.update({f'max_abs_diff_{name}': (diffs[name] if matched else None)
                    for name in COMPARED_FIELDS})
-    return result
+    return result, pairs
 
 
-def truth_statistics(rows: Sequence[Dict[str, Any]]) -> Optional[Dict[str, Any]]:
+def truth_statistics(rows: Table) -> Optional[Dict[str, Any]]:
     """
     Return the error statistics of estimates against their truth (``None`` without truth).
 
@@ -597,31 +830,26 @@ def truth_statistics(rows: Sequence[Dict[str, Any]]) -> Optional[Dict[str, Any]]
     ``true_temperature_k`` (``None``: no truth for it). Coverage is the fraction of estimates
     whose credible interval holds the truth.
     """
-    rows = [r for r in rows if r.get('true_temperature_k') is not None]
-    if not rows:
+    truth = rows.floats('true_temperature_k')
+    keep = np.isfinite(truth) if len(rows) else np.zeros(0, dtype=bool)
+    if not keep.any():
         return None
-    err = np.array([r['mean_k'] - r['true_temperature_k'] for r in rows])
-    std = np.array([r['std_k'] for r in rows])
-    inside = [r['credible_low_k'] <= r['true_temperature_k'] <= r['credible_high_k']
-              for r in rows]
+    truth = truth[keep]
+    err = rows.floats('mean_k')[keep] - truth
+    std = rows.floats('std_k')[keep]
+    inside = (rows.floats('credible_low_k')[keep] <= truth) & (
+        truth <= rows.floats('credible_high_k')[keep])
     z = err / np.where(std > 0, std, np.nan)
-    return {'estimates': len(rows), 'mean_error_k': float(err.mean()),
+    return {'estimates': int(keep.sum()), 'mean_error_k': float(err.mean()),
             'rms_error_k': float(np.sqrt(np.mean(err ** 2))),
             'max_abs_error_k': float(np.max(np.abs(err))),
             'coverage': float(np.mean(inside)),
             'rms_z': float(np.sqrt(np.nanmean(z ** 2))) if np.isfinite(z).any() else None}
 
 
-def recorded_with_truth(recording: Recording) -> List[Dict[str, Any]]:
+def recorded_with_truth(recording: Recording) -> Table:
     """Return the recorded estimates, each with the truth of the batch it ends."""
-    table: Dict[int, Deque[Optional[float]]] = collections.defaultdict(collections.deque)
-    for batch, truth in zip(recording.counts, recording.batch_truth()):
-        table[_lab_ns(batch['lab_time_end_s'])].append(truth)
-    out = []
-    for row in recording.estimates:
-        queue = table.get(row['stamp_ns'])
-        out.append({**row, 'true_temperature_k': queue.popleft() if queue else None})
-    return out
+    return recording.estimates_with_truth()
 
 
 # ============================================================================ CSV
@@ -633,10 +861,13 @@ def _cell(value: Any) -> Any:
     return '' if value is None else value
 
 
-def write_csv(path: Path, rows: Sequence[Dict[str, Any]],
-              columns: Optional[Sequence[str]] = None) -> None:
-    """Write ``rows`` (dicts) as CSV with a header line (floats in full precision)."""
-    if columns is None:
+def write_csv(path: Path, rows: Any, columns: Optional[Sequence[str]] = None) -> None:
+    """Write ``rows`` (a :class:`Table`, or dicts) as CSV with a header line (full floats)."""
+    if isinstance(rows, Table):
+        columns = rows.columns if columns is None else columns
+        rows = rows.rows()
+    elif columns is None:
+        rows = list(rows)
         columns = []
         for row in rows:
             columns.extend(k for k in row if k not in columns)
@@ -647,36 +878,20 @@ def write_csv(path: Path, rows: Sequence[Dict[str, Any]],
             writer.writerow([_cell(row.get(name)) for name in columns])
 
 
-def _counts_rows(recording: Recording) -> List[Dict[str, Any]]:
-    rows = []
-    for batch in recording.counts:
-        shots = batch['shots']
-        rows.append({'log_time_ns': batch['log_time_ns'],
-                     'stamp_ns': batch['header']['stamp_ns'],
-                     'frame_id': batch['header']['frame_id'],
-                     'backend_instance_id': batch['backend_instance_id'],
-                     'batch_seq': batch['batch_seq'], 'shots': shots,
-                     'total_photons': batch['total_photons'],
-                     'mean_photons_per_shot': batch['total_photons'] / shots if shots else None,
-                     'lab_time_start_s': batch['lab_time_start_s'],
-                     'lab_time_end_s': batch['lab_time_end_s'],
-                     'content_hash': batch['program']['content_hash'],
-                     'program_id': batch['program']['program_id'],
-                     'count_histogram': batch['count_histogram']})
-    return rows
+def _with_lab_time(table: Table) -> Table:
+    return table.with_columns({'lab_time_s': [s / _NS for s in table.column('stamp_ns')]})
 
 
 def export(recording: Recording, out: Path) -> Dict[str, int]:
     """Write the CSV files of :data:`EXPORT_FILES` into ``out``; return rows per file."""
     tables = {
-        'estimates.csv': [{**r, 'lab_time_s': r['stamp_ns'] / _NS} for r in
-                          recorded_with_truth(recording)],
-        'fisher.csv': [{**r, 'lab_time_s': r['stamp_ns'] / _NS} for r in recording.fisher],
+        'estimates.csv': _with_lab_time(recorded_with_truth(recording)),
+        'fisher.csv': _with_lab_time(recording.fisher),
         'programs.csv': recording.programs,
         'programs_used.csv': recording.programs_used(),
         'program_status.csv': recording.status,
-        'truth.csv': [{**r, 'lab_time_s': r['stamp_ns'] / _NS} for r in recording.truth],
-        'counts.csv': _counts_rows(recording),
+        'truth.csv': _with_lab_time(recording.truth),
+        'counts.csv': recording.counts,
         'temperature.csv': recording.temperature,
         'diagnostics.csv': recording.diagnostics,
     }
@@ -687,9 +902,13 @@ def export(recording: Recording, out: Path) -> Dict[str, int]:
 
 
 # ============================================================================ summary
-def _median(values: Sequence[float]) -> Optional[float]:
+def _median(values: Sequence[Optional[float]]) -> Optional[float]:
     values = [v for v in values if v is not None and math.isfinite(v)]
     return float(np.median(values)) if values else None
+
+
+def _last(table: Table, name: str) -> Any:
+    return table.column(name)[-1] if len(table) else None
 
 
 def _model_gain(row: Dict[str, Any], cache: Dict[Any, Optional[float]]) -> Optional[float]:
@@ -714,24 +933,22 @@ def _model_gain(row: Dict[str, Any], cache: Dict[Any, Optional[float]]) -> Optio
     return cache[key]
 
 
-def _gain_at_truth(recording: Recording, row: Dict[str, Any]) -> Optional[float]:
+def _gain_at_truth(recording: Recording, index: int, row: Dict[str, Any],
+                   truths: Sequence[Optional[float]]) -> Optional[float]:
     from nv_core.inference.diagnostics import fisher_diagnostics
 
-    truths = [t for batch, t in zip(recording.counts, recording.batch_truth())
-              if t is not None and batch['program']['content_hash'] == row['content_hash']]
-    raw = next(b['raw'] for b in recording.counts
-               if b['program']['content_hash'] == row['content_hash'])
+    values = [t for p, t in zip(recording.batch_programs(), truths)
+              if t is not None and p == index]
     try:
-        program = photon_counts_from_msg(raw).program
-        if not truths:
+        program = photon_counts_from_msg(recording.first_batch(row['content_hash'])).program
+        if not values:
             return None
-        return float(fisher_diagnostics(program, float(np.median(truths))).gain_over_ramsey)
+        return float(fisher_diagnostics(program, float(np.median(values))).gain_over_ramsey)
     except NVCoreError:
         return None
 
 
-def summarise(recording: Recording, fisher: List[Dict[str, Any]],
-              estimates: List[Dict[str, Any]]) -> Dict[str, Any]:
+def summarise(recording: Recording, fisher: Table, estimates: Table) -> Dict[str, Any]:
     """
     Return the figures of ``summary.md``.
 
@@ -741,27 +958,29 @@ def summarise(recording: Recording, fisher: List[Dict[str, Any]],
     """
     summary: Dict[str, Any] = {
         'estimates': len(estimates), 'fisher_diagnostics': len(fisher),
-        'batches': len(recording.counts),
-        'eta_t_k_sqrt_hz_median': _median([r['eta_t_k_sqrt_hz'] for r in fisher]),
-        'eta_t_k_sqrt_hz_last': fisher[-1]['eta_t_k_sqrt_hz'] if fisher else None,
-        'efficiency_median': _median([r['efficiency'] for r in fisher]),
-        'efficiency_last': fisher[-1]['efficiency'] if fisher else None,
+        'batches': recording.batches,
+        'eta_t_k_sqrt_hz_median': _median(fisher.column('eta_t_k_sqrt_hz')),
+        'eta_t_k_sqrt_hz_last': _last(fisher, 'eta_t_k_sqrt_hz'),
+        'efficiency_median': _median(fisher.column('efficiency')),
+        'efficiency_last': _last(fisher, 'efficiency'),
         'truth': truth_statistics(estimates),
     }
-    by_hash: Dict[str, List[Dict[str, Any]]] = collections.defaultdict(list)
-    for row in fisher:
-        by_hash[row['content_hash']].append(row)
+    by_hash: Dict[str, List[int]] = collections.defaultdict(list)
+    for index, key in enumerate(fisher.column('content_hash')):
+        by_hash[key].append(index)
+    eta, gain = fisher.column('eta_t_k_sqrt_hz'), fisher.column('gain_over_ramsey')
+    truths = recording.batch_truth()
     cache: Dict[Any, Optional[float]] = {}
     programs = []
-    for row in recording.programs_used():
+    for index, row in enumerate(recording.programs_used()):
         rows = by_hash.get(row['content_hash'], [])
         programs.append({
             'program_id': row['program_id'], 'protocol': row['protocol'],
             'depth': row['depth'], 'tau_s': row['tau_s'], 'batches': row['batches'],
             'content_hash': row['content_hash'],
-            'eta_t_k_sqrt_hz_median': _median([r['eta_t_k_sqrt_hz'] for r in rows]),
-            'gain_over_ramsey_median': _median([r['gain_over_ramsey'] for r in rows]),
-            'gain_over_ramsey_at_truth': _gain_at_truth(recording, row),
+            'eta_t_k_sqrt_hz_median': _median([eta[i] for i in rows]),
+            'gain_over_ramsey_median': _median([gain[i] for i in rows]),
+            'gain_over_ramsey_at_truth': _gain_at_truth(recording, index, row, truths),
             'model_gain_rate_over_ramsey': _model_gain(row, cache)})
     summary['programs'] = programs
     return summary
@@ -819,8 +1038,7 @@ def summary_markdown(bag: Bag, summary: Dict[str, Any], source: str) -> str:
 
 
 # ============================================================================ figures
-def _figures(recording: Recording, estimates: List[Dict[str, Any]],
-             fisher: List[Dict[str, Any]], out: Path) -> None:
+def _figures(recording: Recording, estimates: Table, fisher: Table, out: Path) -> None:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -831,31 +1049,50 @@ def _figures(recording: Recording, estimates: List[Dict[str, Any]],
         for change in changes[1:]:
             ax.axvline(change['lab_time_s'], color='0.6', lw=0.6, ls=':')
 
-    t = np.array([r['stamp_ns'] / _NS for r in estimates])
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    if estimates:
-        ax.fill_between(t, [r['credible_low_k'] for r in estimates],
-                        [r['credible_high_k'] for r in estimates], color='C0', alpha=0.3,
-                        step='post', label='credible interval')
-        ax.plot(t, [r['mean_k'] for r in estimates], color='C0', lw=1, label='estimate')
-    if recording.truth:
-        ax.plot([r['stamp_ns'] / _NS for r in recording.truth],
-                [r['temperature_k'] for r in recording.truth], color='k', lw=1, ls='--',
-                label='truth')
-    mark_changes(ax)
-    ax.set(xlabel='lab time [s]', ylabel='temperature [K]',
+    t = estimates.floats('stamp_ns') / _NS
+    mean = estimates.floats('mean_k')
+    low, high = estimates.floats('credible_low_k'), estimates.floats('credible_high_k')
+    truth_t = recording.truth.floats('stamp_ns') / _NS if len(recording.truth) else None
+    truth = recording.truth.floats('temperature_k') if len(recording.truth) else None
+    fig, (ax, ax_err) = plt.subplots(2, 1, sharex=True, figsize=(8, 6.5),
+                                     gridspec_kw={'height_ratios': [3, 2]})
+    if len(estimates):
+        ax.fill_between(t, low, high, color='C0', alpha=0.3, step='post',
+                        label='credible interval')
+        ax.plot(t, mean, color='C0', lw=1, label='estimate')
+    if truth is not None:
+        ax.plot(truth_t, truth, color='k', lw=1, ls='--', label='truth')
+    # The temperature axis spans the truth and the settled estimates, not the prior-wide
+    # intervals of the first batches (which would flatten the whole run).
+    span = np.concatenate([truth if truth is not None else np.zeros(0),
+                           np.percentile(mean, [2, 98]) if len(estimates) else np.zeros(0)])
+    if span.size:
+        pad = max(0.15 * float(np.ptp(span)), 0.05)
+        ax.set_ylim(float(span.min()) - pad, float(span.max()) + pad)
+    ax.set(ylabel='temperature [K]',
            title='Estimate with its credible interval against the truth')
     ax.legend(loc='best')
+    if len(estimates) and truth is not None:
+        order = np.argsort(truth_t, kind='stable')
+        at = np.interp(t, truth_t[order], truth[order])
+        ax_err.fill_between(t, (low - at) * 1e3, (high - at) * 1e3, color='C0', alpha=0.3,
+                            step='post', label='credible interval - truth')
+        ax_err.plot(t, (mean - at) * 1e3, color='C0', lw=1, label='estimate - truth')
+        ax_err.axhline(0.0, color='k', lw=0.8, ls='--')
+        half = np.median((high - low) / 2.0) * 1e3
+        ax_err.set_ylim(-6.0 * half, 6.0 * half)
+        ax_err.legend(loc='best')
+    ax_err.set(xlabel='lab time [s]', ylabel='error [mK]')
+    mark_changes(ax_err)
     fig.tight_layout()
     fig.savefig(out / 'estimate.png', dpi=100)
     plt.close(fig)
 
-    tf = np.array([r['stamp_ns'] / _NS for r in fisher])
+    tf = fisher.floats('stamp_ns') / _NS
     fig, ax = plt.subplots(figsize=(8, 4.5))
-    if fisher:
-        ax.semilogy(tf, np.sqrt([r['posterior_variance_k2'] for r in fisher]),
-                    label='posterior sd')
-        ax.semilogy(tf, np.sqrt([r['cramer_rao_variance_k2'] for r in fisher]), ls='--',
+    if len(fisher):
+        ax.semilogy(tf, np.sqrt(fisher.floats('posterior_variance_k2')), label='posterior sd')
+        ax.semilogy(tf, np.sqrt(fisher.floats('cramer_rao_variance_k2')), ls='--',
                     label='Cramér-Rao bound')
     mark_changes(ax)
     ax.set(xlabel='lab time [s]', ylabel='width [K]',
@@ -866,9 +1103,9 @@ def _figures(recording: Recording, estimates: List[Dict[str, Any]],
     plt.close(fig)
 
     fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
-    if fisher:
-        ax1.semilogy(tf, [r['info_per_second_k2_s'] for r in fisher], color='C2')
-        ax2.semilogy(tf, [r['eta_t_k_sqrt_hz'] for r in fisher], color='C3')
+    if len(fisher):
+        ax1.semilogy(tf, fisher.floats('info_per_second_k2_s'), color='C2')
+        ax2.semilogy(tf, fisher.floats('eta_t_k_sqrt_hz'), color='C3')
     for ax in (ax1, ax2):
         mark_changes(ax)
     ax1.set(ylabel='Fisher rate [1/(K^2 s)]', title='Fisher-information rate and eta_T')
@@ -879,7 +1116,7 @@ def _figures(recording: Recording, estimates: List[Dict[str, Any]],
 
     fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(8, 5))
     if changes:
-        end = recording.counts[-1]['lab_time_end_s']
+        end = recording.last_lab_end_s
         times = [c['lab_time_s'] for c in changes] + [end]
         ax1.step(times, [c['tau_s'] * 1e6 for c in changes] + [changes[-1]['tau_s'] * 1e6],
                  where='post', color='C4')
@@ -902,7 +1139,7 @@ def _figures(recording: Recording, estimates: List[Dict[str, Any]],
 # ============================================================================ commands
 def _info(args) -> int:
     bag = Bag(args.bag)
-    rec = Recording(bag, args.quiet)
+    rec = Recording(bag, args.quiet, progress=args.progress)
     duration = ((rec.last_log_ns - rec.first_log_ns) / _NS
                 if rec.first_log_ns is not None else 0.0)
     info = {
@@ -911,9 +1148,8 @@ def _info(args) -> int:
         'duration_s': duration, 'start_time_ns': rec.first_log_ns,
         'end_time_ns': rec.last_log_ns, 'namespace': rec.namespace,
         'topics': {name: rec.topics[name] for name in sorted(rec.topics)},
-        'batches': len(rec.counts),
-        'lab_time_s': ([rec.counts[0]['lab_time_start_s'], rec.counts[-1]['lab_time_end_s']]
-                       if rec.counts else None),
+        'batches': rec.batches,
+        'lab_time_s': ([rec.first_lab_start_s, rec.last_lab_end_s] if rec.batches else None),
         'programs': rec.programs_used(),
         'program_changes': [{'lab_time_s': c['lab_time_s'], 'program_id': c['program_id'],
                              'content_hash': c['content_hash']}
@@ -936,35 +1172,39 @@ def _estimate(args) -> int:
     bag = Bag(args.bag)
     flags = {name: getattr(args, name) for name in FILTER_DEFAULTS}
     settings, sources = resolve_settings(bag.run, flags)
-    build_filter(settings)                     # check the settings before reading
-    rec = Recording(bag, args.quiet)
-    replay = Replay(rec, settings)
+    if args.out:
+        out = Path(args.out)
+        if out.parent and not out.parent.is_dir():
+            raise ReplayError(f'--out: no such directory {str(out.parent)!r}')
+    replay = Replay(settings)                  # checks the settings before reading
+    rec = Recording(bag, args.quiet, replay=replay, progress=args.progress)
+    replay.finish(rec.batch_truth())
     published = replay.published()
-    comparison = compare_with_recorded(published, rec.estimates)
+    comparison, pairs = compare_with_recorded(published, rec.estimates)
+    last = published.row(len(published) - 1) if len(published) else None
     result = {
         'path': str(bag.path), 'settings': settings, 'sources': sources,
-        'batches': len(rec.counts), 'batches_used': len(replay.rows),
+        'batches': rec.batches, 'batches_used': len(replay.rows),
         'rejected': replay.rejected, 'gaps': replay.gaps, 'lost_batches': replay.lost_batches,
         'backend_restarts': replay.restarts, 'widened': replay.widened,
         'estimates': len(published),
-        'final': ({name: published[-1][name] for name in
+        'final': ({name: last[name] for name in
                    ('mean_k', 'std_k', 'credible_low_k', 'credible_high_k', 'shots_used')}
-                  if published else None),
+                  if last else None),
         'comparison': comparison,
         'truth': truth_statistics(published),
         'recorded_truth': truth_statistics(recorded_with_truth(rec)),
     }
     if args.out:
-        rows = []
-        for row in replay.rows:
-            other = row.get('recorded') or {}
-            rows.append({**{k: v for k, v in row.items() if k != 'recorded'},
-                         'recorded_mean_k': other.get('mean_k'),
-                         'recorded_std_k': other.get('std_k')})
-        out = Path(args.out)
-        if out.parent and not out.parent.is_dir():
-            raise ReplayError(f'--out: no such directory {str(out.parent)!r}')
-        write_csv(out, rows)
+        recorded_mean = [None] * len(replay.rows)
+        recorded_std = [None] * len(replay.rows)
+        rows = [i for i, due in enumerate(replay.rows.column('published')) if due]
+        mean, std = rec.estimates.column('mean_k'), rec.estimates.column('std_k')
+        for row, other in zip(rows, pairs):
+            if other is not None:
+                recorded_mean[row], recorded_std[row] = mean[other], std[other]
+        write_csv(out, replay.rows.with_columns({'recorded_mean_k': recorded_mean,
+                                                 'recorded_std_k': recorded_std}))
     json.dump(result, sys.stdout, indent=1)
     sys.stdout.write('\n')
     return 0
@@ -972,8 +1212,8 @@ def _estimate(args) -> int:
 
 def _export(args) -> int:
     bag = Bag(args.bag)
-    rec = Recording(bag, args.quiet)
     out = _out_dir(args.out)
+    rec = Recording(bag, args.quiet, keep_counts=True, progress=args.progress)
     rows = export(rec, out)
     json.dump({'out': str(out), 'rows': rows}, sys.stdout, indent=1)
     sys.stdout.write('\n')
@@ -982,16 +1222,21 @@ def _export(args) -> int:
 
 def _report(args) -> int:
     bag = Bag(args.bag)
-    rec = Recording(bag, args.quiet)
     out = _out_dir(args.out)
+    # The filter runs during the pass only if the estimator's results may be missing.
+    counts = bag.topic_counts()
+    ns = (bag.counts_topic() or '/nv/counts').rsplit('/', 1)[0]
+    replay = None
+    if counts is None or not counts.get(f'{ns}/estimate') or not counts.get(f'{ns}/fisher'):
+        replay = Replay(resolve_settings(bag.run, {})[0], fisher=True)
+    rec = Recording(bag, args.quiet, replay=replay, keep_counts=True, progress=args.progress)
     estimates = recorded_with_truth(rec)
     fisher, source = rec.fisher, 'recorded'
-    if not estimates or not fisher:
-        settings, _ = resolve_settings(bag.run, {})
-        replay = Replay(rec, settings, fisher=True)
-        if not estimates:
+    if replay is not None and (not len(estimates) or not len(fisher)):
+        replay.finish(rec.batch_truth())
+        if not len(estimates):
             estimates = replay.published()
-        if not fisher:
+        if not len(fisher):
             fisher = replay.fisher
         source = 'recomputed by the replay where not recorded'
     export(rec, out)
@@ -1041,7 +1286,10 @@ def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of ``nv-replay``."""
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument('bag', metavar='BAG', help='bag directory (or one .mcap file)')
-    common.add_argument('--quiet', action='store_true', help='no progress bar')
+    bar = common.add_mutually_exclusive_group()
+    bar.add_argument('--quiet', action='store_true', help='no progress bar')
+    bar.add_argument('--progress', action='store_true',
+                     help='a progress bar on stderr even when it is not a terminal')
     parser = _Parser(prog=PROGRAM, description='Analysis of a recording of the NV '
                      'thermometry suite, without ROS.')
     sub = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)

@@ -1,4 +1,7 @@
-# Parameters of the NV thermometry suite's nodes (ros2 launch nv_sequencer nv_suite.launch.py).
+# Parameters of the NV thermometry suite's nodes, read by every node of every sensor stack
+# (ros2 launch nv_sequencer nv_suite.launch.py, and the pip-only nv-suite): the /**/ keys match
+# the node in any namespace. A file passed after it (nv-suite --params-file) wins; a key such as
+# /nv2/nv_sim_backend in it sets one sensor only. The list of nodes is nv_sequencer/suite.py.
 /**/nv_sequencer:
   ros__parameters:
     period_s: 1.0
@@ -15,3 +18,10 @@
     prior_low_k: 295.0
     prior_high_k: 315.0
     credible_level: 0.95
+# The recorder's output (the bag directory) is set per namespace by nv-suite (--record DIR:
+# DIR/<ns>) and by the launch file (output:=DIR); namespace_filter stays at its default, the
+# recorder's own namespace.
+/**/nv_recorder:
+  ros__parameters:
+    flush_period_s: 1.0
+    compression: zstd

@@ -13,36 +13,64 @@
 # limitations under the License.
 
 """
-Launch the three nodes of the NV thermometry suite under one sensor namespace.
+Launch one sensor stack of the NV thermometry suite under one namespace.
 
-Usage (full ROS 2 Jazzy installation)::
+The nodes are those of ``nv_sequencer.suite.SUITE`` (sequencer, simulated backend, estimator,
+recorder), with its parameter files: the same executables, names and parameters as the
+pip-only ``nv-suite`` starts. Usage (full ROS 2 Jazzy installation)::
 
-    ros2 launch nv_sequencer nv_suite.launch.py namespace:=nv
+    ros2 launch nv_sequencer nv_suite.launch.py namespace:=nv record:=true output:=recordings/run1
+
+The recorder writes its bag to ``<output>/<namespace>`` (default output: ``recordings/<UTC
+time>``), as ``nv-suite --record <output>`` does; ``record:=false`` starts no recorder.
 """
 
-import os
+from typing import List
 
-from ament_index_python.packages import get_package_share_directory
-from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch import LaunchContext, LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+from nv_sequencer import suite
+
+_TRUE, _FALSE = ('true', '1', 'yes', 'on'), ('false', '0', 'no', 'off')
+
+
+def _flag(text: str, name: str) -> bool:
+    if text.strip().lower() in _TRUE:
+        return True
+    if text.strip().lower() in _FALSE:
+        return False
+    raise ValueError(f'launch argument {name}: expected true or false, got {text!r}')
+
+
+def _nodes(context: LaunchContext) -> List[Node]:
+    """Return the Node actions of the stack, for the evaluated launch arguments."""
+    namespace = suite.namespace_path(LaunchConfiguration('namespace').perform(context))
+    record = _flag(LaunchConfiguration('record').perform(context), 'record')
+    output = LaunchConfiguration('output').perform(context) or str(suite.default_record_dir())
+    nodes = []
+    for node in suite.SUITE:
+        parameters = [str(suite.params_file_path(ref)) for ref in node.params_files]
+        if node is suite.RECORDER:
+            if not record:
+                continue
+            parameters.append({suite.OUTPUT_PARAMETER: str(suite.bag_directory(output,
+                                                                               namespace))})
+        nodes.append(Node(package=node.package, executable=node.executable, name=node.name,
+                          namespace=namespace, parameters=parameters, output='screen'))
+    return nodes
 
 
 def generate_launch_description() -> LaunchDescription:
-    """Sequencer, simulated backend and estimator, parameters from config/nv_suite.yaml."""
-    config = os.path.join(get_package_share_directory('nv_sequencer'), 'config',
-                          'nv_suite.yaml')
-    namespace = LaunchConfiguration('namespace')
-    nodes = [
-        Node(package=package, executable=executable, namespace=namespace,
-             parameters=[config], output='screen')
-        for package, executable in (('nv_sequencer', 'sequencer'),
-                                    ('nv_sim_backend', 'sim_backend'),
-                                    ('nv_estimator', 'estimator'))
-    ]
+    """Declare the arguments; the nodes are made from ``suite.SUITE`` once they are known."""
     return LaunchDescription([
-        DeclareLaunchArgument('namespace', default_value='nv',
+        DeclareLaunchArgument('namespace', default_value=suite.DEFAULT_NAMESPACE,
                               description='Sensor namespace of the topics.'),
-        *nodes,
+        DeclareLaunchArgument('record', default_value='true',
+                              description='Start the recorder (true or false).'),
+        DeclareLaunchArgument('output', default_value='',
+                              description='Recording directory; the bag is <output>/<namespace>'
+                              ' (default recordings/<UTC time>).'),
+        OpaqueFunction(function=_nodes),
     ])

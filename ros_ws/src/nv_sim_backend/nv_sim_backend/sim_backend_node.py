@@ -39,10 +39,18 @@ published once s times the wall time since the first program has reached the bat
 ``TICK_BUDGET_S`` of work per timer callback so that the executor still serves ``program``.
 
 Trajectory of the true temperature (parameters read at start): constant at
-``true_temperature_k`` unless exactly one of ``ramp_k_per_s``, ``sinusoid_amplitude_k`` (with
-``sinusoid_period_s``), ``step_to_k`` (with ``step_at_s``) or ``random_walk_k2_per_s`` is
-non-zero, which selects a ramp, a sinusoid, a step or a random walk from
-``true_temperature_k``. A message on ``sim/set_temperature``
+``true_temperature_k`` unless exactly one trajectory is selected: ``ramp_k_per_s``,
+``sinusoid_amplitude_k`` (with ``sinusoid_period_s``), ``step_to_k`` (with ``step_at_s``) or
+``random_walk_k2_per_s`` non-zero selects a ramp, a sinusoid, a step or a random walk from
+``true_temperature_k``; ``trajectory_waypoints``, a flat list of lab times and temperatures
+t0, T0, t1, T1, ... [s, K] (times non-decreasing, at least one pair), selects the
+piecewise-linear trajectory through them
+(:class:`nv_core.simulation.trajectories.PiecewiseTrajectory`: linear between waypoints, T0
+before t0, the last T after the last time, a time given twice a step), e.g.
+``trajectory_waypoints: [0.0, 304.5, 20.0, 304.5, 60.0, 306.5, 80.0, 306.5, 80.0, 305.5]``
+(a ramp through T_c, then a step down); it does not use ``true_temperature_k``. Its default
+``[0.0]`` (a single value: ROS cannot declare an empty floating-point array) means off; any
+other odd length is refused. A message on ``sim/set_temperature``
 (``sensor_msgs/msg/Temperature``, degrees Celsius, reliable) switches the trajectory to the
 external one (:class:`nv_core.simulation.ExternalTrajectory`, starting from the current true
 temperature) and sets the value from the backend's current lab time on, i.e. from the next
@@ -82,6 +90,7 @@ from nv_core.programs import MAX_DEPTH, MAX_SHOTS
 from nv_core.simulation import (ArmReport, BackendLimits, ExternalTrajectory, Imperfections,
                                 make_trajectory, microwave_duty, optical_duty,
                                 SimulatedSensor, TemperatureTrajectory)
+from nv_core.simulation.trajectories import PiecewiseTrajectory
 from nv_msgs_py.msg import PhotonCounts, ProgramStatus
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 from rclpy.node import Node
@@ -104,6 +113,9 @@ DIAGNOSTICS_PERIOD_S = 1.0
 #: 0 degrees Celsius in kelvin.
 ZERO_CELSIUS_K = 273.15
 
+#: ``trajectory_waypoints`` meaning off (its default: an empty array has no ROS type).
+WAYPOINTS_OFF = (0.0,)
+
 #: Parameters of the node.
 PARAMETERS = {
     'true_temperature_k': ParameterSpec(
@@ -125,6 +137,10 @@ PARAMETERS = {
     'random_walk_k2_per_s': ParameterSpec(
         0.0, 'Diffusion constant D of a random-walk true temperature, Var = 2 D t [K^2/s] '
         '(0: off).', (0.0, 100.0), read_only=True),
+    'trajectory_waypoints': ParameterSpec(
+        list(WAYPOINTS_OFF), 'Piecewise-linear true temperature: flat list t0, T0, t1, T1, ... '
+        '[s (lab time), K], times non-decreasing, a repeated time a step ([0.0]: off).',
+        read_only=True),
     'background_photons': ParameterSpec(
         0.0, 'Mean background (dark) counts per shot added to both spin states (0: off).',
         (0.0, 100.0), read_only=True),
@@ -178,11 +194,16 @@ def build_trajectory(values: Dict[str, Any],
     t0 = values['true_temperature_k']
     chosen = [name for name in ('ramp_k_per_s', 'sinusoid_amplitude_k', 'step_to_k',
                                 'random_walk_k2_per_s') if values[name] != 0.0]
+    waypoints = tuple(values['trajectory_waypoints'])
+    if waypoints != WAYPOINTS_OFF:
+        chosen.append('trajectory_waypoints')
     if len(chosen) > 1:
-        raise FieldError(chosen[1], f'expected at most one trajectory parameter non-zero, got '
+        raise FieldError(chosen[1], f'expected at most one trajectory parameter set, got '
                          f'{", ".join(chosen)}')
     kind = chosen[0] if chosen else ''
     try:
+        if kind == 'trajectory_waypoints':
+            return PiecewiseTrajectory.from_flat(waypoints)
         if kind == 'ramp_k_per_s':
             return make_trajectory('ramp', temperature_k=t0, rate_k_per_s=values[kind])
         if kind == 'sinusoid_amplitude_k':
@@ -296,7 +317,7 @@ class SimBackendNode(Node):
         self.get_logger().info(
             f'sim_backend started: instance {self.instance_id}, listening on '
             f'{self._program_sub.topic_name}, trajectory '
-            f'{self._sensor.trajectory.kind} from {values["true_temperature_k"]} K, '
+            f'{self._sensor.trajectory.kind} from {self._sensor.trajectory.temperature0_k} K, '
             f'time_scale {self._time_scale}')
 
     def _on_program(self, msg: PulseProgramMsg) -> None:

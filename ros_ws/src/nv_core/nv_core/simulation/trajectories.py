@@ -25,7 +25,10 @@ Each trajectory maps lab time t [s] to the true temperature T(t) [K]; choose one
   T(t) = T_0 + A sin(2 pi t / P + phi);
 * ``random_walk`` (temperature_k, diffusion_k2_per_s, rng, start_s): T(t) = T_0 + W(t - t_0),
   W a Brownian motion with Var W(t) = 2 D t, D [K^2/s];
-* ``external`` (temperature_k, the initial value): the last value set at a lab time <= t.
+* ``external`` (temperature_k, the initial value): the last value set at a lab time <= t;
+* ``piecewise`` (waypoints: (t_i, T_i) pairs, times non-decreasing): linear between
+  consecutive waypoints, T_0 before the first, the last T after the last; a time given twice
+  is a step (T jumps there to the second value: the later waypoint holds from that time on).
 
 The random walk draws its increments from the generator passed in (required), W(t') - W(t) ~
 Normal(0, 2 D (t' - t)), and must be evaluated at non-decreasing times (as a lab clock does);
@@ -38,7 +41,7 @@ import abc
 import bisect
 import math
 import numbers
-from typing import Dict, Type
+from typing import Dict, Sequence, Tuple, Type
 
 import numpy as np
 from nv_core.errors import SimulationError, UnknownOptionError
@@ -204,10 +207,88 @@ class ExternalTrajectory(TemperatureTrajectory):
         return self._values[i]
 
 
+def _waypoint_value(i: int, name: str, value) -> float:
+    # One coordinate of waypoint i, as a SimulationError of field 'waypoints' naming it.
+    try:
+        return _real(name, value, positive=(name == 'temperature_k'))
+    except SimulationError as exc:
+        raise SimulationError('waypoints', f'waypoint {i} {name}: {exc.reason}') from None
+
+
+class PiecewiseTrajectory(TemperatureTrajectory):
+    r"""
+    T(t) through waypoints (t_i, T_i): linear between them, constant outside.
+
+    For t_i <= t < t_{i+1}, T(t) = T_i + (T_{i+1} - T_i) (t - t_i) / (t_{i+1} - t_i); T(t) =
+    T_0 for t < t_0 and the last T for t >= the last time. The times must be non-decreasing;
+    a time given twice (t_i = t_{i+1}) is a step: T jumps from T_i to T_{i+1} at t_i, the
+    later waypoint in force from that time on (as :class:`StepTrajectory`). A time given three
+    times or more is an error (the middle value would never hold).
+
+    ``waypoints`` is a sequence of (t_i [s], T_i [K]) pairs, at least one;
+    :meth:`from_flat` builds one from the flat list t_0, T_0, t_1, T_1, ... of a ROS
+    parameter.
+    """
+
+    kind = 'piecewise'
+
+    def __init__(self, waypoints: Sequence[Tuple[float, float]]) -> None:
+        if isinstance(waypoints, (str, bytes)) or not hasattr(waypoints, '__len__'):
+            raise SimulationError('waypoints', f'expected a sequence of (t_s, temperature_k) '
+                                  f'pairs, got {waypoints!r}')
+        if len(waypoints) == 0:
+            raise SimulationError('waypoints', 'expected at least one (t_s, temperature_k) '
+                                  'pair, got none')
+        times, values = [], []
+        for i, point in enumerate(waypoints):
+            if isinstance(point, (str, bytes)) or not hasattr(point, '__len__') or \
+                    len(point) != 2:
+                raise SimulationError('waypoints', f'waypoint {i}: expected a pair (t_s, '
+                                      f'temperature_k), got {point!r}')
+            t = _waypoint_value(i, 't_s', point[0])
+            value = _waypoint_value(i, 'temperature_k', point[1])
+            if times and t < times[-1]:
+                raise SimulationError('waypoints', f'waypoint {i}: times must be '
+                                      f'non-decreasing, got {t!r} s after {times[-1]!r} s')
+            if len(times) >= 2 and t == times[-1] == times[-2]:
+                raise SimulationError('waypoints', f'waypoint {i}: the time {t!r} s is given '
+                                      'three times (a step takes two waypoints)')
+            times.append(t)
+            values.append(value)
+        self.times_s = tuple(times)
+        self.temperatures_k = tuple(values)
+        self.temperature0_k = values[0]
+
+    @classmethod
+    def from_flat(cls, flat: Sequence[float]) -> 'PiecewiseTrajectory':
+        """Build from the flat list t_0, T_0, t_1, T_1, ... (an even, non-zero length)."""
+        if isinstance(flat, (str, bytes)) or not hasattr(flat, '__len__'):
+            raise SimulationError('waypoints', f'expected a flat list t0, T0, t1, T1, ..., '
+                                  f'got {flat!r}')
+        flat = list(flat)
+        if not flat or len(flat) % 2:
+            raise SimulationError('waypoints', f'expected an even, non-zero number of values '
+                                  f'(t0, T0, t1, T1, ...), got {len(flat)}')
+        return cls(list(zip(flat[0::2], flat[1::2])))
+
+    def _value(self, t: float) -> float:
+        times = self.times_s
+        # The last waypoint at a time <= t (the later of a repeated time): a step is in force.
+        i = bisect.bisect_right(times, t) - 1
+        if i < 0:
+            return self.temperatures_k[0]
+        if i == len(times) - 1:
+            return self.temperatures_k[-1]
+        t0, t1 = times[i], times[i + 1]
+        v0, v1 = self.temperatures_k[i], self.temperatures_k[i + 1]
+        return v0 + (v1 - v0) * (t - t0) / (t1 - t0)
+
+
 #: Trajectory kinds by name.
 TRAJECTORIES: Dict[str, Type[TemperatureTrajectory]] = {
     cls.kind: cls for cls in (ConstantTrajectory, RampTrajectory, StepTrajectory,
-                              SinusoidTrajectory, RandomWalkTrajectory, ExternalTrajectory)}
+                              SinusoidTrajectory, RandomWalkTrajectory, ExternalTrajectory,
+                              PiecewiseTrajectory)}
 
 
 def make_trajectory(kind: str, **parameters) -> TemperatureTrajectory:

@@ -1,0 +1,202 @@
+# Copyright 2026 The NV Thermometry Suite Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The suite's description: which node executables make one sensor stack, with which parameters.
+
+ROS-free (no rclpy, no launch): the launch file ``launch/nv_suite.launch.py`` and the pip-only
+supervisor (``nv-suite``, :mod:`nv_sequencer.supervisor`) both build their processes from
+:data:`SUITE`, so the two cannot drift apart (``tests/ros/test_launch_parity.py`` proves it).
+
+One sensor stack, under one namespace (default ``/nv``):
+
+============ ============== ================ ======================================
+role         package        node name        does
+============ ============== ================ ======================================
+sequencer    nv_sequencer   nv_sequencer     chooses the pulse program, closes the loop
+sim_backend  nv_sim_backend nv_sim_backend   runs programs, publishes photon counts
+estimator    nv_estimator   nv_estimator     counts -> temperature + Fisher diagnostics
+recorder     nv_estimator   nv_recorder      the namespace's topics -> rosbag2-layout bag
+============ ============== ================ ======================================
+
+The role is the executable's name (``ros2 run <package> <role>``). Every node reads the suite's
+parameter file ``nv_sequencer/config/nv_suite.yaml``, whose sections are keyed
+``/**/<node name>`` so that one file serves every namespace; an extra file can target one
+sensor with a key ``/nv2/nv_sim_backend``. The recorder's ``namespace_filter`` is left at its
+default, its own namespace, so each stack records its own topics (plus ``/diagnostics``).
+"""
+
+from dataclasses import dataclass
+import datetime
+from pathlib import Path
+import re
+from typing import Any, List, Mapping, Optional, Sequence, Tuple
+
+#: The suite's parameter file, as a reference ``<package>/<path in its share directory>``.
+SUITE_PARAMS = 'nv_sequencer/config/nv_suite.yaml'
+#: Namespace of a single sensor stack.
+DEFAULT_NAMESPACE = 'nv'
+#: The recorder's parameter that names its bag directory (renumbered on a restart).
+OUTPUT_PARAMETER = 'output'
+
+_NAMESPACE_TOKEN = re.compile(r'[A-Za-z_][A-Za-z0-9_]*')
+
+
+class SuiteError(ValueError):
+    """A namespace, role or parameter override that the suite does not have."""
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """
+    One node of a sensor stack.
+
+    Attributes
+    ----------
+    package, executable
+        Where ``ros2 run <package> <executable>`` finds it; the executable is the node's role.
+    name
+        The node's name: the key of its section in the parameter files.
+    params_files
+        Parameter files, as references ``<package>/<path in its share directory>``, in order.
+
+    """
+
+    package: str
+    executable: str
+    name: str
+    params_files: Tuple[str, ...]
+
+    @property
+    def role(self) -> str:
+        """Return the node's role in the stack (its executable's name)."""
+        return self.executable
+
+
+SEQUENCER = NodeSpec('nv_sequencer', 'sequencer', 'nv_sequencer', (SUITE_PARAMS,))
+SIM_BACKEND = NodeSpec('nv_sim_backend', 'sim_backend', 'nv_sim_backend', (SUITE_PARAMS,))
+ESTIMATOR = NodeSpec('nv_estimator', 'estimator', 'nv_estimator', (SUITE_PARAMS,))
+RECORDER = NodeSpec('nv_estimator', 'recorder', 'nv_recorder', (SUITE_PARAMS,))
+#: The nodes of one sensor stack.
+SUITE: Tuple[NodeSpec, ...] = (SEQUENCER, SIM_BACKEND, ESTIMATOR, RECORDER)
+
+
+def spec(role: str) -> NodeSpec:
+    """Return the node of the suite whose role (executable) is ``role``."""
+    for node in SUITE:
+        if node.role == role:
+            return node
+    raise SuiteError(f'unknown role {role!r}: expected one of {[n.role for n in SUITE]}')
+
+
+def executable_path(node: NodeSpec) -> Path:
+    """Return where ``ros2 run <package> <executable>`` finds the node (the ament index)."""
+    from ament_index_python.packages import get_package_prefix
+
+    return Path(get_package_prefix(node.package)) / 'lib' / node.package / node.executable
+
+
+def params_file_path(ref: str) -> Path:
+    """Return the installed path of ``<package>/<path>``, e.g. the suite's parameter file."""
+    from ament_index_python.packages import get_package_share_directory
+
+    package, _, relative = ref.partition('/')
+    if not package or not relative:
+        raise SuiteError(f'expected a reference <package>/<path>, got {ref!r}')
+    return Path(get_package_share_directory(package)) / relative
+
+
+def namespace_path(namespace: str) -> str:
+    """Return the absolute namespace: ``'nv'``, ``'/nv'`` and ``'/nv/'`` give ``'/nv'``."""
+    tokens = namespace.strip('/').split('/')
+    if not all(_NAMESPACE_TOKEN.fullmatch(token) for token in tokens):
+        raise SuiteError(f'expected a ROS namespace such as nv or /lab/nv0, got {namespace!r}')
+    return '/' + '/'.join(tokens)
+
+
+def namespace_key(namespace: str) -> str:
+    """Return the namespace without its leading slash (``'/nv0'`` -> ``'nv0'``)."""
+    return namespace_path(namespace)[1:]
+
+
+def command_key(namespace: str, role: str) -> str:
+    """Return the name of a node's process, e.g. ``'nv0/estimator'``."""
+    return f'{namespace_key(namespace)}/{spec(role).role}'
+
+
+def sensor_namespaces(count: int) -> List[str]:
+    """Return the namespaces of ``count`` sensors: ``nv0`` ... ``nv<count-1>``."""
+    if count < 1:
+        raise SuiteError(f'expected at least one sensor, got {count}')
+    return [f'{DEFAULT_NAMESPACE}{i}' for i in range(count)]
+
+
+def bag_directory(record_dir: Path, namespace: str) -> Path:
+    """Return the bag of one namespace in a recording directory: ``record_dir/<ns>``."""
+    return Path(record_dir) / namespace_key(namespace).replace('/', '_')
+
+
+def default_record_dir(now: Optional[datetime.datetime] = None) -> Path:
+    """Return ``recordings/<UTC time>``, e.g. ``recordings/20260101T120000Z``."""
+    now = now or datetime.datetime.now(datetime.timezone.utc)
+    return Path('recordings') / now.strftime('%Y%m%dT%H%M%SZ')
+
+
+def format_parameter(value: Any) -> str:
+    """Return ``value`` as the text of ``-p name:=<text>`` (YAML, as rcl parses it)."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(format_parameter(v) for v in value) + ']'
+    return str(value)
+
+
+def node_argv(node: NodeSpec, namespace: str, extra_params_files: Sequence[Path] = (),
+              overrides: Mapping[str, Any] = None) -> List[str]:
+    """
+    Return the command line that starts ``node`` under ``namespace``.
+
+    ``[<executable>, '--ros-args', '-r', '__node:=<name>', '-r', '__ns:=/<ns>',
+    '--params-file', <each of node.params_files>, '--params-file', <each extra file>,
+    '-p', '<name>:=<value>', ...]``: what ``ros2 launch`` runs for the launch file's node
+    (launch_ros passes a dictionary of parameters as a file; ``-p`` is the same to rcl).
+    Later files win over earlier ones and ``-p`` over every file.
+    """
+    argv = [str(executable_path(node)), '--ros-args', '-r', f'__node:={node.name}',
+            '-r', f'__ns:={namespace_path(namespace)}']
+    for ref in node.params_files:
+        argv += ['--params-file', str(params_file_path(ref))]
+    for path in extra_params_files:
+        argv += ['--params-file', str(path)]
+    for name, value in (overrides or {}).items():
+        argv += ['-p', f'{name}:={format_parameter(value)}']
+    return argv
+
+
+def respawn_argv(argv: Sequence[str], restart: int) -> List[str]:
+    """
+    Return the command line of a node's restart number ``restart`` (1, 2, ...).
+
+    The recorder refuses an output directory that exists and is not empty, and the bag of the
+    run before the crash must stay as it was: ``-p output:=<dir>`` becomes
+    ``-p output:=<dir>.<restart>``. Any other command line is returned unchanged.
+    """
+    argv = list(argv)
+    prefix = f'{OUTPUT_PARAMETER}:='
+    for i in range(1, len(argv)):
+        if argv[i - 1] == '-p' and argv[i].startswith(prefix) and len(argv[i]) > len(prefix):
+            argv[i] = f'{argv[i]}.{restart}'
+    return argv

@@ -1,0 +1,537 @@
+# Copyright 2026 The NV Thermometry Suite Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+nv-suite: start the suite's nodes as processes, the pip-only stand-in for ``ros2 launch``.
+
+``ros2 launch nv_sequencer nv_suite.launch.py`` needs the launch packages, which PyPI does not
+carry. ``nv-suite`` starts the same node executables (where ``ros2 run`` finds them), with the
+same parameter files, both built from :data:`nv_sequencer.suite.SUITE`: per sensor namespace a
+sequencer, a simulated backend, an estimator and a recorder, all on one ``ROS_DOMAIN_ID``.
+
+Several sensors: ``--sensors K`` starts K independent stacks in the namespaces nv0 ... nv<K-1>
+(or name them with a repeated ``--namespace``), ONE RECORDER PER SENSOR: the bag of namespace
+NS is DIR/NS (``--record DIR``, default ``recordings/<UTC time>``; ``--no-record``: none). Each
+recorder records its namespace's topics and the global ``/diagnostics``.
+
+Each node's output (stdout and stderr) is relayed line by line, prefixed ``[<ns>/<role>]``; the
+supervisor's own lines are prefixed ``[supervisor]``. After ``--duration`` seconds, or on
+SIGINT (Ctrl-C) or SIGTERM, every node gets SIGINT, and SIGKILL if it has not exited after
+``--grace`` seconds.
+
+A node that exits on its own is reported (exit code, or the signal that killed it). Without
+``--respawn`` that stops the whole suite (fail fast: a stack with a dead node measures
+nothing; launch's ``on_exit=Shutdown()``). With ``--respawn`` the node is started again after
+``--respawn-delay`` seconds, each time it dies (launch's ``respawn=True``); a restarted recorder
+writes a new bag, DIR/NS.1, DIR/NS.2, ... (the recorder refuses an existing, non-empty output
+directory, and the bag written before the crash stays as it was: readable, and repairable with
+``nv-replay repair``).
+
+Exit code: 0 if every node ran until it was asked to stop and then exited with code 0; 1 if a
+node died (even when it was respawned: a crash is a fault to notice) or did not stop cleanly
+(non-zero exit code, or killed after the grace period); 2 for bad options or a missing
+executable (is the workspace built and sourced?).
+"""
+
+import argparse
+import ctypes
+from dataclasses import dataclass
+import datetime
+import os
+from pathlib import Path
+import selectors
+import signal
+import subprocess
+import sys
+import threading
+import time
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
+
+from nv_sequencer import suite
+
+#: Prefix of the supervisor's own lines.
+SELF = 'supervisor'
+#: Longest wait of one step of :meth:`Supervisor.run` [s].
+STEP_S = 0.1
+#: Environment variables every node gets unless the environment sets them.
+NODE_ENVIRONMENT = {
+    'PYTHONUNBUFFERED': '1',
+    'RCUTILS_COLORIZED_OUTPUT': '0',
+    'RCUTILS_LOGGING_BUFFERED_STREAM': '0',
+}
+#: Exit codes of nv-suite.
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+_PR_SET_PDEATHSIG = 1
+try:                                     # loaded here: the child only calls it (after fork)
+    _LIBC: Any = ctypes.CDLL(None, use_errno=True)
+except OSError:                          # pragma: no cover (not Linux)
+    _LIBC = None
+
+
+def default_echo(prefix: str, line: str) -> None:
+    """Print one relayed line: ``[prefix] line``."""
+    print(f'[{prefix}] {line}', flush=True)
+
+
+def _describe(returncode: int) -> str:
+    if returncode < 0:
+        try:
+            return f'killed by {signal.Signals(-returncode).name}'
+        except ValueError:
+            return f'killed by signal {-returncode}'
+    return f'exit code {returncode}'
+
+
+@dataclass(frozen=True)
+class Death:
+    """One unexpected exit of a node: its name, pid and exit code (negative: a signal)."""
+
+    name: str
+    pid: int
+    returncode: int
+
+    def describe(self) -> str:
+        """Return ``'exit code 3'`` or ``'killed by SIGKILL'``."""
+        return _describe(self.returncode)
+
+
+def _die_with_parent() -> None:
+    # Linux: the node gets SIGTERM if the supervisor dies (even by SIGKILL), so that no node
+    # is orphaned. Best effort: ignored where prctl is missing.
+    prctl = getattr(_LIBC, 'prctl', None)
+    if prctl is not None:
+        prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM))
+
+
+class _Child:
+    """A started node process and the unfinished line of its output."""
+
+    def __init__(self, name: str, argv: List[str], env: Mapping[str, str]) -> None:
+        self.name = name
+        self.argv = argv
+        self.popen = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                      stderr=subprocess.STDOUT, env=dict(env),
+                                      start_new_session=True, preexec_fn=_die_with_parent)
+        self.fd = self.popen.stdout.fileno()
+        os.set_blocking(self.fd, False)
+        self.partial = b''
+        self.open = True
+        self.stopping = False
+        self.reported = False
+
+    def signal(self, sig: int) -> None:
+        """Send ``sig`` to the node's process group (its own session)."""
+        try:
+            os.killpg(self.popen.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+
+class Supervisor:
+    """
+    Runs node processes, relays their output, reports and (if asked) restarts dead ones.
+
+    ``commands`` maps a name (the prefix of the node's lines, e.g. ``'nv/estimator'``) to a
+    command line, started in this order. ``env`` is the environment of every node (default:
+    this process's). A node that dies is reported; with ``respawn`` it is started again after
+    ``respawn_delay_s`` with ``respawn_argv(argv, restart)`` (default
+    :func:`nv_sequencer.suite.respawn_argv`: a new output directory for the recorder).
+    """
+
+    def __init__(self, commands: Mapping[str, Sequence[str]], *,
+                 env: Optional[Mapping[str, str]] = None, grace_s: float = 10.0,
+                 respawn: bool = False, respawn_delay_s: float = 1.0,
+                 echo: Callable[[str, str], None] = default_echo,
+                 respawn_argv: Callable[[List[str], int], List[str]] = suite.respawn_argv
+                 ) -> None:
+        if not commands:
+            raise ValueError('no commands to supervise')
+        self._commands = {name: list(argv) for name, argv in commands.items()}
+        self._env = dict(os.environ if env is None else env)
+        for key, value in NODE_ENVIRONMENT.items():
+            self._env.setdefault(key, value)
+        self.grace_s = grace_s
+        self.respawn = respawn
+        self.respawn_delay_s = respawn_delay_s
+        self._echo = echo
+        self._respawn_argv = respawn_argv
+        self.deaths: List[Death] = []
+        self.restarts: Dict[str, int] = dict.fromkeys(self._commands, 0)
+        self._children: Dict[str, _Child] = {}
+        self._streams: Dict[int, _Child] = {}
+        self._due: Dict[str, float] = {}
+        self._selector = selectors.DefaultSelector()
+        self._started = False
+        self._stopped = False
+        self._stopping = False
+        self._unclean: List[str] = []
+        self._stop_requested = False
+
+    # -- the public interface ---------------------------------------------------------------
+
+    @property
+    def names(self) -> Tuple[str, ...]:
+        """Return the names of the commands, in start order."""
+        return tuple(self._commands)
+
+    @property
+    def stop_requested(self) -> bool:
+        """Return whether :meth:`request_stop` was called."""
+        return self._stop_requested
+
+    @property
+    def exit_code(self) -> int:
+        """Return 0 if no node died and every stopped node exited with code 0, else 1."""
+        return EXIT_FAILED if self.deaths or self._unclean else EXIT_OK
+
+    def pid(self, name: str) -> Optional[int]:
+        """Return the pid of the running process of ``name`` (None while it is not running)."""
+        child = self._children.get(name)
+        if child is None or child.popen.poll() is not None:
+            return None
+        return child.popen.pid
+
+    def argv(self, name: str) -> List[str]:
+        """Return the command line of the current (or last) start of ``name``."""
+        child = self._children.get(name)
+        return list(child.argv if child is not None else self._commands[name])
+
+    def request_stop(self, *_: Any) -> None:
+        """Ask :meth:`run` to stop at its next step (safe in a signal handler)."""
+        self._stop_requested = True
+
+    def start(self) -> None:
+        """Start every command."""
+        if self._started:
+            raise RuntimeError('the supervisor was already started')
+        self._started = True
+        for name, argv in self._commands.items():
+            self._spawn(name, argv, 'started')
+
+    def poll(self, timeout_s: float) -> List[str]:
+        """
+        Relay output for up to ``timeout_s``, then look for nodes that died; return them.
+
+        A death is reported and recorded in :attr:`deaths`; with ``respawn`` the node's restart
+        is scheduled, and restarts that are due are made.
+        """
+        self._relay(timeout_s)
+        died = []
+        for name, child in list(self._children.items()):
+            if child.stopping or child.reported or child.popen.poll() is None:
+                continue
+            child.reported = True
+            self._drain(child)
+            death = Death(name, child.popen.pid, child.popen.returncode)
+            self.deaths.append(death)
+            died.append(name)
+            self._say(f'{name} died ({death.describe()}, pid {death.pid})')
+            if self.respawn and not self._stopping:
+                self._due[name] = time.monotonic() + self.respawn_delay_s
+                self._say(f'respawning {name} in {self.respawn_delay_s} s')
+        now = time.monotonic()
+        for name, due in list(self._due.items()):
+            if now >= due and not self._stopping:
+                del self._due[name]
+                self.restarts[name] += 1
+                argv = self._respawn_argv(list(self._commands[name]), self.restarts[name])
+                self._spawn(name, argv, 'restarted', f', restart {self.restarts[name]}')
+        return died
+
+    def run(self, duration_s: Optional[float] = None, until: Optional[Callable[[], bool]] = None,
+            tick: Optional[Callable[[], None]] = None) -> int:
+        """
+        Run until ``duration_s`` passed, ``until()`` holds, a stop is requested or a node died.
+
+        A death ends the run only without ``respawn``. SIGINT and SIGTERM request the stop while
+        this runs (in the main thread). Starts the nodes if needed, calls ``tick()`` after every
+        step, and returns :meth:`stop`'s exit code.
+        """
+        handlers = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                handlers[sig] = signal.signal(sig, self.request_stop)
+        try:
+            if not self._started:
+                self.start()
+            deadline = None if duration_s is None else time.monotonic() + duration_s
+            while not self._stop_requested:
+                now = time.monotonic()
+                if deadline is not None and now >= deadline:
+                    break
+                if until is not None and until():
+                    break
+                step = STEP_S if deadline is None else max(0.0, min(STEP_S, deadline - now))
+                if self.poll(step) and not self.respawn:
+                    self._say('stopping the suite: a node died (use --respawn to restart it)')
+                    break
+                if tick is not None:
+                    tick()
+            return self.stop()
+        finally:
+            for sig, handler in handlers.items():
+                signal.signal(sig, handler)
+
+    def stop(self) -> int:
+        """
+        Stop every node: SIGINT, up to ``grace_s`` seconds, then SIGKILL; return the exit code.
+
+        The last output of every node is relayed. Returns :attr:`exit_code` (idempotent).
+        """
+        if self._stopped:
+            return self.exit_code
+        self._stopping = True
+        if self._started:
+            self.poll(0.0)                       # deaths until now are deaths, not stops
+        self._stopped = True
+        self._due.clear()
+        live = {name: child for name, child in self._children.items()
+                if child.popen.poll() is None}
+        if live:
+            self._say(f'stopping {len(live)} nodes (SIGINT)')
+        for child in live.values():
+            child.stopping = True
+            child.signal(signal.SIGINT)
+        deadline = time.monotonic() + self.grace_s
+        while time.monotonic() < deadline and any(c.popen.poll() is None
+                                                  for c in live.values()):
+            self._relay(STEP_S)
+        for name, child in live.items():
+            if child.popen.poll() is None:
+                self._say(f'{name} did not exit within {self.grace_s} s of SIGINT: SIGKILL')
+                child.signal(signal.SIGKILL)
+                child.popen.wait()
+                self._unclean.append(name)
+        for name, child in live.items():
+            self._drain(child)
+            code = child.popen.returncode
+            if code != 0 and name not in self._unclean:
+                self._unclean.append(name)
+            self._say(f'{name} exited with code {code}' if code >= 0
+                      else f'{name} exited: {_describe(code)}')
+        for child in self._children.values():
+            if child.open:
+                self._close(child)
+        self._selector.close()
+        return self.exit_code
+
+    def summary(self) -> str:
+        """Return one line: clean, or which nodes died and which did not stop cleanly."""
+        if self.exit_code == EXIT_OK:
+            return 'every node stopped cleanly'
+        parts = [f'{d.name} died ({d.describe()})' for d in self.deaths]
+        parts += [f'{name} did not stop cleanly' for name in self._unclean]
+        return 'FAILED: ' + '; '.join(parts)
+
+    def __enter__(self) -> 'Supervisor':
+        self.start()
+        return self
+
+    def __exit__(self, *_: Any) -> None:
+        self.stop()
+
+    # -- processes and output ---------------------------------------------------------------
+
+    def _say(self, line: str) -> None:
+        self._echo(SELF, line)
+
+    def _spawn(self, name: str, argv: List[str], verb: str, note: str = '') -> None:
+        previous = self._children.get(name)
+        if previous is not None and previous.open:
+            self._drain(previous)
+            self._close(previous)
+        child = _Child(name, argv, self._env)
+        self._children[name] = child
+        self._streams[child.fd] = child
+        self._selector.register(child.fd, selectors.EVENT_READ, name)
+        self._say(f'{verb} {name} (pid {child.popen.pid}{note}): {" ".join(argv)}')
+
+    def _relay(self, timeout_s: float) -> None:
+        if not self._streams:
+            time.sleep(timeout_s)
+            return
+        for key, _ in self._selector.select(timeout_s):
+            self._read(self._streams[key.fd])
+
+    def _read(self, child: _Child) -> bool:
+        """Relay what the child's pipe holds; return False when there was nothing."""
+        try:
+            data = os.read(child.fd, 65536)
+        except BlockingIOError:
+            return False
+        if not data:
+            if child.partial:
+                self._echo(child.name, child.partial.decode(errors='replace'))
+                child.partial = b''
+            self._close(child)
+            return False
+        lines = (child.partial + data).split(b'\n')
+        child.partial = lines.pop()
+        for line in lines:
+            self._echo(child.name, line.decode(errors='replace').rstrip('\r'))
+        return True
+
+    def _drain(self, child: _Child) -> None:
+        while child.open and self._read(child):
+            pass
+        if child.open and child.partial:
+            self._echo(child.name, child.partial.decode(errors='replace'))
+            child.partial = b''
+
+    def _close(self, child: _Child) -> None:
+        if not child.open:
+            return
+        child.open = False
+        self._streams.pop(child.fd, None)
+        try:
+            self._selector.unregister(child.fd)
+        except (KeyError, ValueError):
+            pass
+        child.popen.stdout.close()
+
+
+def suite_commands(namespaces: Sequence[str], record: Optional[Path],
+                   extra_params_files: Sequence[Path] = (),
+                   overrides: Mapping[str, Mapping[str, Any]] = None) -> Dict[str, List[str]]:
+    """
+    Return the command lines of the sensor stacks in ``namespaces``, by name.
+
+    Names are ``<ns>/<role>`` (``'nv0/estimator'``); per namespace the recorder comes first
+    (so it is up when the others publish), then the sequencer, the backend and the estimator.
+    ``record`` is the recording directory (the bag of namespace ns is
+    :func:`nv_sequencer.suite.bag_directory` ``(record, ns)``); None starts no recorder.
+    ``overrides`` maps a role (every namespace) or a name (that namespace only, winning over
+    the role's) to parameters set with ``-p``.
+    """
+    overrides = dict(overrides or {})
+    paths = [suite.namespace_path(ns) for ns in namespaces]
+    if not paths:
+        raise suite.SuiteError('expected at least one namespace')
+    if len(set(paths)) != len(paths):
+        raise suite.SuiteError(f'namespaces repeated: {list(namespaces)}')
+    order = [suite.RECORDER] + [n for n in suite.SUITE if n is not suite.RECORDER]
+    nodes = [n for n in order if record is not None or n is not suite.RECORDER]
+    commands: Dict[str, List[str]] = {}
+    for ns in paths:
+        for node in nodes:
+            name = suite.command_key(ns, node.role)
+            values: Dict[str, Any] = {}
+            if node is suite.RECORDER:
+                values[suite.OUTPUT_PARAMETER] = str(suite.bag_directory(record, ns))
+            values.update(overrides.get(node.role, {}))
+            values.update(overrides.get(name, {}))
+            commands[name] = suite.node_argv(node, ns, extra_params_files, values)
+    roles = {n.role for n in suite.SUITE}
+    unknown = sorted(set(overrides) - roles - set(commands))
+    if unknown:
+        raise suite.SuiteError(f'parameters for nodes that are not started: {unknown} '
+                               f'(expected a role of {sorted(roles)} or <ns>/<role>)')
+    return commands
+
+
+def parse_param(text: str) -> Tuple[str, str, str]:
+    """Split ``[ns/]role:name=value`` into (node key, parameter name, value text)."""
+    key, colon, assignment = text.partition(':')
+    name, equals, value = assignment.partition('=')
+    if not colon or not equals or not key or not name:
+        raise suite.SuiteError(f'expected [NS/]ROLE:NAME=VALUE, got {text!r}')
+    if '/' in key:
+        namespace, _, role = key.rpartition('/')
+        key = suite.command_key(namespace, role)
+    else:
+        key = suite.spec(key).role
+    return key, name, value
+
+
+def _parser() -> argparse.ArgumentParser:
+    summary, _, details = __doc__.partition('\n\n')
+    parser = argparse.ArgumentParser(
+        prog='nv-suite', description=summary.strip() + '\n\n' + details,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--duration', type=float, default=None, metavar='S',
+                        help='seconds to run (default: until Ctrl-C or SIGTERM)')
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument('--namespace', action='append', default=None,
+                       help='sensor namespace; repeat for several sensors (default nv)')
+    where.add_argument('--sensors', type=int, default=None, metavar='K',
+                       help='K sensor stacks in the namespaces nv0 ... nv<K-1>')
+    parser.add_argument('--domain-id', type=int, default=None,
+                        help="ROS_DOMAIN_ID of every node (default: the environment's)")
+    parser.add_argument('--respawn', action='store_true',
+                        help='restart a node that dies (default: a death stops the suite)')
+    parser.add_argument('--respawn-delay', type=float, default=1.0, metavar='S',
+                        help='seconds before a restart (default 1)')
+    parser.add_argument('--params-file', type=Path, action='append', default=[],
+                        help=f'extra parameter file for every node, after {suite.SUITE_PARAMS}'
+                        ' (a key /nv2/nv_sim_backend targets one sensor); repeatable')
+    parser.add_argument('--param', action='append', default=[], metavar='[NS/]ROLE:NAME=VALUE',
+                        help='set a parameter (-p NAME:=VALUE) of a role in every namespace, '
+                        'or of one node with NS/; repeatable, e.g. '
+                        'nv1/sim_backend:true_temperature_k=306.0')
+    record = parser.add_mutually_exclusive_group()
+    record.add_argument('--record', type=Path, default=None, metavar='DIR',
+                        help='recording directory: one bag per sensor, DIR/<ns> (default '
+                        'recordings/<UTC time>)')
+    record.add_argument('--no-record', action='store_true', help='start no recorder')
+    parser.add_argument('--grace', type=float, default=10.0, metavar='S',
+                        help='seconds between SIGINT and SIGKILL at the stop (default 10)')
+    return parser
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """Entry point of ``nv-suite``."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.domain_id is not None and not 0 <= args.domain_id <= 232:
+        parser.error(f'--domain-id: expected 0 ... 232, got {args.domain_id}')
+    if args.sensors is not None and args.sensors < 1:
+        parser.error(f'--sensors: expected at least 1, got {args.sensors}')
+    namespaces = (suite.sensor_namespaces(args.sensors) if args.sensors is not None
+                  else args.namespace or [suite.DEFAULT_NAMESPACE])
+    record = None if args.no_record else (args.record or suite.default_record_dir())
+    try:
+        overrides: Dict[str, Dict[str, str]] = {}
+        for text in args.param:
+            key, name, value = parse_param(text)
+            overrides.setdefault(key, {})[name] = value
+        for path in args.params_file:
+            if not path.is_file():
+                raise suite.SuiteError(f'--params-file: no file {str(path)!r}')
+        commands = suite_commands(namespaces, record, [p.resolve() for p in args.params_file],
+                                  overrides)
+    except (suite.SuiteError, LookupError) as error:
+        # LookupError: ament_index_python's PackageNotFoundError (the workspace not sourced).
+        print(f'nv-suite: error: {error}', file=sys.stderr)
+        return EXIT_USAGE
+    missing = [argv[0] for argv in commands.values() if not os.access(argv[0], os.X_OK)]
+    if missing:
+        print(f'nv-suite: error: not executable: {missing} (is the workspace built?)',
+              file=sys.stderr)
+        return EXIT_USAGE
+    env = dict(os.environ)
+    if args.domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(args.domain_id)
+    supervisor = Supervisor(commands, env=env, grace_s=args.grace, respawn=args.respawn,
+                            respawn_delay_s=args.respawn_delay)
+    started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')
+    default_echo(SELF, f'{len(namespaces)} sensor stack(s) {namespaces} on ROS_DOMAIN_ID='
+                 f'{env.get("ROS_DOMAIN_ID", "0 (unset)")}, recording to '
+                 f'{record if record is not None else "nothing"} ({started})')
+    code = supervisor.run(args.duration)
+    default_echo(SELF, supervisor.summary())
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,206 @@
+# Copyright 2026 The NV Thermometry Suite Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The launch file and the pip-only supervisor start the same processes.
+
+``launch`` and ``launch_ros`` are not on PyPI, so small stand-ins are put into ``sys.modules``:
+they record the arguments of every ``Node(...)`` and evaluate ``LaunchConfiguration`` from a
+dictionary of launch arguments. The installed launch file is loaded by path and its nodes are
+turned into the command line ``launch_ros`` runs (``<lib/pkg/exe> --ros-args -r __node:=name
+-r __ns:=/ns --params-file f ...``, a parameter dictionary as ``-p name:=value``), which must
+equal :func:`nv_sequencer.supervisor.suite_commands`' for the same namespace and recording
+directory: executables, packages, node names, namespaces, parameter files and parameters.
+"""
+
+import importlib.util
+from pathlib import Path
+import re
+import sys
+import types
+
+from ament_index_python.packages import get_package_prefix, get_package_share_directory
+from nv_sequencer import suite
+from nv_sequencer.supervisor import suite_commands
+import pytest
+
+LAUNCH_FILE = Path(get_package_share_directory('nv_sequencer')) / 'launch' / 'nv_suite.launch.py'
+
+
+class FakeContext:
+    """The launch context: only the evaluated launch arguments."""
+
+    def __init__(self, arguments):
+        self.launch_configurations = dict(arguments)
+
+
+class FakeLaunchDescription:
+
+    def __init__(self, entities):
+        self.entities = list(entities)
+
+
+class FakeDeclareLaunchArgument:
+
+    def __init__(self, name, default_value=None, description=''):
+        self.name, self.default_value, self.description = name, default_value, description
+
+
+class FakeOpaqueFunction:
+
+    def __init__(self, function, args=None, kwargs=None):
+        self.function, self.args, self.kwargs = function, args or [], kwargs or {}
+
+
+class FakeLaunchConfiguration:
+
+    def __init__(self, name, default=None):
+        self.name = name
+
+    def perform(self, context):
+        return context.launch_configurations[self.name]
+
+
+class FakeNode:
+    """``launch_ros.actions.Node``: keeps its keyword arguments."""
+
+    def __init__(self, **kwargs):
+        self.kwargs = kwargs
+
+
+def _module(name, **attributes):
+    module = types.ModuleType(name)
+    module.__dict__.update(attributes)
+    return module
+
+
+@pytest.fixture
+def fake_launch(monkeypatch):
+    """Put the stand-ins of launch, launch.actions, ... and launch_ros.actions in place."""
+    actions = _module('launch.actions', DeclareLaunchArgument=FakeDeclareLaunchArgument,
+                      OpaqueFunction=FakeOpaqueFunction)
+    substitutions = _module('launch.substitutions', LaunchConfiguration=FakeLaunchConfiguration)
+    launch = _module('launch', LaunchDescription=FakeLaunchDescription,
+                     LaunchContext=FakeContext, actions=actions, substitutions=substitutions)
+    ros_actions = _module('launch_ros.actions', Node=FakeNode)
+    launch_ros = _module('launch_ros', actions=ros_actions)
+    for name, module in (('launch', launch), ('launch.actions', actions),
+                         ('launch.substitutions', substitutions), ('launch_ros', launch_ros),
+                         ('launch_ros.actions', ros_actions)):
+        monkeypatch.setitem(sys.modules, name, module)
+
+
+def load_launch_file(path: Path):
+    """Import a launch file by path, as ``ros2 launch`` does."""
+    spec = importlib.util.spec_from_file_location(f'launch_file_{abs(hash(path))}', path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def launched_nodes(module, **arguments):
+    """Return the Node actions of the description for the launch arguments given."""
+    description = module.generate_launch_description()
+    declared = {e.name: e.default_value for e in description.entities
+                if isinstance(e, FakeDeclareLaunchArgument)}
+    unknown = set(arguments) - set(declared)
+    assert not unknown, f'not launch arguments: {unknown}'
+    context = FakeContext({**declared, **arguments})
+    nodes = [e for e in description.entities if isinstance(e, FakeNode)]
+    for entity in description.entities:
+        if isinstance(entity, FakeOpaqueFunction):
+            nodes += [e for e in entity.function(context, *entity.args, **entity.kwargs)
+                      if isinstance(e, FakeNode)]
+    return nodes
+
+
+def launch_ros_argv(node: FakeNode):
+    """Return the command line launch_ros makes of a Node (a parameter dict as -p for rcl)."""
+    kwargs = node.kwargs
+    package, executable = kwargs['package'], kwargs['executable']
+    argv = [str(Path(get_package_prefix(package)) / 'lib' / package / executable), '--ros-args']
+    if kwargs.get('name'):
+        argv += ['-r', f'__node:={kwargs["name"]}']
+    if kwargs.get('namespace'):
+        argv += ['-r', f'__ns:={suite.namespace_path(kwargs["namespace"])}']
+    for parameters in kwargs.get('parameters', []):
+        if isinstance(parameters, dict):
+            for name, value in parameters.items():
+                argv += ['-p', f'{name}:={suite.format_parameter(value)}']
+        else:
+            argv += ['--params-file', str(parameters)]
+    return argv
+
+
+def assert_same_processes(nodes, commands):
+    """Assert that the launched nodes are the supervisor's commands, whatever the order."""
+    launched = sorted(launch_ros_argv(n) for n in nodes)
+    supervised = sorted(commands.values())
+    assert launched == supervised
+
+
+@pytest.mark.parametrize('arguments, namespaces, record', [
+    pytest.param({'output': '/data/run1'}, ['nv'], Path('/data/run1'), id='defaults'),
+    pytest.param({'namespace': 'lab/nv3', 'output': 'rec'}, ['/lab/nv3'], Path('rec'),
+                 id='namespace'),
+    pytest.param({'namespace': '/nv2', 'record': 'false'}, ['nv2'], None, id='no-recorder'),
+])
+def test_launch_file_starts_what_the_supervisor_starts(fake_launch, arguments, namespaces,
+                                                       record):
+    nodes = launched_nodes(load_launch_file(LAUNCH_FILE), **arguments)
+    assert_same_processes(nodes, suite_commands(namespaces, record))
+    expected = [n for n in suite.SUITE if record is not None or n is not suite.RECORDER]
+    assert sorted((n.kwargs['package'], n.kwargs['executable'], n.kwargs['name'])
+                  for n in nodes) == sorted((n.package, n.executable, n.name) for n in expected)
+    for node in nodes:
+        files = [p for p in node.kwargs['parameters'] if not isinstance(p, dict)]
+        assert files == [str(suite.params_file_path(suite.SUITE_PARAMS))]
+        assert all(Path(f).is_file() for f in files)
+        assert node.kwargs['output'] == 'screen'
+
+
+def test_the_default_recording_directory_is_the_supervisors(fake_launch):
+    nodes = launched_nodes(load_launch_file(LAUNCH_FILE))
+    recorder, = [n for n in nodes if n.kwargs['executable'] == 'recorder']
+    output = recorder.kwargs['parameters'][-1]['output']
+    assert re.fullmatch(r'recordings/\d{8}T\d{6}Z/nv', output), output
+
+
+def test_the_launch_arguments(fake_launch):
+    description = load_launch_file(LAUNCH_FILE).generate_launch_description()
+    declared = {e.name: e.default_value for e in description.entities
+                if isinstance(e, FakeDeclareLaunchArgument)}
+    assert declared == {'namespace': 'nv', 'record': 'true', 'output': ''}
+
+
+def test_a_bad_record_flag_is_refused(fake_launch):
+    with pytest.raises(ValueError, match='record: expected true or false'):
+        launched_nodes(load_launch_file(LAUNCH_FILE), record='maybe')
+
+
+@pytest.mark.parametrize('old, new', [
+    pytest.param('for node in suite.SUITE:', 'for node in suite.SUITE[1:]:', id='node-missing'),
+    pytest.param('name=node.name,', "name=node.name + '_x',", id='wrong-name'),
+    pytest.param('for ref in node.params_files]', 'for ref in node.params_files[:0]]',
+                 id='no-parameter-file'),
+    pytest.param('parameters.append(', 'parameters.count(', id='recorder-output-missing'),
+])
+def test_the_check_finds_a_launch_file_that_drifted(fake_launch, tmp_path, old, new):
+    text = LAUNCH_FILE.read_text()
+    assert text.count(old) == 1
+    drifted = tmp_path / 'drifted.launch.py'
+    drifted.write_text(text.replace(old, new))
+    nodes = launched_nodes(load_launch_file(drifted), output='/data/run1')
+    with pytest.raises(AssertionError):
+        assert_same_processes(nodes, suite_commands(['nv'], Path('/data/run1')))

@@ -1,0 +1,367 @@
+# Copyright 2026 The NV Thermometry Suite Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The pip-only supervisor, ``nv-suite``: the installed console script with real node processes.
+
+It starts the four nodes of the suite (the estimates flow, the bag is written and readable),
+relays their output prefixed ``[ns/role]``, stops cleanly on SIGINT and SIGTERM (exit code 0),
+reports a node that dies and restarts it with ``--respawn`` (exit code 1 all the same), and
+without ``--respawn`` stops the suite when a node dies. The ``Supervisor`` class's own rules
+(grace period, partial lines, command lines) are checked with small Python processes.
+"""
+
+import os
+from pathlib import Path
+import re
+import signal
+import subprocess
+import sys
+import time
+
+from ament_index_python.packages import get_package_prefix
+from mcap.reader import make_reader
+from nv_bridge.qos import RESULTS_QOS
+from nv_msgs_py.msg import TemperatureEstimate
+from nv_sequencer import suite
+from nv_sequencer.supervisor import parse_param, suite_commands, Supervisor
+import pytest
+import yaml
+
+#: Fast settings: lab time at 50x wall time.
+FAST = ('--param', 'sim_backend:time_scale=50.0')
+#: Timeout of every wait for the suite [s] (four node processes start in ~3 s).
+TIMEOUT_S = 40.0
+ROLES = ('recorder', 'sequencer', 'sim_backend', 'estimator')
+
+
+def nv_suite_path() -> Path:
+    """Where ``ros2 run nv_sequencer nv-suite`` finds the console script."""
+    return Path(get_package_prefix('nv_sequencer')) / 'lib' / 'nv_sequencer' / 'nv-suite'
+
+
+class SuiteRun:
+    """``nv-suite`` as a child process, its output in a log file; waits spin ``probe``."""
+
+    def __init__(self, tmp_path: Path, env, *args: str, probe=None) -> None:
+        self.probe = probe
+        self.log_path = tmp_path / 'nv-suite.log'
+        self._log = open(self.log_path, 'wb')
+        self.popen = subprocess.Popen([str(nv_suite_path()), *args], env=env,
+                                      stdin=subprocess.DEVNULL, stdout=self._log,
+                                      stderr=subprocess.STDOUT)
+
+    def log(self) -> str:
+        return self.log_path.read_text(encoding='utf-8', errors='replace')
+
+    def wait_for_log(self, pattern: str, count: int = 1, timeout: float = TIMEOUT_S,
+                     after: str = '') -> list:
+        """Wait until ``pattern`` matches ``count`` times (after ``after``); return them."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            text = self.log()
+            text = text[text.find(after):] if after in text else ''
+            found = re.findall(pattern, text, re.MULTILINE)
+            if len(found) >= count:
+                return found
+            if self.popen.poll() is not None:
+                break
+            if self.probe is None:
+                time.sleep(0.05)
+            else:                          # keep receiving while waiting
+                self.probe.executor.spin_once(timeout_sec=0.05)
+        raise AssertionError(f'{pattern!r} x{count} not in the output after {timeout} s (exit '
+                             f'code {self.popen.poll()}):\n{self.log()}')
+
+    def pid(self, name: str, restart: int = 0) -> int:
+        verb = 'started' if restart == 0 else 'restarted'
+        tail = '' if restart == 0 else f', restart {restart}'
+        return int(self.wait_for_log(rf'^\[supervisor\] {verb} {name} \(pid (\d+){tail}\)')[0])
+
+    def wait(self, timeout: float = 60.0) -> int:
+        try:
+            return self.popen.wait(timeout=timeout)
+        finally:
+            self.close()
+
+    def stop(self, sig: int = signal.SIGINT) -> int:
+        self.popen.send_signal(sig)
+        return self.wait()
+
+    def close(self) -> None:
+        if self.popen.poll() is None:
+            self.popen.send_signal(signal.SIGINT)
+            try:
+                self.popen.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+                self.popen.wait()
+        self._log.close()
+
+
+@pytest.fixture
+def run_suite(ros_domain, ros_probe, tmp_path):
+    runs = []
+
+    def start(*args: str) -> SuiteRun:
+        runs.append(SuiteRun(tmp_path, ros_domain.env, *args, probe=ros_probe))
+        return runs[-1]
+
+    yield start
+    for run in runs:
+        run.close()
+
+
+def bag_counts(bag: Path) -> dict:
+    """Messages per topic of a bag's MCAP files (read with the mcap package's reader)."""
+    counts: dict = {}
+    for path in sorted(bag.glob('*.mcap')):
+        with open(path, 'rb') as stream:
+            for _, channel, _ in make_reader(stream).iter_messages():
+                counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    return counts
+
+
+def metadata_counts(bag: Path) -> dict:
+    """Messages per topic (those with any) that the bag's ``metadata.yaml`` lists."""
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    return {t['topic_metadata']['name']: t['message_count']
+            for t in info['topics_with_message_count'] if t['message_count']}
+
+
+def kill_and_wait(run: SuiteRun, name: str) -> None:
+    """SIGKILL a node of the suite; wait until the supervisor reports it and restarts it."""
+    pid = run.pid(name)
+    subprocess.run(['kill', '-KILL', str(pid)], check=True)
+    run.wait_for_log(rf'^\[supervisor\] {name} died \(killed by SIGKILL, pid {pid}\)$')
+    assert run.pid(name, restart=1) != pid
+
+
+class TestSuiteRuns:
+    """The four nodes run, their output is relayed, and the stop is clean."""
+
+    def test_nodes_run_are_recorded_and_stop_cleanly_on_sigint(self, run_suite, ros_probe,
+                                                               tmp_path):
+        estimates = ros_probe.subscribe(TemperatureEstimate, '/nv/estimate', RESULTS_QOS)
+        run = run_suite('--record', str(tmp_path / 'rec'), *FAST)
+        ros_probe.wait_for_messages(estimates, 3, timeout=TIMEOUT_S, what='estimates')
+        for role in ROLES:
+            run.wait_for_log(rf'^\[nv/{role}\] \[INFO\] \[\d+\.\d+\] \[nv\.nv_{role}\]: ')
+        ros_probe.wait_for_publishers('/nv/program')
+        assert ros_probe.node.count_publishers('/nv/program') == 1
+        assert run.popen.poll() is None
+        assert run.stop(signal.SIGINT) == 0, run.log()
+        out = run.log()
+        for role in ROLES:
+            assert f'[supervisor] nv/{role} exited with code 0' in out
+        assert '[supervisor] every node stopped cleanly' in out
+        bag = tmp_path / 'rec' / 'nv'
+        counts = bag_counts(bag)
+        assert counts == metadata_counts(bag)
+        assert counts['/nv/estimate'] >= 1 and counts['/nv/counts'] >= 1
+        assert counts['/nv/program'] >= 1
+
+    def test_sigterm_stops_cleanly(self, run_suite, ros_probe):
+        estimates = ros_probe.subscribe(TemperatureEstimate, '/nv/estimate', RESULTS_QOS)
+        run = run_suite('--no-record', *FAST)
+        ros_probe.wait_for_messages(estimates, 1, timeout=TIMEOUT_S, what='estimates')
+        assert run.stop(signal.SIGTERM) == 0, run.log()
+        out = run.log()
+        for role in ('sequencer', 'sim_backend', 'estimator'):
+            assert f'[supervisor] nv/{role} exited with code 0' in out
+        assert 'nv/recorder' not in out
+
+
+class TestNodeDeaths:
+    """A node that dies is reported; --respawn restarts it, otherwise the suite stops."""
+
+    def test_killed_nodes_are_reported_and_respawned(self, run_suite, ros_probe, tmp_path):
+        estimates = ros_probe.subscribe(TemperatureEstimate, '/nv/estimate', RESULTS_QOS)
+        record = tmp_path / 'rec'
+        run = run_suite('--respawn', '--respawn-delay', '0.2', '--record', str(record), *FAST)
+        ros_probe.wait_for_messages(estimates, 1, timeout=TIMEOUT_S, what='estimates')
+        kill_and_wait(run, 'nv/estimator')
+        seen = len(estimates)                # the old estimator is dead: new ones are new
+        kill_and_wait(run, 'nv/recorder')
+        run.wait_for_log(r'^\[nv/estimator\] .*: estimator started: ', count=2)
+        ros_probe.wait_for_messages(estimates, seen + 3, timeout=TIMEOUT_S,
+                                    what="the new estimator's estimates")
+        # The new recorder writes a new bag next to the old one.
+        restarted = '[supervisor] restarted nv/recorder'
+        run.wait_for_log(r'^\[nv/recorder\] .*recording /nv/\* and /diagnostics to '
+                         + re.escape(str(record / 'nv.1')), after=restarted)
+        run.wait_for_log(r'^\[nv/recorder\] .*matched /nv/estimate ', after=restarted)
+        ros_probe.wait_for_messages(estimates, len(estimates) + 3, timeout=TIMEOUT_S,
+                                    what='estimates while the new recorder records')
+        assert run.popen.poll() is None
+        assert run.stop() == 1, run.log()                    # a death is a fault
+        out = run.log()
+        for role in ROLES:
+            assert f'[supervisor] nv/{role} exited with code 0' in out
+        assert ('[supervisor] FAILED: nv/estimator died (killed by SIGKILL); nv/recorder died '
+                '(killed by SIGKILL)') in out
+        assert bag_counts(record / 'nv.1')['/nv/estimate'] >= 1
+        assert bag_counts(record / 'nv.1') == metadata_counts(record / 'nv.1')
+
+    def test_without_respawn_a_death_stops_the_suite(self, run_suite, ros_probe):
+        estimates = ros_probe.subscribe(TemperatureEstimate, '/nv/estimate', RESULTS_QOS)
+        run = run_suite('--no-record', *FAST)
+        ros_probe.wait_for_messages(estimates, 1, timeout=TIMEOUT_S, what='estimates')
+        pid = run.pid('nv/sim_backend')
+        subprocess.run(['kill', '-KILL', str(pid)], check=True)
+        assert run.wait() == 1, run.log()                    # by itself, not asked to
+        out = run.log()
+        assert f'[supervisor] nv/sim_backend died (killed by SIGKILL, pid {pid})' in out
+        assert 'respawning' not in out
+        for role in ('sequencer', 'estimator'):
+            assert f'[supervisor] nv/{role} exited with code 0' in out
+        assert 'recorder' not in out
+
+
+    def test_nodes_do_not_outlive_a_killed_supervisor(self, run_suite):
+        run = run_suite('--no-record', *FAST)
+        pids = [run.pid(f'nv/{role}') for role in ('sequencer', 'sim_backend', 'estimator')]
+        run.wait_for_log(r'^\[nv/estimator\] .*: estimator started: ')
+        run.popen.kill()
+        run.wait()
+
+        def alive(pid):
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                return False
+            return True
+
+        deadline = time.monotonic() + TIMEOUT_S
+        while any(alive(pid) for pid in pids):
+            assert time.monotonic() < deadline, [pid for pid in pids if alive(pid)]
+            time.sleep(0.05)
+
+
+class TestCommandLine:
+
+    def test_bad_options_exit_with_code_2(self):
+        for args in (['--param', 'bogus:x=1'], ['--namespace', '1nv'],
+                     ['--params-file', '/nonexistent.yaml'], ['--sensors', '0']):
+            done = subprocess.run([str(nv_suite_path()), *args], capture_output=True,
+                                  text=True, timeout=60)
+            assert done.returncode == 2, (args, done.stdout, done.stderr)
+            assert 'error' in done.stderr
+
+    def test_help_documents_sensors_and_recording(self):
+        done = subprocess.run([str(nv_suite_path()), '--help'], capture_output=True,
+                              text=True, timeout=60)
+        assert done.returncode == 0
+        assert 'usage: nv-suite' in done.stdout
+        assert 'ONE RECORDER PER SENSOR' in done.stdout and '--respawn' in done.stdout
+
+    def test_commands_of_two_sensors(self, tmp_path):
+        extra = tmp_path / 'extra.yaml'
+        commands = suite_commands(['nv0', '/lab/nv1'], tmp_path, [extra],
+                                  {'sim_backend': {'seed': 3, 'time_scale': 2.0},
+                                   'lab/nv1/sim_backend': {'seed': 4},
+                                   'nv0/sequencer': {'closed_loop': False}})
+        assert list(commands) == [f'{ns}/{role}' for ns in ('nv0', 'lab/nv1') for role in ROLES]
+        share = str(suite.params_file_path(suite.SUITE_PARAMS))
+        assert commands['lab/nv1/sim_backend'] == [
+            str(suite.executable_path(suite.SIM_BACKEND)), '--ros-args',
+            '-r', '__node:=nv_sim_backend', '-r', '__ns:=/lab/nv1', '--params-file', share,
+            '--params-file', str(extra), '-p', 'seed:=4', '-p', 'time_scale:=2.0']
+        assert commands['nv0/sim_backend'][-4:] == ['-p', 'seed:=3', '-p', 'time_scale:=2.0']
+        assert commands['nv0/sequencer'][-2:] == ['-p', 'closed_loop:=false']
+        assert commands['lab/nv1/recorder'][-2:] == ['-p', f'output:={tmp_path}/lab_nv1']
+        assert 'recorder' not in ' '.join(suite_commands(['nv'], None))
+
+    @pytest.mark.parametrize('overrides', [
+        pytest.param({'bogus': {'x': 1}}, id='unknown-role'),
+        pytest.param({'nv9/estimator': {'x': 1}}, id='namespace-not-started'),
+    ])
+    def test_overrides_of_nodes_not_started_are_refused(self, overrides):
+        with pytest.raises(suite.SuiteError, match='not started'):
+            suite_commands(['nv'], None, (), overrides)
+
+    def test_parse_param(self):
+        assert parse_param('nv2/sim_backend:true_temperature_k=306.5') == (
+            'nv2/sim_backend', 'true_temperature_k', '306.5')
+        assert parse_param('estimator:prior_low_k=290') == ('estimator', 'prior_low_k', '290')
+        with pytest.raises(suite.SuiteError, match='ROLE:NAME=VALUE'):
+            parse_param('estimator.prior_low_k=290')
+
+    def test_a_restarted_recorder_gets_a_new_output(self):
+        argv = ['rec', '--ros-args', '-p', 'output:=/r/nv', '-p', 'seed:=1']
+        assert suite.respawn_argv(argv, 2) == ['rec', '--ros-args', '-p', 'output:=/r/nv.2',
+                                               '-p', 'seed:=1']
+        assert suite.respawn_argv(['est', '--ros-args', '-p', 'seed:=1'], 1) == [
+            'est', '--ros-args', '-p', 'seed:=1']
+
+
+def _python(code: str) -> list:
+    return [sys.executable, '-c', code]
+
+
+class TestSupervisorClass:
+    """The class on small Python processes (no ROS): output, grace period, deaths."""
+
+    def test_output_is_relayed_by_line_with_prefixes(self):
+        lines = []
+        commands = {'a': _python('import sys; print("one"); sys.stdout.write("tw"); '
+                                 'sys.stdout.flush(); sys.stderr.write("o\\nthree")'),
+                    'b': _python('print("b says")')}
+        supervisor = Supervisor(commands, echo=lambda p, line: lines.append((p, line)))
+        supervisor.start()
+        deadline = time.monotonic() + 30
+        while len(supervisor.deaths) < 2 and time.monotonic() < deadline:
+            supervisor.poll(0.1)
+        assert [d.returncode for d in supervisor.deaths] == [0, 0]   # exits not asked for
+        assert supervisor.stop() == 1
+        relayed = [(p, line) for p, line in lines if p != 'supervisor']
+        assert [line for p, line in relayed if p == 'a'] == ['one', 'two', 'three']
+        assert [line for p, line in relayed if p == 'b'] == ['b says']
+
+    def test_a_node_that_ignores_sigint_is_killed_after_the_grace_period(self):
+        lines = []
+        stubborn = _python('import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); '
+                           'print("ready", flush=True); time.sleep(60)')
+        polite = _python('import time\ntry:\n print("ready", flush=True); time.sleep(60)\n'
+                         'except KeyboardInterrupt:\n pass')
+        supervisor = Supervisor({'stubborn': stubborn, 'polite': polite}, grace_s=0.5,
+                                echo=lambda p, line: lines.append(f'[{p}] {line}'))
+        with supervisor:
+            deadline = time.monotonic() + 30
+            while lines.count('[stubborn] ready') + lines.count('[polite] ready') < 2:
+                assert time.monotonic() < deadline, lines
+                supervisor.poll(0.1)
+            started = time.monotonic()
+            assert supervisor.stop() == 1
+        assert time.monotonic() - started < 10
+        assert '[supervisor] stubborn did not exit within 0.5 s of SIGINT: SIGKILL' in lines
+        assert '[supervisor] stubborn exited: killed by SIGKILL' in lines
+        assert '[supervisor] polite exited with code 0' in lines
+        assert supervisor.deaths == []
+
+    def test_respawn_uses_the_respawn_command_line(self):
+        lines = []
+        supervisor = Supervisor({'x': _python('import sys; print(sys.argv[1:]); sys.exit(3)')
+                                 + ['first']}, respawn=True, respawn_delay_s=0.0,
+                                respawn_argv=lambda argv, n: argv[:-1] + [f'again{n}'],
+                                echo=lambda p, line: lines.append(f'[{p}] {line}'))
+        supervisor.start()
+        deadline = time.monotonic() + 30
+        while len(supervisor.deaths) < 3 and time.monotonic() < deadline:
+            supervisor.poll(0.1)
+        supervisor.stop()
+        assert [d.describe() for d in supervisor.deaths[:3]] == ['exit code 3'] * 3
+        assert [line for line in lines if line.startswith('[x]')][:3] == [
+            "[x] ['first']", "[x] ['again1']", "[x] ['again2']"]
+        assert supervisor.restarts['x'] >= 2 and supervisor.exit_code == 1
