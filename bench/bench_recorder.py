@@ -37,8 +37,9 @@ Compared with the suite's own peak rate: the backend at ``time_scale:=0`` makes 
 batches/s (bench (g)); the real sensor at 10^4 shots ~40.
 
 (b) The default demo (``nv-suite`` = ``python -m nv_sequencer.supervisor --no-record``:
-sequencer, backend at real time, estimator, ``nv_suite.yaml``) with this bench's recorder, for ``DEMO_S`` seconds: bytes of the bag per hour of lab
-time (the lab time covered by the recorded ``/nv/counts``), and per topic.
+sequencer, backend at real time, estimator, ``nv_suite.yaml``) with this bench's recorder, for
+``DEMO_S`` seconds: bytes of the bag per hour of lab time (the lab time covered by the recorded
+``/nv/counts``), and per topic.
 Results go to ``bench/results/bench_recorder.json``.
 """
 
