@@ -20,8 +20,8 @@ import numpy as np
 from nv_core.comparison import (compare, measured_rate, PAPER_T_P_S, predict, setting,
                                 SETTINGS, timing_of)
 from nv_core.errors import ParameterError, ProgramError
-from nv_core.information import figures_of_merit
 from nv_core.inference import TemperatureFilter
+from nv_core.information import figures_of_merit
 from nv_core.library import build_program
 from nv_core.parameters import T_TARGET_K
 from nv_core.simulation import ConstantTrajectory, SimulatedSensor

@@ -298,9 +298,10 @@ def test_a_ramp_is_tracked_with_the_recommended_drift():
 def test_with_drift_the_bound_is_the_random_walk_recursion_and_the_posterior_meets_it(walking):
     # D > 0: the information of old batches fades; the filter's bound must be the random-walk
     # recursion J_k = J_{k-1} / (1 + 2 D dt J_{k-1}) + n F_k (steady at a fixed temperature:
-    # J = nF/2 + sqrt((nF/2)^2 + nF/(2 D dt))), not the sum of all the batches (that would put the efficiency at ~J / (N n F) << 1). The posterior variance
-    # meets it (efficiency ~1) either way. The error of the mean: for a truth that walks with
-    # that D, mean squared error x J ~ 1; for a fixed truth the filter (gain K = nF / J) only
+    # J = nF/2 + sqrt((nF/2)^2 + nF/(2 D dt))), not the sum of all the batches (that would put
+    # the efficiency at ~J / (N n F) << 1). The posterior variance meets it (efficiency ~1)
+    # either way. The error of the mean: for a truth that walks with that D, mean squared
+    # error x J ~ 1; for a fixed truth the filter (gain K = nF / J) only
     # averages noise, and the error variance is P / (2 - K) (e_k = (1 - K) e_{k-1} + K noise).
     program = qsp_program(16_000)
     n_f = program.shots * fisher_per_shot(program)

@@ -224,7 +224,7 @@ class TestTrajectories:
 
     def test_piecewise_is_linear_between_waypoints_and_constant_outside(self):
         traj = make_trajectory('piecewise', waypoints=[(1.0, 304.5), (5.0, 306.5),
-                                                        (7.0, 306.5), (9.0, 305.5)])
+                                                       (7.0, 306.5), (9.0, 305.5)])
         t = np.array([0.0, 1.0, 2.0, 4.5, 5.0, 6.0, 7.0, 8.5, 9.0, 100.0])
         expected = np.interp(t, [1.0, 5.0, 7.0, 9.0], [304.5, 306.5, 306.5, 305.5])
         np.testing.assert_allclose([traj.temperature_k(x) for x in t], expected, rtol=1e-15)

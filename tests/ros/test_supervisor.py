@@ -228,7 +228,6 @@ class TestNodeDeaths:
             assert f'[supervisor] nv/{role} exited with code 0' in out
         assert 'recorder' not in out
 
-
     def test_nodes_do_not_outlive_a_killed_supervisor(self, run_suite):
         run = run_suite('--no-record', *FAST)
         pids = [run.pid(f'nv/{role}') for role in ('sequencer', 'sim_backend', 'estimator')]
