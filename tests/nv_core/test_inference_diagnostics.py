@@ -24,6 +24,7 @@ import math
 import numpy as np
 from nv_core.analysis import optimize_readout_phase
 from nv_core.angle_table import load_default_angle_table
+from nv_core.decoherence import t2_s
 from nv_core.errors import FieldError, ParameterError, ProgramError
 from nv_core.inference import TemperatureFilter
 from nv_core.inference.diagnostics import (cramer_rao_variance, fisher_diagnostics,
@@ -176,7 +177,8 @@ class TestRamseyReference:
     def test_tau_is_cached_per_rounded_temperature(self, ramsey_peak):
         a = optimal_ramsey(ramsey_peak, T0)
         b = optimal_ramsey(ramsey_peak, T0 + 0.3 * RAMSEY_RESOLUTION_K)
-        assert a.tau_s == b.tau_s
+        # The same optimum, scaled with the coherence time.
+        assert b.tau_s == pytest.approx(a.tau_s * t2_s(b.temperature_k) / t2_s(T0), rel=1e-12)
         assert b.temperature_k == T0 + 0.3 * RAMSEY_RESOLUTION_K
         # The readout phase follows the detuning at the exact temperature.
         assert b.phase_rad != a.phase_rad
@@ -185,6 +187,8 @@ class TestRamseyReference:
         pytest.param(0.0, id='on-the-rounding-grid'),
         pytest.param(0.4 * RAMSEY_RESOLUTION_K, id='between-grid-points'),
         pytest.param(0.25, id='quarter-kelvin-off-resonance'),
+        pytest.param(4.2, id='where-t2-changes-fast'),
+        pytest.param(-3.8, id='below-where-t2-changes-fast'),
     ])
     def test_reference_is_a_maximum_at_the_exact_temperature(self, ramsey_peak, offset_k):
         # No nearby tau or phase does better than the cached optimum (to 1e-5).
@@ -195,6 +199,25 @@ class TestRamseyReference:
                 other = ramsey(ref.tau_s * tau_factor, ref.phase_rad + dphi)
                 rate = fisher_diagnostics(other, temp, ramsey_reference=ref.program)
                 assert rate.gain_over_ramsey <= 1.0 + 1e-5, (tau_factor, dphi)
+
+    @pytest.mark.parametrize('temp', [305.23, 307.71, 301.38])
+    def test_the_binned_optimum_is_the_exact_one_to_1e_5(self, ramsey_peak, temp):
+        # The optimum found at the bin's temperature, tau scaled by T2, against the optimum
+        # searched at the exact temperature (drive resonant there).
+        from nv_core.inference import diagnostics
+        from nv_core.programs import resonant_frequency_hz
+
+        p = ramsey_peak
+        timing = (p.t_init_s, p.t_read_s, p.t_dead_s, p.t_dose_s, p.t_p_s, p.mw_frequency_hz,
+                  p.operating_temperature_k)
+        exact_timing = timing[:5] + (resonant_frequency_hz(temp), temp)
+        tau, offset = diagnostics._ramsey_optimum(exact_timing, temp, DEFAULT_PARAMETERS)
+        phase = diagnostics._closed_form_phase(tau, timing, temp, DEFAULT_PARAMETERS) + offset
+        exact = diagnostics._photon_rate(
+            diagnostics._ramsey_program(tau, phase, timing, DEFAULT_PARAMETERS), temp,
+            DEFAULT_PARAMETERS)
+        binned = optimal_ramsey(p, temp).info_per_second_k2_s
+        assert binned == pytest.approx(exact, rel=1e-5)
 
     def test_explicit_reference_is_used(self, ramsey_peak):
         figures = fisher_diagnostics(ramsey_peak, T0, ramsey_reference=ramsey_peak)

@@ -40,20 +40,22 @@ second at the temperature. That is an optimisation (a scan and a Brent search ov
 tau with a bounded search over the phase around the closed-form phase of largest dz/dT of
 :func:`nv_core.analysis.optimize_readout_phase`, ~40 ms). Its result, tau and the offset of
 the best phase from the closed-form one, is cached per (timing, parameters, temperature
-rounded to :data:`RAMSEY_RESOLUTION_K` = 0.05 K), found with the drive resonant at the rounded
+rounded to :data:`RAMSEY_RESOLUTION_K` = 0.5 K), found with the drive resonant at the rounded
 temperature: a detuning only shifts the Ramsey fringe, so the optimum holds for every drive
-frequency (a retuned program reuses it). At the exact temperature and drive the closed-form
-phase is recomputed (it follows the detuning, which moves the fringe by ~0.02 rad per mK) and
-the offset added. Both cached quantities vary slowly with T and the rate is stationary in
-them, so the rounding costs a relative error of ~1e-4 at most, and a call costs ~0.3 ms after
-the first at that rounded temperature. With the paper's timing the optimum lies at tau =
-0.80 T2* with z = -0.020 (the paper's photon-rate working point, -0.035 < z < -0.017), a
-little above the binary-rate optimum of the paper's t grid (0.75 T2*): gains over it are up
-to 0.6 % below the paper's G_rate, which compare against that grid point (pass
-``ramsey_reference`` to use another reference).
+frequency (a retuned program reuses it). The temperature enters the optimum only through the
+decoherence rates, so tau is scaled by T2(T) / T2(rounded) (T2* changes by up to ~2 % across
+a bin); at the exact temperature and drive the closed-form phase is recomputed (it follows the
+detuning, which moves the fringe by ~0.02 rad per mK) and the offset added. The rate is
+stationary in both, so the rounding costs a relative error below 1e-5 (tested), and a call
+costs ~0.3 ms after the first in its bin (a wide posterior whose mean moves across kelvins
+while the loop localises needs one optimisation per 0.5 K, not per 0.05 K). With the paper's
+timing the optimum lies at tau = 0.80 T2* with z = -0.020 (the paper's photon-rate working
+point, -0.035 < z < -0.017), a little above the binary-rate optimum of the paper's t grid
+(0.75 T2*): gains over it are up to 0.6 % below the paper's G_rate, which compare against
+that grid point (pass ``ramsey_reference`` to use another reference).
 
 The efficiency of an estimate is the Cramér-Rao variance 1 / (sum over batches of shots x
-F_ph) over the posterior variance (:func:`cramer_rao_variance`, :func:`posterior_efficiency`,
+F_ph; with a drift model the filter's random-walk recursion instead) over the posterior variance (:func:`cramer_rao_variance`, :func:`posterior_efficiency`,
 the same definitions as :class:`nv_core.inference.TemperatureFilter`'s summary).
 :func:`fisher_record` joins the figures and a posterior summary into the fields of the
 ``nv_msgs_py/FisherDiagnostics`` message.
@@ -67,6 +69,7 @@ from typing import Any, Dict, Optional, Tuple
 import numpy as np
 from nv_core.analysis import optimize_readout_phase
 from nv_core.checks import real_number
+from nv_core.decoherence import t2_s
 from nv_core.errors import ParameterError, ProgramError
 from nv_core.information import figures_of_merit
 from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
@@ -81,7 +84,7 @@ __all__ = [
 ]
 
 #: Temperatures closer than this share one cached Ramsey tau and phase offset [K].
-RAMSEY_RESOLUTION_K = 0.05
+RAMSEY_RESOLUTION_K = 0.5
 #: Most Ramsey optima kept in the cache.
 RAMSEY_CACHE_SIZE = 256
 #: Scan of the Ramsey free-evolution time, in units of T2* (geometric, 16 points).
@@ -242,6 +245,8 @@ def optimal_ramsey(program: PulseProgram, temperature_k: float, *,
     # every drive frequency: a retuned program reuses it.
     resonant = timing[:5] + (resonant_frequency_hz(rounded, params), rounded)
     tau, offset = _ramsey_optimum(resonant, rounded, params)
+    # The optimum scales with the coherence time: T2* changes by up to ~2 % across a bin.
+    tau *= t2_s(temp, params) / t2_s(rounded, params)
     phase = _closed_form_phase(tau, timing, temp, params) + offset
     reference = _ramsey_program(tau, phase, timing, params)
     return RamseyReference(program=reference, temperature_k=temp, tau_s=tau, phase_rad=phase,
