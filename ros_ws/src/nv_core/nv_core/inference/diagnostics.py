@@ -55,8 +55,9 @@ point, -0.035 < z < -0.017), a little above the binary-rate optimum of the paper
 that grid point (pass ``ramsey_reference`` to use another reference).
 
 The efficiency of an estimate is the Cramér-Rao variance 1 / (sum over batches of shots x
-F_ph; with a drift model the filter's random-walk recursion instead) over the posterior variance (:func:`cramer_rao_variance`, :func:`posterior_efficiency`,
-the same definitions as :class:`nv_core.inference.TemperatureFilter`'s summary).
+F_ph; with a drift model the filter's random-walk recursion instead) over the posterior
+variance (:func:`cramer_rao_variance`, :func:`posterior_efficiency`, the same definitions as
+:class:`nv_core.inference.TemperatureFilter`'s summary).
 :func:`fisher_record` joins the figures and a posterior summary into the fields of the
 ``nv_msgs_py/FisherDiagnostics`` message.
 """
