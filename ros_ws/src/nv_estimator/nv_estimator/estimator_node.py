@@ -34,7 +34,9 @@ Topics (relative to the node's namespace, default ``/nv``):
   variance and the efficiency of the filter
 - publishes ``/diagnostics`` (``diagnostic_msgs/msg/DiagnosticArray``), once per second: a
   summary line and key/values (batches, shots, gaps, lost batches, backend restarts,
-  rejected batches by kind, efficiency, eta_T)
+  rejected batches by kind, efficiency, eta_T); at WARN a backend silent for longer than
+  ``silence_timeout_s`` (wall time without a batch, after the first), back to OK when batches
+  come again
 
 All three results are stamped with the lab time of the end of the last batch used (seconds
 on the experiment clock as a ``builtin_interfaces/Time``, as the backend stamps
@@ -69,20 +71,34 @@ from its prior too. ``drift_k2_per_s``: 0 for a constant temperature; for a trut
 ramp at r K/s, :func:`nv_core.inference.recommended_drift_k2_per_s` (r, the
 ``info_per_second_k2_s`` published on ``fisher``). ``publish_period_s`` takes effect at the
 next batch.
+
+Silence. ``silence_timeout_s`` (wall time, settable at run time): once a first batch has
+arrived, a ``/diagnostics`` message later than that without a new batch (received, used or
+rejected) is at WARN and says ``backend silent for <s> s``; the silence is logged once, and
+when batches come again (from the same backend or a restarted one) the node logs it and its
+status goes back to OK. The posterior is kept over a silence.
+
+The settings shared with the replay (the filter's parameters and ``publish_period_s``), the
+stream rules (:class:`~nv_estimator.streams.StreamTracker`, the lab-time span check, the
+publication rule) and the filter's construction live in the ROS-free
+:mod:`nv_estimator.streams`, so that ``nv-replay`` treats a recording as this node does.
 """
 
-import math
 import sys
+import time
 from typing import Any, Dict, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nv_bridge.conversions import photon_counts_from_msg
-from nv_bridge.node_runtime import declare_parameters, health, InvalidParameterError, \
-    parameter_values, ParameterSpec, run_node
+from nv_bridge.node_runtime import declare_parameters, health, parameter_values, \
+    ParameterSpec, run_node
 from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, RESULTS_QOS
-from nv_core.errors import FieldError, NVCoreError
-from nv_core.inference import TemperatureFilter
+from nv_core.errors import NVCoreError
 from nv_core.inference.diagnostics import fisher_diagnostics, fisher_record
+# The stream rules and settings, shared with the ROS-free replay.
+from nv_estimator.streams import BatchRejected  # noqa: F401  (re-exported)
+from nv_estimator.streams import build_filter, check_settings, ESTIMATOR_SETTINGS, \
+    FILTER_PARAMETERS, lab_span, publication_due, StreamTracker
 from nv_msgs_py.msg import FisherDiagnostics, PhotonCounts, TemperatureEstimate
 from rclpy.node import Node
 from rclpy.time import Time
@@ -97,47 +113,15 @@ DIAGNOSTICS_PERIOD_S = 1.0
 #: 0 degrees Celsius in kelvin.
 ZERO_CELSIUS_K = 273.15
 
-#: Parameters of the node. A change of any but ``publish_period_s`` restarts the filter.
+#: Parameters of the node: the estimator settings shared with the replay
+#: (:data:`nv_estimator.streams.ESTIMATOR_SETTINGS`; a change of any but ``publish_period_s``
+#: restarts the filter) and the node's own.
 PARAMETERS = {
-    'prior_low_k': ParameterSpec(295.0, 'Lower end of the uniform temperature prior [K].',
-                                 (1.0, 1000.0)),
-    'prior_high_k': ParameterSpec(315.0, 'Upper end of the uniform temperature prior [K].',
-                                  (1.0, 1000.0)),
-    'grid_points': ParameterSpec(1024, 'Points of the posterior grid (it follows the '
-                                 'posterior, so this sets the relative resolution).',
-                                 (64, 1_000_000)),
-    'drift_k2_per_s': ParameterSpec(
-        0.0, 'Random-walk diffusion constant D of the temperature between batches, Var = '
-        '2 D dt of lab time [K^2/s] (0: constant temperature).', (0.0, 100.0)),
-    'credible_level': ParameterSpec(0.95, 'Probability mass of the reported credible '
-                                    'interval.', (0.5, 0.9999)),
-    'jump_batches': ParameterSpec(2, 'Consecutive batches flagged by the predictive check '
-                                  'before the filter widens back to its prior.', (1, 1000)),
-    'publish_period_s': ParameterSpec(
-        0.0, 'Least lab time between two publications of estimate, temperature and fisher '
-        '[s] (0: every batch).', (0.0, 1e6)),
+    **{name: ParameterSpec(*setting) for name, setting in ESTIMATOR_SETTINGS.items()},
+    'silence_timeout_s': ParameterSpec(
+        5.0, 'Seconds of wall time without a count batch, after the first, before '
+        '/diagnostics reports the backend silent (WARN).', (0.1, 3600.0)),
 }
-
-
-def check_parameters(values: Dict[str, Any]) -> None:
-    """Check the parameter values together (start-up and set-parameters alike)."""
-    if not values['prior_low_k'] < values['prior_high_k']:
-        raise InvalidParameterError(
-            'prior_low_k', f'the prior needs prior_low_k < prior_high_k, got '
-            f'[{values["prior_low_k"]}, {values["prior_high_k"]}] K')
-
-
-#: The parameters of the filter: changing one starts a new filter from its prior.
-FILTER_PARAMETERS = ('prior_low_k', 'prior_high_k', 'grid_points', 'drift_k2_per_s',
-                     'credible_level', 'jump_batches')
-
-
-def build_filter(values: Dict[str, Any]) -> TemperatureFilter:
-    """Return a new temperature filter (at its prior) for the parameter values ``values``."""
-    return TemperatureFilter(
-        values['prior_low_k'], values['prior_high_k'], grid_points=values['grid_points'],
-        drift_k2_per_s=values['drift_k2_per_s'], credible_level=values['credible_level'],
-        jump_batches=values['jump_batches'])
 
 
 def lab_time_msg(lab_s: float) -> Any:
@@ -145,64 +129,12 @@ def lab_time_msg(lab_s: float) -> Any:
     return Time(nanoseconds=int(round(lab_s * 1e9))).to_msg()
 
 
-class BatchRejected(FieldError):
-    """A count batch the estimator does not use (``field`` names the kind)."""
-
-
-class StreamTracker:
-    """
-    Gaps and restarts of the stream of batches (ROS-free; one per node).
-
-    :meth:`see` is called with every received batch, used or rejected: batches of one
-    ``backend_instance_id`` must have increasing ``batch_seq``; a jump forward is a gap, a
-    new instance id a restart (the tracking starts again from its batch).
-    """
-
-    def __init__(self) -> None:
-        self.instance_id: Optional[str] = None
-        self.next_seq = 0
-        self.gaps = 0
-        self.lost_batches = 0
-        self.restarts = 0
-
-    def see(self, instance_id: str, batch_seq: int) -> str:
-        """
-        Record one batch; return ``'first'``, ``'restart'``, ``'gap'`` or ``'next'``.
-
-        Raises :class:`BatchRejected` (``batch_seq``) for a batch that is not after the
-        previous one of its instance (the tracking is unchanged).
-        """
-        if instance_id != self.instance_id:
-            kind = 'first' if self.instance_id is None else 'restart'
-            self.restarts += kind == 'restart'
-        elif batch_seq < self.next_seq:
-            raise BatchRejected('batch_seq', f'{batch_seq} is not after the previous batch '
-                                             f'({self.next_seq - 1}) of backend {instance_id}')
-        elif batch_seq > self.next_seq:
-            kind = 'gap'
-            self.gaps += 1
-            self.lost_batches += batch_seq - self.next_seq
-        else:
-            kind = 'next'
-        self.instance_id = instance_id
-        self.next_seq = batch_seq + 1
-        return kind
-
-
-def _lab_span(msg: PhotonCounts) -> float:
-    start, end = float(msg.lab_time_start_s), float(msg.lab_time_end_s)
-    if not (math.isfinite(start) and math.isfinite(end) and end >= start):
-        raise BatchRejected('lab_time_end_s', f'expected finite lab times with end >= start, '
-                                              f'got [{start!r}, {end!r}] s')
-    return end - start
-
-
 class EstimatorNode(Node):
     """Runs the temperature filter on the count batches; publishes estimates and diagnostics."""
 
     def __init__(self, **node_options: Any) -> None:
         super().__init__('nv_estimator', namespace='nv', **node_options)
-        values = declare_parameters(self, PARAMETERS, check=check_parameters)
+        values = declare_parameters(self, PARAMETERS, check=check_settings)
         self._filter = build_filter(values)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self._frame_id = self.get_namespace().strip('/')
@@ -215,6 +147,8 @@ class EstimatorNode(Node):
         self._last_lab_end: Optional[float] = None
         self._last_figures: Optional[Dict[str, Any]] = None
         self._mark = (0, 0, 0)      # (rejected, gaps, restarts) at the last /diagnostics
+        self._last_counts_wall: Optional[float] = None     # time.monotonic() of the last batch
+        self._silent_reported = False
         self._estimate_pub = self.create_publisher(TemperatureEstimate, 'estimate', RESULTS_QOS)
         self._temperature_pub = self.create_publisher(Temperature, 'temperature', DEFAULT_QOS)
         self._fisher_pub = self.create_publisher(FisherDiagnostics, 'fisher', RESULTS_QOS)
@@ -244,6 +178,11 @@ class EstimatorNode(Node):
     def _on_counts(self, msg: PhotonCounts) -> None:
         # Only the suite's own errors mean a bad batch; anything else is a bug and propagates.
         error: Optional[NVCoreError] = None
+        self._last_counts_wall = time.monotonic()
+        if self._silent_reported:
+            self._silent_reported = False
+            self.get_logger().info(f'batches again (batch {msg.batch_seq} of backend '
+                                   f'{msg.backend_instance_id})')
         try:
             batch = photon_counts_from_msg(msg)
         except NVCoreError as bad:
@@ -259,7 +198,8 @@ class EstimatorNode(Node):
                 raise error
             report = self._filter.update(batch.program, batch.histogram,
                                          lab_time_end_s=float(msg.lab_time_end_s),
-                                         lab_span_s=_lab_span(msg))
+                                         lab_span_s=lab_span(msg.lab_time_start_s,
+                                                             msg.lab_time_end_s))
         except NVCoreError as bad:
             self._reject(msg, bad)
             return
@@ -289,13 +229,8 @@ class EstimatorNode(Node):
                 'logged)')
 
     def _due(self, end: float) -> bool:
-        period = self.get_parameter('publish_period_s').value
-        last = self._last_published_lab
-        if last is None or period == 0.0:
-            return True
-        if self._last_lab_end is not None and end < self._last_lab_end:
-            return True                  # the lab clock went back: a restarted backend
-        return end - last >= period
+        return publication_due(end, self.get_parameter('publish_period_s').value,
+                               self._last_published_lab, self._last_lab_end)
 
     # --------------------------------------------------------------- publishing
     def _publish(self, program, lab_end_s: float, frame_id: str) -> None:
@@ -344,9 +279,20 @@ class EstimatorNode(Node):
                 + (f' ({kinds})' if kinds else '')
                 + f'; {stream.gaps} gaps ({stream.lost_batches} batches lost), '
                 f'{stream.restarts} backend restarts')
+        age = (None if self._last_counts_wall is None
+               else time.monotonic() - self._last_counts_wall)
+        silent = age is not None and age > self.get_parameter('silence_timeout_s').value
+        if silent:
+            level = DiagnosticStatus.WARN
+            warning = f'backend silent for {age:.1f} s (no count batch)'
+            text = warning + '; ' + text
+            if not self._silent_reported:
+                self._silent_reported = True
+                self.get_logger().warning(f'{warning}: the posterior is kept')
         values = {'batches': self._batches, 'rejected': rejected, 'gaps': stream.gaps,
                   'lost_batches': stream.lost_batches, 'restarts': stream.restarts,
-                  'widened': self._widened}
+                  'widened': self._widened, 'silent': silent,
+                  'counts_age_s': '' if age is None else f'{age:.3f}'}
         values.update({f'rejected.{k}': n for k, n in sorted(self._rejected.items())})
         if self._batches:
             summary = self._filter.summary()
