@@ -113,6 +113,16 @@ def test_four_sensors_on_one_domain(ros_domain, ros_probe, tmp_path):
             readers = node.get_subscriptions_info_by_topic(f'/{ns}/counts')
             assert sorted(r.node_name for r in readers) == ['nv_estimator', 'nv_recorder']
             assert {r.node_namespace for r in readers} == {f'/{ns}'}
+        # Each recorder has subscribed to its estimates (it discovers topics every 0.5 s) and
+        # more estimates came since: they are in the bags.
+        ros_probe.spin_until(until(lambda: all(
+            'nv_recorder' in [r.node_name for r in node.get_subscriptions_info_by_topic(
+                f'/{ns}/estimate')] for ns in TRUE_K)), timeout=TIMEOUT_S,
+            what='every recorder subscribed to its estimates')
+        seen = {ns: len(inbox) for ns, inbox in inboxes.items()}
+        ros_probe.spin_until(until(lambda: all(len(inbox) >= seen[ns] + 2
+                                               for ns, inbox in inboxes.items())),
+                             timeout=TIMEOUT_S, what='estimates after the recorders subscribed')
         assert supervisor.stop() == 0, supervisor.summary()
     for ns in TRUE_K:
         prefixes = {prefix for prefix, _ in lines if prefix.startswith(f'{ns}/')}

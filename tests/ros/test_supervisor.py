@@ -160,6 +160,12 @@ class TestSuiteRuns:
             run.wait_for_log(rf'^\[nv/{role}\] \[INFO\] \[\d+\.\d+\] \[nv\.nv_{role}\]: ')
         ros_probe.wait_for_publishers('/nv/program')
         assert ros_probe.node.count_publishers('/nv/program') == 1
+        # The recorder discovers topics every 0.5 s: stop only after it has matched the
+        # estimator's and the backend's topics and more estimates have come since.
+        for topic in ('/nv/estimate', '/nv/counts'):
+            run.wait_for_log(rf'^\[nv/recorder\] .*matched {topic} \(')
+        ros_probe.wait_for_messages(estimates, len(estimates) + 3, timeout=TIMEOUT_S,
+                                    what='estimates after the recorder matched')
         assert run.popen.poll() is None
         assert run.stop(signal.SIGINT) == 0, run.log()
         out = run.log()
