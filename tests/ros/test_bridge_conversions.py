@@ -309,3 +309,14 @@ def test_records_work_without_rclpy_and_the_messages():
     assert out[records.PULSE_PROGRAM]['program']['euler_rad'][1][1] == 1.5707963267948966
     assert out[records.PHOTON_COUNTS]['count_histogram'] == [2, 1]
     assert (out['valid'], out['batch'], out['unset']) == (3, [2, 1], 't_init_s')
+
+
+@pytest.mark.parametrize('lab_s', [0.0, 1e-9, 0.5, 1.0 - 4e-10, 3.25, 86_400.123456789])
+def test_lab_time_msg_is_rclpy_time(lab_s):
+    from nv_bridge.conversions import lab_time_msg
+    from rclpy.time import Time
+
+    msg = lab_time_msg(lab_s)
+    assert (msg.sec, msg.nanosec) == (Time(nanoseconds=int(round(lab_s * 1e9))).to_msg().sec,
+                                      Time(nanoseconds=int(round(lab_s * 1e9))).to_msg().nanosec)
+    assert 0 <= msg.nanosec < 10 ** 9

@@ -11,6 +11,7 @@
   <maintainer email="maintainers@nv-suite.invalid">NV thermometry suite maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>nv_core</exec_depend>
   <exec_depend>nv_msgs_py</exec_depend>

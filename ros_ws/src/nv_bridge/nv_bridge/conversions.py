@@ -30,6 +30,7 @@ shapes only; a received program is validated by :func:`program_from_msg` (the wi
 
 from typing import Any, Callable, Dict, Mapping, NamedTuple, Optional
 
+from builtin_interfaces.msg import Time as TimeMsg
 import numpy as np
 
 from nv_bridge.records import (  # noqa: F401 (re-exported)
@@ -48,6 +49,18 @@ from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 
 _NS_PER_S = 10 ** 9
 _INT32_RANGE = (-2 ** 31, 2 ** 31 - 1)
+
+
+def lab_time_msg(lab_s: float) -> TimeMsg:
+    """
+    Return lab time ``lab_s`` [s] as a ``builtin_interfaces/msg/Time``, rounded to the ns.
+
+    The nodes stamp what they publish about a batch with its lab time (the experiment clock
+    from its start), not the wall clock, so that a run at any ``time_scale`` reads the same.
+    """
+    ns = int(round(float(lab_s) * _NS_PER_S))
+    return TimeMsg(sec=ns // _NS_PER_S, nanosec=ns % _NS_PER_S)
+
 
 #: Message class of each type name of :data:`nv_bridge.records.MESSAGE_FIELDS`.
 MESSAGE_CLASSES = {

@@ -39,6 +39,8 @@ TWO_PI = 2.0 * math.pi
 HBAR_J_S = 1.054571817e-34
 #: Boltzmann constant [J/K] (CODATA 2018, exact).
 K_B_J_PER_K = 1.380649e-23
+#: 0 degrees Celsius in kelvin (``sensor_msgs/Temperature`` carries degrees Celsius).
+ZERO_CELSIUS_K = 273.15
 
 #: The paper's operating point T_target [K] (Eq. Ttarget); the default of every program and
 #: optimisation, and ``NVParameters.t_target_k``.

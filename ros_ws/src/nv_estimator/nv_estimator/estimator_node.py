@@ -89,19 +89,19 @@ import time
 from typing import Any, Dict, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from nv_bridge.conversions import photon_counts_from_msg
+from nv_bridge.conversions import lab_time_msg, photon_counts_from_msg
 from nv_bridge.node_runtime import declare_parameters, health, parameter_values, \
     ParameterSpec, run_node
 from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, RESULTS_QOS
 from nv_core.errors import NVCoreError
 from nv_core.inference.diagnostics import fisher_diagnostics, fisher_record
+from nv_core.parameters import ZERO_CELSIUS_K
 # The stream rules and settings, shared with the ROS-free replay.
 from nv_estimator.streams import BatchRejected  # noqa: F401  (re-exported)
 from nv_estimator.streams import build_filter, check_settings, ESTIMATOR_SETTINGS, \
     FILTER_PARAMETERS, lab_span, publication_due, StreamTracker
 from nv_msgs_py.msg import FisherDiagnostics, PhotonCounts, TemperatureEstimate
 from rclpy.node import Node
-from rclpy.time import Time
 from sensor_msgs.msg import Temperature
 
 #: Name of the executable (console script).
@@ -110,8 +110,6 @@ PROGRAM = 'estimator'
 DESCRIPTION = 'NV thermometry estimator node: <ns>/counts in, <ns>/estimate out.'
 #: Period of the ``/diagnostics`` messages [s] (wall clock).
 DIAGNOSTICS_PERIOD_S = 1.0
-#: 0 degrees Celsius in kelvin.
-ZERO_CELSIUS_K = 273.15
 
 #: Parameters of the node: the estimator settings shared with the replay
 #: (:data:`nv_estimator.streams.ESTIMATOR_SETTINGS`; a change of any but ``publish_period_s``
@@ -122,11 +120,6 @@ PARAMETERS = {
         5.0, 'Seconds of wall time without a count batch, after the first, before '
         '/diagnostics reports the backend silent (WARN).', (0.1, 3600.0)),
 }
-
-
-def lab_time_msg(lab_s: float) -> Any:
-    """Return lab time ``lab_s`` [s] as a ``builtin_interfaces/msg/Time``."""
-    return Time(nanoseconds=int(round(lab_s * 1e9))).to_msg()
 
 
 class EstimatorNode(Node):

@@ -85,6 +85,7 @@ from nv_bridge.records import FISHER_DIAGNOSTICS, header_to_dict, MSG_TO_DICT, P
     TEMPERATURE_ESTIMATE
 from nv_core.errors import FieldError, NVCoreError
 from nv_core.inference import TemperatureFilter
+from nv_core.parameters import ZERO_CELSIUS_K
 from nv_estimator import streams
 from nv_estimator.streams import check_settings, FILTER_DEFAULTS, lab_span, publication_due, \
     StreamTracker
@@ -93,8 +94,6 @@ import zstandard
 
 #: Name of the console script.
 PROGRAM = 'nv-replay'
-#: 0 degrees Celsius in kelvin (``sensor_msgs/Temperature`` is in degrees Celsius).
-ZERO_CELSIUS_K = 273.15
 #: The magic bytes that open an MCAP file.
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 #: Name of the MCAP metadata record that holds the run metadata (the recorder writes it).

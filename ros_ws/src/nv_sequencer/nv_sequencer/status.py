@@ -34,13 +34,12 @@ import time
 from typing import Any, Dict, List, Optional, TextIO
 
 from nv_bridge.qos import PROGRAM_SUBSCRIPTION_QOS, reliable
+from nv_core.parameters import ZERO_CELSIUS_K
 from nv_msgs_py.msg import FisherDiagnostics, PulseProgram, TemperatureEstimate
 import rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import Temperature
 
-#: 0 degrees Celsius in kelvin.
-ZERO_CELSIUS_K = 273.15
 #: Queue of the data subscriptions (deep: the demo's measurement wants every estimate).
 QUEUE = 1000
 

@@ -81,11 +81,12 @@ import uuid
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
-from nv_bridge.conversions import (judge_program, photon_counts_to_msg, program_status_to_msg,
-                                   ProgramVerdict)
+from nv_bridge.conversions import (judge_program, lab_time_msg, photon_counts_to_msg,
+                                   program_status_to_msg, ProgramVerdict)
 from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, run_node
 from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, PROGRAM_SUBSCRIPTION_QOS, STATUS_QOS
 from nv_core.errors import FieldError, NVCoreError
+from nv_core.parameters import ZERO_CELSIUS_K
 from nv_core.programs import MAX_DEPTH, MAX_SHOTS
 from nv_core.simulation import (ArmReport, BackendLimits, ExternalTrajectory, Imperfections,
                                 make_trajectory, microwave_duty, optical_duty,
@@ -94,7 +95,6 @@ from nv_core.simulation.trajectories import PiecewiseTrajectory
 from nv_msgs_py.msg import PhotonCounts, ProgramStatus
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 from rclpy.node import Node
-from rclpy.time import Time
 from sensor_msgs.msg import Temperature
 
 #: Name of the executable (console script).
@@ -110,8 +110,6 @@ MAX_BATCHES_PER_TICK = 50
 TICK_BUDGET_S = 0.02
 #: Period of the ``/diagnostics`` messages [s].
 DIAGNOSTICS_PERIOD_S = 1.0
-#: 0 degrees Celsius in kelvin.
-ZERO_CELSIUS_K = 273.15
 
 #: ``trajectory_waypoints`` meaning off (its default: an empty array has no ROS type).
 WAYPOINTS_OFF = (0.0,)
@@ -267,11 +265,6 @@ def stretch_text(report: ArmReport, limits: BackendLimits) -> str:
     return (f'accepted; idle stretched: t_dose_s {requested.t_dose_s:.6g} -> '
             f'{run.t_dose_s:.6g} s (cycle x {report.stretch_factor:.6g}) to meet '
             f'{" and ".join(ceilings)}')
-
-
-def lab_time_msg(lab_s: float) -> Any:
-    """Return lab time ``lab_s`` [s] as a ``builtin_interfaces/msg/Time``."""
-    return Time(nanoseconds=int(round(lab_s * 1e9))).to_msg()
 
 
 class SimBackendNode(Node):
