@@ -220,6 +220,14 @@ def test_report_writes_figures_and_a_summary_the_export_confirms(capsys, recorde
     assert ramsey[1] == 'ramsey' and float(ramsey[8]) == 1.0
     assert qsp[1] == 'qsp' and float(qsp[8]) == pytest.approx(1.0519, abs=5e-4)  # auto, d = 3
     summary = json.loads((out / 'summary.json').read_text(encoding='utf-8'))
+    # The protocols table groups the programs by protocol, depth and tau.
+    groups = {}
+    for program in summary['programs']:
+        key = (program['protocol'], program['depth'], program['tau_s'])
+        groups[key] = groups.get(key, 0) + program['batches']
+    assert {(p['protocol'], p['depth'], p['tau_s']): p['batches']
+            for p in summary['protocols']} == groups
+    assert '## Protocols' in text
     assert summary['programs'][1]['gain_over_ramsey_median'] == pytest.approx(
         np.median([f['gain_over_ramsey'] for f in recorded.fisher[-15:]]), rel=0.2)
 

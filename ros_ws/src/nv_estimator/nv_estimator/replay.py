@@ -971,8 +971,16 @@ def summarise(recording: Recording, fisher: Table, estimates: Table) -> Dict[str
     truths = recording.batch_truth()
     cache: Dict[Any, Optional[float]] = {}
     programs = []
+    groups: Dict[Tuple[Any, ...], Dict[str, Any]] = {}
     for index, row in enumerate(recording.programs_used()):
         rows = by_hash.get(row['content_hash'], [])
+        group = groups.setdefault((row['protocol'], row['depth'], row['tau_s']), {
+            'protocol': row['protocol'], 'depth': row['depth'], 'tau_s': row['tau_s'],
+            'programs': 0, 'batches': 0, 'rows': [],
+            'model_gain_rate_over_ramsey': _model_gain(row, cache)})
+        group['programs'] += 1
+        group['batches'] += row['batches']
+        group['rows'] += rows
         programs.append({
             'program_id': row['program_id'], 'protocol': row['protocol'],
             'depth': row['depth'], 'tau_s': row['tau_s'], 'batches': row['batches'],
@@ -982,6 +990,15 @@ def summarise(recording: Recording, fisher: Table, estimates: Table) -> Dict[str
             'gain_over_ramsey_at_truth': _gain_at_truth(recording, index, row, truths),
             'model_gain_rate_over_ramsey': _model_gain(row, cache)})
     summary['programs'] = programs
+    # The same protocol, depth and tau with another working point or drive frequency (the
+    # loop's retunes) is one line here.
+    summary['protocols'] = [
+        {'protocol': g['protocol'], 'depth': g['depth'], 'tau_s': g['tau_s'],
+         'programs': g['programs'], 'batches': g['batches'],
+         'eta_t_k_sqrt_hz_median': _median([eta[i] for i in g['rows']]),
+         'gain_over_ramsey_median': _median([gain[i] for i in g['rows']]),
+         'model_gain_rate_over_ramsey': g['model_gain_rate_over_ramsey']}
+        for g in groups.values()]
     return summary
 
 
@@ -1016,11 +1033,23 @@ def summary_markdown(bag: Bag, summary: Dict[str, Any], source: str) -> str:
              '(mean_k - truth)^2 |',
              f'| max abs error [K] | {_fmt(truth.get("max_abs_error_k"))} | largest '
              '|mean_k - truth| |',
-             '', '## Programs', '',
-             '| program | protocol | depth | tau [s] | batches | eta_T median [K/sqrt(Hz)] | '
-             'gain over Ramsey (median, live) | gain at the truth (fisher_diagnostics) | '
-             'model: auto gain (choose_protocol) |',
-             '|---|---|---|---|---|---|---|---|---|']
+             '', '## Protocols', '',
+             '| protocol | depth | tau [s] | programs | batches | eta_T median [K/sqrt(Hz)] | '
+             'gain over Ramsey (median, live) | model: auto gain (choose_protocol) |',
+             '|---|---|---|---|---|---|---|---|']
+    for row in summary['protocols']:
+        lines.append(
+            f'| {row["protocol"]} | {row["depth"]} | {_fmt(row["tau_s"])} | '
+            f'{row["programs"]} | {row["batches"]} | {_fmt(row["eta_t_k_sqrt_hz_median"])} | '
+            f'{_fmt(row["gain_over_ramsey_median"])} | '
+            f'{_fmt(row["model_gain_rate_over_ramsey"])} |')
+    lines += ['', 'One line per protocol, depth and tau: the programs of a line differ only in '
+              "their working point and drive frequency (the loop's retunes).", '',
+              '## Programs', '',
+              '| program | protocol | depth | tau [s] | batches | eta_T median [K/sqrt(Hz)] | '
+              'gain over Ramsey (median, live) | gain at the truth (fisher_diagnostics) | '
+              'model: auto gain (choose_protocol) |',
+              '|---|---|---|---|---|---|---|---|---|']
     for row in summary['programs']:
         lines.append(
             f'| {row["program_id"] or row["content_hash"][:12]} | {row["protocol"]} | '
