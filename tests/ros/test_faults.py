@@ -222,14 +222,21 @@ def batch_runs(counts):
     return dict(runs)
 
 
-def assert_counts_complete(recorded, seen):
+#: Batches of a SIGKILLed backend that may reach one subscriber and not another: the ones in
+#: flight when it died (a killed writer cannot resend what a reader has not acknowledged).
+IN_FLIGHT_BATCHES = 2
+
+
+def assert_counts_complete(recorded, seen, killed=None):
     """
     Assert that the bag holds every batch of every backend instance, up to the probe's last.
 
     The first instance's batches run from 0 (the loop starts once the recorder records). A
     backend started later publishes as soon as it has the latched program, before every
     subscriber may have matched it, so its batches run without a hole from the first the
-    recorder received. Return {instance: [batch_seq, ...]}.
+    recorder received. For the instance ``killed`` (SIGKILLed) the last
+    :data:`IN_FLIGHT_BATCHES` may be at the probe and not in the bag, or the other way round.
+    Return {instance: [batch_seq, ...]}.
     """
     runs = batch_runs(recorded)
     for index, (instance, seqs) in enumerate(runs.items()):
@@ -238,7 +245,12 @@ def assert_counts_complete(recorded, seen):
     last = {}
     for msg in seen:
         last[msg.backend_instance_id] = msg.batch_seq
-    assert {i: s[-1] for i, s in runs.items()} == last
+    assert set(runs) == set(last)
+    for instance, seqs in runs.items():
+        if instance == killed:
+            assert abs(seqs[-1] - last[instance]) <= IN_FLIGHT_BATCHES, (seqs[-1], last)
+        else:
+            assert seqs[-1] == last[instance], (instance, seqs[-1], last)
     return runs
 
 
@@ -401,7 +413,8 @@ def test_a_stopped_backend_is_reported_silent_and_the_loop_recovers(ros_processe
 
     assert set(suite.lost) <= {'/nv/counts', '/nv/sim/true_temperature',
                                '/nv/program_status'}, suite.lost
-    batches = assert_counts_complete(decoded['/nv/counts'], suite.counts.messages)
+    batches = assert_counts_complete(decoded['/nv/counts'], suite.counts.messages,
+                                     killed=first)
     assert list(batches)[0] == first and len(batches) == 2
     assert [_key(e) for e in decoded['/nv/estimate']] == list(map(_key, suite.estimates.messages))
     # One estimator: every batch of the first backend, then every batch of the second from
@@ -411,7 +424,8 @@ def test_a_stopped_backend_is_reported_silent_and_the_loop_recovers(ros_processe
     second = list(batches)[1]
     unrecorded = [i for i, m in enumerate(mapped) if m is None]
     assert unrecorded == list(range(len(batches[first]), len(batches[first]) + len(unrecorded)))
-    assert len(unrecorded) <= batches[second][0]
+    # (... and one or two of them may be the killed backend's last, in flight when it died.)
+    assert len(unrecorded) <= batches[second][0] + IN_FLIGHT_BATCHES
     runs = runs_of([m for m in mapped if m is not None])
     # The killed backend's last batch or two were on their way: DDS delivered them to some
     # readers (the bag has them) but cannot repair them for the others once the writer died.
