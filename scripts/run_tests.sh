@@ -14,7 +14,8 @@
 # limitations under the License.
 
 # Run the test suite in the built workspace's environment: tests/ and every package's test/
-# directory, in one pytest run (so the output ends with pytest's summary line).
+# directory: the tests in pytest-xdist workers, then the heavy multi-process ones (marker
+# serial) alone in one process; with a test path or -m, one pytest run of that selection.
 # Arguments replace the default selection, e.g.  scripts/run_tests.sh tests/ros -k roundtrip
 # TEST_JOBS=N runs N pytest-xdist workers (0: one process). Exit code 5 (no test ran) fails.
 set -uo pipefail
@@ -39,14 +40,39 @@ xdist=()
 if [ "$jobs" != 0 ]; then
   xdist=(-n "$jobs")
 fi
+has_marker=0
+for arg in "${args[@]}"; do
+  case "$arg" in -m|-m*) has_marker=1 ;; esac
+done
 
 # --import-mode=importlib: every package has its own test/test_flake8.py and so on.
 # -p pytester: tests/ros/test_harness.py runs an inner pytest with the harness.
-python -m pytest --import-mode=importlib -p no:cacheprovider -p pytester -ra --timeout=900 \
-  "${xdist[@]}" "${args[@]}"
-rc=$?
-if [ "$rc" = 5 ]; then
-  echo "run_tests: pytest collected no test; treating this as a failure" >&2
-  exit 1
+run_pytest() {
+  python -m pytest --import-mode=importlib -p no:cacheprovider -p pytester -ra --timeout=900 \
+    "$@"
+  local rc=$?
+  if [ "$rc" = 5 ]; then
+    echo "run_tests: pytest collected no test; treating this as a failure" >&2
+    return 1
+  fi
+  return "$rc"
+}
+
+if [ "$has_path" = 1 ] || [ "$has_marker" = 1 ]; then
+  run_pytest "${xdist[@]}" "${args[@]}"
+  exit $?
 fi
-exit "$rc"
+# The whole suite: everything but the heavy multi-process runs (marker serial) in the xdist
+# workers, then those alone in one process (16 nodes next to another test's starved it).
+run_pytest "${xdist[@]}" -m 'not serial' "${args[@]}"
+rc=$?
+echo "run_tests: the serial part (-m serial: soak, 4 sensors, faults, demo), one process"
+python -m pytest --import-mode=importlib -p no:cacheprovider -p pytester -ra --timeout=900 \
+  -m serial "${args[@]}"
+rc2=$?
+# With -k or the like no serial test may be selected (pytest's 5): fine here, everything else
+# ran in the first part; without arguments it is a failure.
+if [ "$rc2" = 5 ]; then
+  if [ "$#" -gt 0 ]; then rc2=0; else echo "run_tests: no serial test collected" >&2; fi
+fi
+[ "$rc" = 0 ] && [ "$rc2" = 0 ]

@@ -25,6 +25,8 @@ MARKERS = {
     'pep257': 'docstring style with the ROS 2 settings',
     'copyright': 'the project copyright header',
     'ros': 'needs the built ROS 2 workspace (multi-process tests start node executables)',
+    'serial': 'a heavy multi-process run (many nodes, timing-sensitive): scripts/run_tests.sh '
+              'runs these alone, after the parallel part',
     'soak': 'a long run of the whole suite (an hour of lab time; deselect with -m "not soak")',
 }
 

@@ -33,6 +33,9 @@ from nv_sequencer import demo
 from nv_sim_backend.sim_backend_node import build_trajectory, PARAMETERS
 import pytest
 
+#: Heavy multi-process runs: alone, after the parallel part (scripts/run_tests.sh).
+pytestmark = pytest.mark.serial
+
 
 def run_demo(ros_domain, tmp_path, *args, timeout=150):
     exe = f'{get_package_prefix("nv_sequencer")}/lib/nv_sequencer/nv-demo'

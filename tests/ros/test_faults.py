@@ -35,8 +35,7 @@ recorder can count a message of the killed estimator as lost).
 The backend runs batches of 10^6 shots (2.4-4.7 s of lab time) at
 ``time_scale`` 20, 4-8 batches/s: the loop locks within a few seconds of wall time, and the
 estimator keeps up even while the loop localises the fringe (a wide posterior moves its mean
-by more than 0.05 K a batch, and each new 0.05 K costs the Fisher diagnostics' Ramsey
-reference ~60-100 ms: ~10 batches/s at most).
+fast, and each new 0.5 K costs the Fisher diagnostics' Ramsey reference ~60-100 ms).
 """
 
 import collections
@@ -53,6 +52,10 @@ from nv_estimator import bag
 from nv_msgs_py.msg import PhotonCounts
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 from nv_msgs_py.msg import TemperatureEstimate
+import pytest
+
+#: Heavy multi-process runs: alone, after the parallel part (scripts/run_tests.sh).
+pytestmark = pytest.mark.serial
 
 #: The sample's constant true temperature [K] (inside the fringe of the d = 3 target's
 #: default working point, 305 K; the loop localises it from its ladder first).

@@ -436,5 +436,9 @@ def test_other_compressions_are_read_by_the_three_readers(ros_processes, ros_pro
     metadata = bag.read_metadata(bag_dir)
     topics = {t['topic_metadata']['name']: t['message_count']
               for t in metadata['topics_with_message_count']}
-    assert topics == {topic: n for topic, n in _counts(decoded).items() if n}
+    # Every topic recorded is listed, with the messages the readers decoded (a topic that was
+    # subscribed but got none, e.g. /diagnostics on a starved machine, with 0).
+    counts = _counts(decoded)
+    assert topics == {topic: counts.get(topic, 0) for topic in topics}
+    assert set(counts) <= set(topics)
     assert topics['/nv/counts'] == FEED_BATCHES

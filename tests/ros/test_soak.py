@@ -59,6 +59,9 @@ from nv_estimator import bag
 from nv_msgs_py.msg import TemperatureEstimate
 import pytest
 
+#: Heavy multi-process runs: alone, after the parallel part (scripts/run_tests.sh).
+pytestmark = pytest.mark.serial
+
 #: The sample's constant true temperature [K].
 TRUE_K = 305.02
 #: The estimator's prior [K]: inside the d = 3 target's fringe around 305 K (304.93-305.07 K).
