@@ -36,6 +36,10 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Temperature
 
+#: Real-time loops driven by the probe's clock: alone, after the parallel part
+#: (scripts/run_tests.sh).
+pytestmark = pytest.mark.serial
+
 T_C_K = 305.15
 START_K = 305.0 - 0.6
 RAMP_K_PER_S = 0.05

@@ -440,5 +440,5 @@ def test_other_compressions_are_read_by_the_three_readers(ros_processes, ros_pro
     # subscribed but got none, e.g. /diagnostics on a starved machine, with 0).
     counts = _counts(decoded)
     assert topics == {topic: counts.get(topic, 0) for topic in topics}
-    assert set(counts) <= set(topics)
+    assert {topic for topic, n in counts.items() if n} <= set(topics)
     assert topics['/nv/counts'] == FEED_BATCHES
