@@ -44,6 +44,7 @@ Results go to ``bench/results/bench_recorder.json``.
 """
 
 import _common
+from _ros import cpu_seconds, executable_path
 
 import os  # noqa: I100, I202
 from pathlib import Path
@@ -54,7 +55,6 @@ import sys
 import tempfile
 import time
 
-from ament_index_python.packages import get_package_prefix
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
@@ -80,18 +80,6 @@ SHOTS = 10_000
 #: Distinct messages of each kind in the feed (cycled, with unique stamps).
 POOL = 3000
 STAMP = struct.Struct('<iI')
-
-
-def executable_path(package, name):
-    """Return the path where ``ros2 run`` finds an executable (the ament index)."""
-    return os.path.join(get_package_prefix(package), 'lib', package, name)
-
-
-def cpu_seconds(pid):
-    """Return utime + stime [s] of process ``pid`` from ``/proc/<pid>/stat``."""
-    with open(f'/proc/{pid}/stat', encoding='ascii') as fh:
-        fields = fh.read().rsplit(')', 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def sample_messages():
