@@ -40,24 +40,16 @@ temperature > 0 K, else :class:`~nv_core.errors.SimulationError` (field ``'tempe
 import abc
 import bisect
 import math
-import numbers
 from typing import Dict, Sequence, Tuple, Type
 
 import numpy as np
+from nv_core.checks import real_number
 from nv_core.errors import SimulationError, UnknownOptionError
 
 
 def _real(name: str, value, *, positive: bool = False, nonnegative: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise SimulationError(name, f'expected a real number, got {value!r}')
-    value = float(value)
-    if not math.isfinite(value):
-        raise SimulationError(name, f'expected a finite number, got {value!r}')
-    if positive and not value > 0.0:
-        raise SimulationError(name, f'expected > 0, got {value!r}')
-    if nonnegative and value < 0.0:
-        raise SimulationError(name, f'expected >= 0, got {value!r}')
-    return value
+    return real_number(name, value, SimulationError, positive=positive,
+                       nonnegative=nonnegative)
 
 
 def _temperature(value: float) -> float:
