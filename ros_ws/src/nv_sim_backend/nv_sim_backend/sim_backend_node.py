@@ -81,13 +81,14 @@ import uuid
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
+from nv_bridge.backend_parameters import (build_limits, check_shots_per_batch,
+                                          LIMIT_PARAMETERS, SHOTS_PER_BATCH)
 from nv_bridge.conversions import (judge_program, lab_time_msg, photon_counts_to_msg,
                                    program_status_to_msg, ProgramVerdict)
 from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, run_node
 from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, PROGRAM_SUBSCRIPTION_QOS, STATUS_QOS
 from nv_core.errors import FieldError, NVCoreError
 from nv_core.parameters import ZERO_CELSIUS_K
-from nv_core.programs import MAX_DEPTH, MAX_SHOTS
 from nv_core.simulation import (ArmReport, BackendLimits, ExternalTrajectory, Imperfections,
                                 make_trajectory, microwave_duty, optical_duty,
                                 SimulatedSensor, TemperatureTrajectory)
@@ -154,30 +155,11 @@ PARAMETERS = {
     'efficiency_drift_per_s': ParameterSpec(
         0.0, 'Linear drift r of the collection efficiency, eta = 1 + r t [1/s] (0: off).',
         (-1.0, 1.0), read_only=True),
-    'max_depth': ParameterSpec(MAX_DEPTH, 'Largest program depth accepted (backend limit).',
-                               (1, MAX_DEPTH), read_only=True),
-    'max_shots_per_batch': ParameterSpec(
-        MAX_SHOTS, 'Largest shots of a program and of a batch (backend limit).',
-        (1, MAX_SHOTS), read_only=True),
-    'max_programs_per_s': ParameterSpec(
-        100.0, 'Rate r of programs accepted (backend limit): at most floor(r) within any '
-        '1 s for r >= 1, at most one within any 1 / r s for r < 1.',
-        (1e-3, 1e6), read_only=True),
-    'optical_duty_max': ParameterSpec(
-        1.0, 'Interlock ceiling on the optical duty (t_init + t_read) / t_cyc (1: off).',
-        (1e-6, 1.0), read_only=True),
-    'microwave_duty_max': ParameterSpec(
-        1.0, 'Interlock ceiling on the microwave duty n_p t_p / t_cyc (1: off).',
-        (1e-6, 1.0), read_only=True),
-    'stretch_on_duty_violation': ParameterSpec(
-        0, 'Above a duty ceiling: 0 rejects the program, 1 stretches its idle time (t_dose_s).',
-        (0, 1), read_only=True),
+    **LIMIT_PARAMETERS,
     'time_scale': ParameterSpec(
         1.0, 'Lab seconds per wall second (1: real time; 0: as fast as possible).',
         (0.0, 1e6), read_only=True),
-    'shots_per_batch': ParameterSpec(
-        0, "Shots per published batch (0: the program's shots).", (0, 1_000_000_000),
-        read_only=True),
+    'shots_per_batch': SHOTS_PER_BATCH,
 }
 
 
@@ -219,16 +201,6 @@ def build_trajectory(values: Dict[str, Any],
         raise FieldError(kind or 'true_temperature_k', error.reason) from None
 
 
-def build_limits(values: Dict[str, Any]) -> BackendLimits:
-    """Return the backend limits and interlock ceilings of the parameter values ``values``."""
-    return BackendLimits(
-        max_depth=values['max_depth'], max_shots_per_batch=values['max_shots_per_batch'],
-        max_programs_per_s=values['max_programs_per_s'],
-        optical_duty_max=values['optical_duty_max'],
-        microwave_duty_max=values['microwave_duty_max'],
-        on_duty_violation='stretch' if values['stretch_on_duty_violation'] else 'reject')
-
-
 def build_imperfections(values: Dict[str, Any]) -> Imperfections:
     """Return the simulated lab imperfections of the parameter values ``values``."""
     drift = values['efficiency_drift_per_s']
@@ -248,9 +220,7 @@ def check_parameters(values: Dict[str, Any]) -> None:
     """
     # A throwaway generator from the declared seed: the check only builds the trajectory.
     build_trajectory(values, np.random.default_rng(values['seed']))
-    if values['shots_per_batch'] > values['max_shots_per_batch']:
-        raise FieldError('shots_per_batch', f'expected at most max_shots_per_batch '
-                         f'({values["max_shots_per_batch"]}), got {values["shots_per_batch"]}')
+    check_shots_per_batch(values)
 
 
 def stretch_text(report: ArmReport, limits: BackendLimits) -> str:
