@@ -15,7 +15,8 @@
 """
 The packages' import rules, read from their source (ast), so that nodes meet only on topics.
 
-- No node package (nv_sequencer, nv_sim_backend, nv_estimator) imports another node package:
+- No node package (nv_sequencer, nv_sim_backend, nv_estimator, nv_pulse_streamer) imports another
+  node package:
   what they share lives in nv_bridge.
 - nv_bridge imports no node package.
 - nv_core imports nothing of ROS (rclpy, the message packages, nv_bridge).
@@ -32,7 +33,7 @@ from typing import Iterator, List, Set, Tuple
 import pytest
 
 SRC = Path(__file__).resolve().parents[1] / 'ros_ws' / 'src'
-NODE_PACKAGES = ('nv_sequencer', 'nv_sim_backend', 'nv_estimator')
+NODE_PACKAGES = ('nv_sequencer', 'nv_sim_backend', 'nv_estimator', 'nv_pulse_streamer')
 #: What nv_core must never import (nothing of ROS).
 ROS_MODULES = ('rclpy', 'nv_msgs_py', 'nv_bridge', 'rosidl_runtime_py', 'rcl_interfaces',
                'std_msgs', 'diagnostic_msgs', 'sensor_msgs', 'builtin_interfaces', 'launch',

@@ -31,11 +31,13 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 README = (ROOT / 'README.md').read_text(encoding='utf-8')
-NODE_PACKAGES = ('nv_sequencer', 'nv_sim_backend', 'nv_estimator')
+NODE_PACKAGES = ('nv_sequencer', 'nv_sim_backend', 'nv_estimator', 'nv_pulse_streamer')
 DOCUMENTED = sorted(set(re.findall(r'^ros2 run (\w+) ([\w-]+)', README, re.MULTILINE)))
 #: Executables that are tools, not nodes of the running suite (the demo does not start them).
 TOOLS = {('nv_estimator', 'play'), ('nv_estimator', 'nv-replay'), ('nv_sequencer', 'nv-suite'),
          ('nv_sequencer', 'nv-demo')}
+#: The hardware backend: it replaces the simulated one on a rig (the demo does not start it).
+HARDWARE = {('nv_pulse_streamer', 'pulse_streamer')}
 
 
 def _console_scripts(package):
@@ -83,4 +85,4 @@ def test_the_suite_description_starts_the_documented_nodes():
     assert (share / 'launch' / 'nv_suite.launch.py').is_file()
     assert (share / 'config' / 'nv_suite.yaml').is_file()
     assert sorted((n.package, n.executable) for n in suite.SUITE) == sorted(
-        set(DOCUMENTED) - TOOLS)
+        set(DOCUMENTED) - TOOLS - HARDWARE)

@@ -1,0 +1,137 @@
+# Copyright 2026 The NV Thermometry Suite Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Doubles of the device and the counter: the backend without hardware.
+
+:class:`FakePulseStreamer` keeps what was streamed and "plays" it on a clock (immediately, or
+in real time scaled by ``time_scale``). :class:`SimulatedCounter` is wired to it as a time
+tagger is to the device's gate and sync outputs: it reads the streamed sequence back
+(:func:`~nv_pulse_streamer.played.decode`, :func:`~nv_pulse_streamer.played.played_program`:
+the pulses' phases, angles and times as the device would output them) and returns the photon
+counts that nv_core's simulated sensor gives for that sequence at the true temperature. The
+counts are thus as right as the compiler: a wrong phase, angle or spacing in the sequence
+gives wrong physics downstream. Used by the tests and by the node's ``transport:=double``
+(a dry run of a configuration).
+"""
+
+import math
+import time
+from typing import Callable, Optional
+
+import numpy as np
+from nv_core.simulation import BackendLimits, Batch, SimulatedSensor
+
+from .config import HardwareConfig
+from .device import Counter, Transport
+from .errors import DeviceError
+from .played import decode, played_program
+
+
+class FakePulseStreamer(Transport):
+    """
+    Transport double: records ``stream`` calls and finishes after the streamed time.
+
+    ``time_scale`` s: a batch of N runs of a T ns sequence finishes N T 1e-9 / s wall seconds
+    after ``start_now`` (0: at once). ``fail`` set to ``'stream'``, ``'start_now'`` or
+    ``'has_finished'`` makes that call raise :class:`~nv_pulse_streamer.errors.DeviceError`
+    (a device that went away), until cleared.
+    """
+
+    def __init__(self, *, time_scale: float = 0.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.time_scale = float(time_scale)
+        self._clock = clock
+        self.sequence = None
+        self.n_runs = 0
+        self.streams = 0
+        self.started_at: Optional[float] = None
+        self.fail = ''
+        self.closed = False
+
+    def _maybe_fail(self, what: str) -> None:
+        if self.fail == what:
+            raise DeviceError(f'fake Pulse Streamer: {what} failed (device unreachable)')
+
+    def stream(self, sequence, n_runs: int) -> None:
+        """Keep ``sequence`` and ``n_runs``."""
+        self._maybe_fail('stream')
+        self.sequence, self.n_runs = sequence, int(n_runs)
+        self.streams += 1
+        self.started_at = None
+
+    def start_now(self) -> None:
+        """Start the kept sequence on the clock."""
+        self._maybe_fail('start_now')
+        if self.sequence is None:
+            raise DeviceError('fake Pulse Streamer: start_now before stream')
+        self.started_at = self._clock()
+
+    def has_finished(self) -> bool:
+        """Return whether the streamed time has passed since ``start_now``."""
+        self._maybe_fail('has_finished')
+        if self.started_at is None:
+            return False
+        if self.time_scale == 0.0:
+            return True
+        seconds = self.n_runs * self.sequence.getDuration() * 1e-9 / self.time_scale
+        return self._clock() - self.started_at >= seconds
+
+    def close(self) -> None:
+        """Mark the device closed (its outputs are at 0)."""
+        self.closed = True
+
+
+class SimulatedCounter(Counter):
+    """
+    Counter double: the counts of a simulated NV sample for what the fake device streamed.
+
+    ``sensor`` is a :class:`nv_core.simulation.SimulatedSensor` (its trajectory is the true
+    temperature, its lab time advances with the shots); its limits must admit every program
+    (:func:`make_sample` builds one).
+    """
+
+    def __init__(self, transport: FakePulseStreamer, sensor: SimulatedSensor,
+                 config: HardwareConfig) -> None:
+        self.transport = transport
+        self.sensor = sensor
+        self.config = config
+        self._shots = 0
+        self._key = None
+        self.last_batch: Optional[Batch] = None
+
+    def start(self, shots: int) -> None:
+        """Arm the sample with the sequence the fake device holds."""
+        sequence = self.transport.sequence
+        if sequence is None:
+            raise DeviceError('simulated counter: nothing streamed')
+        if self._key is not sequence:
+            self.sensor.arm(played_program(decode(sequence, self.config), self.config))
+            self._key = sequence
+        self._shots = int(shots)
+
+    def counts(self) -> np.ndarray:
+        """Return per-shot counts for the started shots (from the sample's histogram)."""
+        if not self._shots:
+            raise DeviceError('simulated counter: not started')
+        batch = self.sensor.run(self._shots)
+        self.last_batch = batch
+        self._shots = 0
+        return np.repeat(np.arange(batch.histogram.size), batch.histogram)
+
+
+def make_sample(trajectory, rng: np.random.Generator, **options) -> SimulatedSensor:
+    """Return a simulated sample for :class:`SimulatedCounter` (no limits of its own)."""
+    limits = BackendLimits(max_programs_per_s=math.inf)
+    return SimulatedSensor(trajectory, rng, limits=limits, **options)

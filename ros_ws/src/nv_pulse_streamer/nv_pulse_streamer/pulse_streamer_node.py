@@ -1,0 +1,348 @@
+# Copyright 2026 The NV Thermometry Suite Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The Pulse Streamer driver node: pulse program in, compiled, streamed; photon counts out.
+
+A thin node over :class:`nv_pulse_streamer.device.PulseStreamerBackend`, speaking the topics of
+the simulated backend (a sequencer and an estimator cannot tell them apart):
+
+- subscribes ``program`` (``nv_msgs_py/msg/PulseProgram``, latched: ``PROGRAM_SUBSCRIPTION_QOS``)
+- publishes ``program_status`` (``nv_msgs_py/msg/ProgramStatus``), one per received program:
+  rejected with the field and the reason (the message checks, the backend limits, the
+  interlock, then the compiler's device checks), or accepted, the reason then saying what
+  the device plays differently (``accepted; played with tau_s 1.3e-08 -> 1.3e-08 s, t_dose_s
+  0 -> 4.75e-06 s (lead pad 300 ns), cycle x 1.07``)
+- publishes ``counts`` (``nv_msgs_py/msg/PhotonCounts``), one per batch, carrying the program
+  as played, the lab-time span (shots x the device's period), ``batch_seq`` and
+  ``backend_instance_id``
+- publishes ``/diagnostics`` once per second; with ``transport:=double`` also
+  ``sim/true_temperature`` (evaluation only, as the simulated backend)
+
+Batches: an accepted program replaces the armed one at the next batch boundary; each batch
+streams the compiled shot with ``n_runs`` = ``shots_per_batch`` (0: the program's shots), starts
+it, and is collected when the device reports it finished (the timer polls; the executor keeps
+serving programs meanwhile). A device or counter error stops the batches, is logged once and
+reported at ERROR on ``/diagnostics`` until a new program is accepted (which retries). On exit
+the device's outputs are set to 0 (laser and microwaves off).
+
+Parameters (read at start): every field of :class:`nv_pulse_streamer.config.HardwareConfig`
+under its own name (``config/pulse_streamer.yaml`` sets them all: ``--ros-args --params-file``),
+the backend limits and interlock of the simulated backend (``max_depth``, ...,
+``stretch_on_duty_violation``), ``shots_per_batch``, and:
+
+- ``transport``: ``'device'`` (the Pulse Streamer at ``address``, counts from the counter named
+  by ``counter_class``) or ``'double'`` (:mod:`nv_pulse_streamer.doubles`: a fake device and a
+  simulated sample at ``double_true_temperature_k`` + ``double_ramp_k_per_s`` t, seed
+  ``double_seed``, playing at ``double_time_scale`` lab seconds per wall second; a dry run of a
+  configuration and of the loop without hardware)
+- ``counter_class``: ``'module:Class'`` of a :class:`nv_pulse_streamer.device.Counter`
+  implementation, constructed as ``Class(config)`` (the lab's time tagger or DAQ adapter; the
+  vendors' software is not on PyPI, see docs/pulse_streamer.md)
+"""
+
+from dataclasses import fields
+import importlib
+import sys
+import time
+from typing import Any, Dict, List, Optional
+import uuid
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+import numpy as np
+from nv_bridge.backend_parameters import (build_limits, check_shots_per_batch,
+                                          LIMIT_PARAMETERS, SHOTS_PER_BATCH)
+from nv_bridge.conversions import (judge_program, lab_time_msg, photon_counts_to_msg,
+                                   program_status_to_msg, ProgramVerdict)
+from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, run_node
+from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, PROGRAM_SUBSCRIPTION_QOS, STATUS_QOS
+from nv_core.errors import FieldError, NVCoreError
+from nv_core.parameters import ZERO_CELSIUS_K
+from nv_core.simulation import make_trajectory
+from nv_msgs_py.msg import PhotonCounts, ProgramStatus
+from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
+from nv_pulse_streamer.config import HardwareConfig
+from nv_pulse_streamer.device import (Counter, played_text, PulseStreamerBackend,
+                                      PulseStreamerTransport)
+from nv_pulse_streamer.doubles import FakePulseStreamer, make_sample, SimulatedCounter
+from nv_pulse_streamer.errors import DeviceError
+from rclpy.node import Node
+from sensor_msgs.msg import Temperature
+
+#: Name of the executable (console script).
+PROGRAM = 'pulse_streamer'
+#: What the executable does (its ``--help``).
+DESCRIPTION = ('NV thermometry hardware backend for a Swabian Pulse Streamer 8/2: '
+               '<ns>/program in, compiled and streamed, <ns>/counts out.')
+#: Period of the batch timer [s] (wall clock).
+TICK_S = 0.002
+#: Period of the ``/diagnostics`` messages [s].
+DIAGNOSTICS_PERIOD_S = 1.0
+TRANSPORTS = ('device', 'double')
+
+#: One line per hardware configuration value (the ROS parameter descriptions).
+CONFIG_TEXT = {
+    'address': 'IP address or host name of the Pulse Streamer.',
+    'laser_channel': 'Digital output of the laser (AOM driver TTL), 0..7.',
+    'mw_switch_channel': 'Digital output of the microwave switch, 0..7.',
+    'counter_gate_channel': 'Digital output of the photon counter gate, 0..7.',
+    'sync_channel': 'Digital output of the shot marker, 0..7.',
+    'i_channel': 'Analog output to the I input of the IQ modulator, 0 or 1.',
+    'q_channel': 'Analog output to the Q input of the IQ modulator, 0 or 1.',
+    'laser_delay_s': 'Laser (AOM) delay, programmed edge to light at the sample [s].',
+    'mw_switch_delay_s': 'Microwave switch delay [s].',
+    'counter_gate_delay_s': 'Counter gate delay [s].',
+    'sync_delay_s': 'Shot marker delay [s].',
+    'iq_delay_s': 'I/Q path delay [s].',
+    'pulse_mode': "x-rotations: 'amplitude' (in t_p, amplitude scaled) or 'duration'.",
+    'rabi_frequency_hz': 'Rabi frequency at rabi_amplitude_v [Hz].',
+    'rabi_amplitude_v': 'I/Q amplitude of the Rabi calibration and of duration pulses [V].',
+    'amplitude_limit_v': 'Largest |I| and |Q| programmed [V] (<= 1).',
+    'iq_phase_sign': 'Sign s of I = A cos(s phi), Q = A sin(s phi): +1 or -1.',
+    'iq_settle_s': 'I/Q set this long before the switch opens [s].',
+    'iq_hold_s': 'I/Q held this long after the switch closes [s].',
+    'mw_source_frequency_hz': 'Carrier frequency of the microwave source [Hz].',
+    'max_detuning_hz': 'Largest |f_mw - f_source| played by phase advance [Hz].',
+    'laser_mw_guard_s': 'Least time between laser and microwaves at the sample [s].',
+    'gate_start_s': 'Counter gate start after the readout laser edge [s].',
+    'gate_length_s': 'Counter gate length [s] (0: to the end of the readout).',
+    'sync_pulse_s': 'Length of the shot marker [s].',
+    'min_digital_pulse_s': 'Shortest digital level the device plays [s].',
+    'min_analog_segment_s': 'Shortest analog level the device plays [s].',
+    'max_sequence_steps': 'Most steps of one streamed sequence.',
+}
+_DEFAULTS = HardwareConfig()
+#: Parameters of the node.
+PARAMETERS: Dict[str, ParameterSpec] = {
+    f.name: ParameterSpec(getattr(_DEFAULTS, f.name), CONFIG_TEXT[f.name], read_only=True)
+    for f in fields(HardwareConfig)}
+PARAMETERS.update({
+    'transport': ParameterSpec('device', "'device' (the Pulse Streamer at address) or "
+                               "'double' (fake device and simulated sample: a dry run).",
+                               read_only=True),
+    'counter_class': ParameterSpec('', "'module:Class' of the photon counter (a "
+                                   'nv_pulse_streamer.device.Counter, built as Class(config)); '
+                                   'needed with transport device.', read_only=True),
+    **LIMIT_PARAMETERS,
+    'shots_per_batch': SHOTS_PER_BATCH,
+    'double_true_temperature_k': ParameterSpec(
+        305.0, 'transport double: true temperature of the simulated sample at lab time 0 [K].',
+        (200.0, 400.0), read_only=True),
+    'double_ramp_k_per_s': ParameterSpec(
+        0.0, 'transport double: linear ramp of the true temperature [K/s].', (-100.0, 100.0),
+        read_only=True),
+    'double_seed': ParameterSpec(0, 'transport double: seed of the simulated counts.',
+                                 (0, 2 ** 31 - 1), read_only=True),
+    'double_time_scale': ParameterSpec(
+        1.0, 'transport double: lab seconds per wall second (0: as fast as possible).',
+        (0.0, 1e6), read_only=True),
+})
+
+
+def build_config(values: Dict[str, Any]) -> HardwareConfig:
+    """Return the hardware configuration of the parameter values ``values``."""
+    return HardwareConfig.from_dict(values, allow_extra=True)
+
+
+def load_counter(path: str, config: HardwareConfig) -> Counter:
+    """Import ``'module:Class'`` and return ``Class(config)`` (a :class:`Counter`)."""
+    module_name, _, class_name = path.partition(':')
+    if not module_name or not class_name:
+        raise FieldError('counter_class', f"expected 'module:Class', got {path!r}")
+    try:
+        factory = getattr(importlib.import_module(module_name), class_name)
+    except (ImportError, AttributeError) as error:
+        raise FieldError('counter_class', f'cannot import {path!r}: {error}') from None
+    counter = factory(config)
+    if not isinstance(counter, Counter):
+        raise FieldError('counter_class', f'{path!r} made a {type(counter).__name__}, '
+                         f'not a nv_pulse_streamer.device.Counter')
+    return counter
+
+
+def check_parameters(values: Dict[str, Any]) -> None:
+    """Check the node's parameter values together (the ``declare_parameters`` check)."""
+    build_config(values)
+    build_limits(values)
+    check_shots_per_batch(values)
+    if values['transport'] not in TRANSPORTS:
+        raise FieldError('transport', f'expected one of {list(TRANSPORTS)}, got '
+                         f'{values["transport"]!r}')
+    if values['transport'] == 'device':
+        if not values['address']:
+            raise FieldError('address', 'expected the Pulse Streamer address with transport '
+                             'device')
+        if not values['counter_class']:
+            raise FieldError('counter_class', "expected 'module:Class' of a Counter with "
+                             'transport device (see docs/pulse_streamer.md)')
+
+
+class PulseStreamerNode(Node):
+    """Receives pulse programs, plays them on a Pulse Streamer, publishes the counts."""
+
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__('nv_pulse_streamer', namespace='nv', **node_options)
+        values = declare_parameters(self, PARAMETERS, check=check_parameters)
+        config = build_config(values)
+        self._double = values['transport'] == 'double'
+        if self._double:
+            transport = FakePulseStreamer(time_scale=values['double_time_scale'])
+            kind = 'ramp' if values['double_ramp_k_per_s'] else 'constant'
+            options = {'rate_k_per_s': values['double_ramp_k_per_s']} if kind == 'ramp' else {}
+            sample = make_sample(make_trajectory(
+                kind, temperature_k=values['double_true_temperature_k'], **options),
+                np.random.default_rng(values['double_seed']))
+            counter: Counter = SimulatedCounter(transport, sample, config)
+        else:
+            try:
+                counter = load_counter(values['counter_class'], config)
+            except FieldError as error:
+                self.destroy_node()
+                raise DeviceError(str(error)) from None
+            transport = PulseStreamerTransport(config.address)
+        self._backend = PulseStreamerBackend(config, transport, counter,
+                                             limits=build_limits(values))
+        self._shots_per_batch = values['shots_per_batch']
+        self.instance_id = uuid.uuid4().hex
+        self._frame_id = self.get_namespace().strip('/')
+        self._program_id = ''
+        self._running_id = ''
+        self._accepted = 0
+        self._rejected = 0
+        self._rejected_kinds: Dict[str, int] = {}
+        self._fault = ''
+        self._rate_mark = (time.monotonic(), 0, 0)
+        self._shots_total = 0
+        self._status_pub = self.create_publisher(ProgramStatus, 'program_status', STATUS_QOS)
+        self._counts_pub = self.create_publisher(PhotonCounts, 'counts', COUNTS_QOS)
+        self._true_pub = (self.create_publisher(Temperature, 'sim/true_temperature',
+                                                COUNTS_QOS) if self._double else None)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                                      DEFAULT_QOS)
+        self._program_sub = self.create_subscription(PulseProgramMsg, 'program',
+                                                     self._on_program,
+                                                     PROGRAM_SUBSCRIPTION_QOS)
+        self._batch_timer = self.create_timer(TICK_S, self._on_tick)
+        self._diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S,
+                                                    self._publish_diagnostics)
+        self.get_logger().info(
+            f'pulse_streamer started: instance {self.instance_id}, transport '
+            f'{values["transport"]}' + ('' if self._double else f' at {config.address}')
+            + f', listening on {self._program_sub.topic_name}')
+
+    def _on_program(self, msg: PulseProgramMsg) -> None:
+        verdict = judge_program(msg)
+        if verdict.accepted:
+            try:
+                self._backend.arm(verdict.program)
+            except NVCoreError as error:     # limits, rate, interlock, device checks
+                verdict = ProgramVerdict(None, error)
+        status = program_status_to_msg(msg, verdict)
+        status.header.stamp = self.get_clock().now().to_msg()
+        if verdict.accepted:
+            status.reason = played_text(self._backend.armed, self._backend.compiled)
+            self._fault = ''
+            self._accepted += 1
+            self._program_id = str(msg.program_id)
+            self.get_logger().info(f'accepted program {msg.program_id!r}'
+                                   + (f': {status.reason}' if status.reason else ''))
+        else:
+            self._rejected += 1
+            kind = str(getattr(verdict.error, 'field', '')) or type(verdict.error).__name__
+            seen = self._rejected_kinds.get(kind, 0)
+            self._rejected_kinds[kind] = seen + 1
+            if not seen:
+                self.get_logger().warning(
+                    f'rejected program {msg.program_id!r}: {verdict.error} (further '
+                    f'rejections for {kind!r} are counted on /diagnostics, not logged)')
+        self._status_pub.publish(status)
+
+    def _on_tick(self) -> None:
+        if self._fault:
+            return
+        backend = self._backend
+        try:
+            if backend.running:
+                if not backend.finished():
+                    return
+                report = backend.running_report
+                self._publish_batch(report, backend.collect())
+            if backend.armed is not None:
+                backend.start(self._shots_per_batch or None)
+                self._running_id = self._program_id
+        except DeviceError as error:
+            backend.abandon()
+            self._fault = str(error)
+            self.get_logger().error(f'stopped: {error} (a new program retries)')
+
+    def _publish_batch(self, report, batch) -> None:
+        counts = photon_counts_to_msg(
+            report.program, batch.histogram, batch_seq=batch.batch_seq,
+            backend_instance_id=self.instance_id, lab_time_start_s=batch.lab_start_s,
+            lab_time_end_s=batch.lab_end_s, program_id=self._running_id)
+        counts.header.stamp = self.get_clock().now().to_msg()
+        counts.header.frame_id = self._frame_id
+        self._counts_pub.publish(counts)
+        self._shots_total += batch.shots
+        sampled = getattr(self._backend.counter, 'last_batch', None)
+        if self._true_pub is not None and sampled is not None:
+            true = Temperature()
+            true.header.stamp = lab_time_msg(0.5 * (batch.lab_start_s + batch.lab_end_s))
+            true.header.frame_id = self._frame_id
+            true.temperature = sampled.true_temperature_k - ZERO_CELSIUS_K
+            self._true_pub.publish(true)
+
+    def _publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        then, batches0, shots0 = self._rate_mark
+        batches, shots = self._backend.batch_seq, self._shots_total
+        self._rate_mark = (now, batches, shots)
+        wall_s = max(now - then, 1e-9)
+        level = DiagnosticStatus.OK
+        if self._backend.armed is None:
+            text = 'idle: no program yet'
+        else:
+            text = (f'running program {self._program_id!r}, {batches} batches, lab time '
+                    f'{self._backend.lab_time_s:.6g} s, {(batches - batches0) / wall_s:.4g} '
+                    f'batches/s, {(shots - shots0) / wall_s:.4g} shots/s, period '
+                    f'{self._backend.compiled.period_ns} ns')
+        if self._fault:
+            level = DiagnosticStatus.ERROR
+            text = f'stopped: {self._fault}; {text}'
+        rejected = ', '.join(f'{k}: {n}' for k, n in sorted(self._rejected_kinds.items()))
+        text += (f'; {self._accepted} programs accepted, {self._rejected} rejected'
+                 + (f' ({rejected})' if rejected else ''))
+        if self._double:
+            text += '; transport double (no hardware)'
+        self._diagnostics_pub.publish(health(self, level, text, 'nv_pulse_streamer'))
+
+    def destroy_node(self) -> None:
+        """Set the device's outputs to 0 (laser and microwaves off), then destroy the node."""
+        backend = getattr(self, '_backend', None)
+        if backend is not None:
+            try:
+                backend.close()
+            except DeviceError as error:
+                self.get_logger().error(f'closing the device: {error}')
+        super().destroy_node()
+
+
+def main(args: Optional[List[str]] = None) -> int:
+    """Entry point of ``ros2 run nv_pulse_streamer pulse_streamer``."""
+    return run_node(PulseStreamerNode, program=PROGRAM, description=DESCRIPTION,
+                    parameters=PARAMETERS, args=args, fatal_errors=(DeviceError,))
+
+
+if __name__ == '__main__':
+    sys.exit(main())

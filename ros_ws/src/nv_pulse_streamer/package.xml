@@ -1,0 +1,33 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>nv_pulse_streamer</name>
+  <version>0.1.0</version>
+  <description>
+    Hardware backend of the NV thermometry suite for a Swabian Pulse Streamer 8/2: compiles
+    pulse programs into pulsestreamer sequences (ROS-free), validates them for the device and
+    drives it behind the backend topics (the pulse_streamer node), with transport and counter
+    doubles for offline runs. The vendor client is the pip package pulsestreamer.
+  </description>
+  <maintainer email="maintainers@nv-suite.invalid">NV thermometry suite maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>nv_bridge</exec_depend>
+  <exec_depend>nv_core</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>nv_msgs_py</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+
+  <test_depend>ament_copyright</test_depend>
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
