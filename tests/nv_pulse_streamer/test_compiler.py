@@ -42,7 +42,7 @@ F_SOURCE_HZ = 2.87e9
 GOLDEN = HardwareConfig(laser_delay_s=300e-9, mw_switch_delay_s=20e-9, iq_delay_s=10e-9,
                         iq_settle_s=20e-9, iq_hold_s=10e-9, laser_mw_guard_s=100e-9,
                         rabi_frequency_hz=10e6, rabi_amplitude_v=0.5, amplitude_limit_v=0.5,
-                        mw_source_frequency_hz=F_SOURCE_HZ)
+                        mw_source_frequency_hz=F_SOURCE_HZ, max_detuning_hz=5e6)
 TIMING = {'t_init_s': 2e-6, 't_read_s': 300e-9, 't_p_s': 50e-9, 'mw_frequency_hz': F_SOURCE_HZ}
 LSB = 1.0 / ANALOG_FULL_SCALE
 
@@ -230,7 +230,8 @@ class TestVirtualZ:
         config = HardwareConfig(pulse_mode=mode, iq_phase_sign=sign, amplitude_limit_v=1.0,
                                 rabi_amplitude_v=1.0, rabi_frequency_hz=20e6,
                                 laser_delay_s=400e-9, mw_switch_delay_s=30e-9,
-                                iq_delay_s=12e-9, mw_source_frequency_hz=F_SOURCE_HZ)
+                                iq_delay_s=12e-9, mw_source_frequency_hz=F_SOURCE_HZ,
+                                max_detuning_hz=5e6)
         program = random_program(rng, depth, zero_block=zero_block)
         compiled = compile_program(program, config)
         played = compiled.program
@@ -254,7 +255,8 @@ class TestVirtualZ:
         rng = np.random.default_rng(7)
         program = random_program(rng, 3)
         config = HardwareConfig(mw_source_frequency_hz=F_SOURCE_HZ, amplitude_limit_v=1.0,
-                                rabi_amplitude_v=1.0, rabi_frequency_hz=20e6)
+                                rabi_amplitude_v=1.0, rabi_frequency_hz=20e6,
+                                max_detuning_hz=5e6)
         compiled = compile_program(program, config)
         wrong = HardwareConfig(**{**config.to_dict(), 'iq_phase_sign': -1})
         pulses = decode(compiled.sequence, wrong).pulses
@@ -279,7 +281,8 @@ class TestPlayedProgram:
         rng = np.random.default_rng(3)
         config = HardwareConfig(pulse_mode=mode, amplitude_limit_v=1.0, rabi_amplitude_v=1.0,
                                 rabi_frequency_hz=20e6, laser_delay_s=200e-9,
-                                mw_source_frequency_hz=F_SOURCE_HZ)
+                                mw_source_frequency_hz=F_SOURCE_HZ,
+                                max_detuning_hz=5e6)
         program = random_program(rng, 6)
         compiled = compile_program(program, config)
         decoded = played_program(decode(compiled.sequence, config), config)

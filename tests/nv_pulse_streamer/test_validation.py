@@ -681,12 +681,15 @@ class TestCounterGateErrors:
 
 
 # ---------------------------------------------------------------- 10. drive frequency
+MAX_DETUNING = CONFIG.max_detuning_hz
+
+
 class TestDriveFrequency:
     """A drive frequency up to max_detuning_hz from the source's carrier passes."""
 
     @pytest.mark.parametrize('detuning_hz', [
-        pytest.param(5e6, id='+max'),
-        pytest.param(-5e6, id='-max'),
+        pytest.param(MAX_DETUNING, id='+max'),
+        pytest.param(-MAX_DETUNING, id='-max'),
         pytest.param(0.0, id='resonant'),
     ])
     def test_within_detuning(self, detuning_hz):
@@ -698,8 +701,8 @@ class TestDriveFrequencyErrors:
     """A drive frequency beyond max_detuning_hz names mw_frequency_hz."""
 
     @pytest.mark.parametrize('detuning_hz', [
-        pytest.param(5e6 + 1.0, id='+max+1Hz'),
-        pytest.param(-5e6 - 1.0, id='-max-1Hz'),
+        pytest.param(MAX_DETUNING + 1.0, id='+max+1Hz'),
+        pytest.param(-MAX_DETUNING - 1.0, id='-max-1Hz'),
         pytest.param(100e6, id='far'),
     ])
     def test_beyond_detuning(self, detuning_hz):

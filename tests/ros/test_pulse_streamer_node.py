@@ -19,8 +19,9 @@ The closed loop of the demo with the driver in place of the simulated backend (s
 ``pulse_streamer`` with ``transport:=double`` + estimator): the fake device plays the compiled
 sequences, the counter double returns the counts of a simulated sample for what was played
 (decoded from the sequence), and the estimate converges on the true temperature as it does
-with the simulated backend. Also: a program the device cannot play is rejected with the field
-on ``program_status`` and the node keeps running; a device transport without a counter is
+with the simulated backend (the same loop is run on it too). Also: a program the device
+cannot play is rejected with the field on ``program_status`` and the node keeps running; a
+device error stops the batches until a new program; a device transport without a counter is
 refused at start.
 """
 
@@ -43,6 +44,8 @@ pytestmark = pytest.mark.serial
 CONFIG = Path(get_package_share_directory('nv_pulse_streamer')) / 'config' / \
     'pulse_streamer.yaml'
 TRUE_K = 305.3
+#: Converged: the posterior standard deviation below this [K] (~0.004 K after 40 batches).
+CONVERGED_K = 0.006
 ZERO_C = 273.15
 #: The shipped configuration, with a drive fast enough for the localisation's first stages
 #: (pulse centres >= 16 ns apart: 10 ns pulses at 50 MHz, a 2 ns I/Q settle and hold) and a
@@ -55,38 +58,59 @@ SEQUENCER = ('-p', 'protocol:=qsp', '-p', 'depth:=3', '-p', 't_p_s:=10.0e-9', '-
              'shots:=20000', '-p', 'search_low_k:=300.0', '-p', 'search_high_k:=310.0')
 
 
-def test_the_loop_converges_with_the_driver_and_its_doubles(ros_processes, ros_probe):
-    estimates = ros_probe.subscribe(TemperatureEstimate, '/nv/estimate', RESULTS_QOS)
-    statuses = ros_probe.subscribe(ProgramStatus, '/nv/program_status', STATUS_QOS)
-    counts = ros_probe.subscribe(PhotonCounts, '/nv/counts', COUNTS_QOS)
-    truth = ros_probe.subscribe(Temperature, '/nv/sim/true_temperature', COUNTS_QOS)
-    driver = ros_processes.start('nv_pulse_streamer', 'pulse_streamer', *DOUBLE)
+def _run_loop(ros_processes, ros_probe, backend):
+    """Run the loop on ``backend`` (the driver or the simulated one); return what it did."""
+    inboxes = {'estimates': (TemperatureEstimate, '/nv/estimate', RESULTS_QOS),
+               'statuses': (ProgramStatus, '/nv/program_status', STATUS_QOS),
+               'counts': (PhotonCounts, '/nv/counts', COUNTS_QOS),
+               'truth': (Temperature, '/nv/sim/true_temperature', COUNTS_QOS)}
+    got = {name: ros_probe.subscribe(*spec) for name, spec in inboxes.items()}
+    if backend == 'pulse_streamer':
+        started = ros_processes.start('nv_pulse_streamer', 'pulse_streamer', *DOUBLE)
+    else:
+        started = ros_processes.start('nv_sim_backend', 'sim_backend', '-p',
+                                      f'true_temperature_k:={TRUE_K}', '-p', 'seed:=5')
     for topic in ('/nv/program_status', '/nv/counts', '/nv/sim/true_temperature'):
         ros_probe.wait_for_publishers(topic)
     estimator = ros_processes.start('nv_estimator', 'estimator', '-p', 'prior_low_k:=300.0',
                                     '-p', 'prior_high_k:=310.0')
     sequencer = ros_processes.start('nv_sequencer', 'sequencer', *SEQUENCER)
     sequencer.wait_for_log('fringe localised', timeout=60.0)
-    localised = len(estimates)
-    ros_probe.spin_until(lambda: len(estimates) >= localised + 40, timeout=60.0,
-                         what='40 estimates after the hand-over')
+    estimates = got['estimates'].messages
+    ros_probe.spin_until(lambda: estimates and estimates[-1].std_k < CONVERGED_K,
+                         timeout=60.0, what=f'an estimate with std < {CONVERGED_K} K')
+    for process in (started, estimator, sequencer):
+        assert process.returncode is None, process.log()
+    ros_processes.stop_all()
+    return {name: inbox.messages for name, inbox in got.items()}
+
+
+def test_the_loop_converges_with_the_driver_and_its_doubles(ros_processes, ros_probe):
+    run = _run_loop(ros_processes, ros_probe, 'pulse_streamer')
     # Every program the loop sent was playable: accepted, none rejected.
-    assert statuses.messages and all(s.accepted for s in statuses.messages), \
-        [(s.program_id, s.field, s.reason) for s in statuses.messages if not s.accepted]
+    assert run['statuses'] and all(s.accepted for s in run['statuses']), \
+        [(s.program_id, s.field, s.reason) for s in run['statuses'] if not s.accepted]
     # The counts carry the program as played (tau in whole ns) and contiguous lab time.
-    assert {round(c.program.tau_s * 1e9, 6) % 1.0 for c in counts.messages} == {0.0}
-    seqs = [c.batch_seq for c in counts.messages]
+    assert {round(c.program.tau_s * 1e9, 6) % 1.0 for c in run['counts']} == {0.0}
+    seqs = [c.batch_seq for c in run['counts']]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
-    assert {round(t.temperature + ZERO_C, 9) for t in truth.messages} == {TRUE_K}
-    hold = estimates.messages[-20:]
-    covered = [e.credible_low_k <= TRUE_K <= e.credible_high_k for e in hold]
-    assert sum(covered) >= 0.8 * len(covered), sum(covered)
-    last = hold[-1]
-    assert last.modes == 1
-    assert abs(last.mean_k - TRUE_K) < 4.0 * last.std_k
-    assert last.std_k < 0.01
-    for process in (driver, estimator, sequencer):
-        assert process.returncode is None
+    ends = [c.lab_time_end_s for c in run['counts']]
+    assert all(b.lab_time_start_s == a for a, b in zip(ends, run['counts'][1:]))
+    assert {round(t.temperature + ZERO_C, 9) for t in run['truth']} == {TRUE_K}
+    # Converged: one mode, within 4 standard deviations of the truth (the statistics of
+    # many seeded runs, unbiased and honest, are in tests/nv_pulse_streamer/
+    # test_closed_loop_doubles.py; here one run of real processes, whose timing no seed
+    # fixes: the last 20 estimates are strongly correlated, so no coverage count).
+    last = run['estimates'][-1]
+    assert last.modes == 1 and last.main_mode_probability > 0.99
+    assert abs(last.mean_k - TRUE_K) < 4.0 * last.std_k, (last.mean_k, last.std_k)
+    # As with the simulated backend: the same loop on it converges with about as many shots
+    # (same programs, same shots per batch).
+    sim = _run_loop(ros_processes, ros_probe, 'sim_backend')
+    sim_last = sim['estimates'][-1]
+    assert abs(sim_last.mean_k - TRUE_K) < 4.0 * sim_last.std_k
+    assert 0.5 < last.shots_used / sim_last.shots_used < 2.0, \
+        (last.shots_used, sim_last.shots_used)
 
 
 def test_a_program_the_device_cannot_play_is_rejected_with_its_field(ros_processes,
@@ -124,3 +148,47 @@ def test_a_device_transport_needs_a_counter(ros_domain):
                           capture_output=True, text=True, timeout=60, env=ros_domain.env)
     assert done.returncode == 2, done.stderr
     assert 'counter_class' in done.stderr
+
+
+def test_a_device_error_stops_the_batches_until_a_new_program(ros_context, monkeypatch):
+    # In-process, the executor replaced by direct callback calls: batches run, the device
+    # fails (stream), the node reports it at ERROR and stays up; a new program retries.
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from nv_pulse_streamer.pulse_streamer_node import PulseStreamerNode
+    from rclpy.parameter import Parameter
+
+    overrides = [Parameter('transport', value='double'),
+                 Parameter('double_time_scale', value=0.0)]
+    node = PulseStreamerNode(context=ros_context, parameter_overrides=overrides,
+                             start_parameter_services=False)
+    published = {'counts': [], 'status': [], 'diagnostics': []}
+    monkeypatch.setattr(node._counts_pub, 'publish', published['counts'].append)
+    monkeypatch.setattr(node._status_pub, 'publish', published['status'].append)
+    monkeypatch.setattr(node._diagnostics_pub, 'publish', published['diagnostics'].append)
+    f_mw = resonant_frequency_hz(305.0)
+    try:
+        node._on_program(program_to_msg(ramsey(1e-6, 0.0, mw_frequency_hz=f_mw, shots=1000),
+                                        program_id='a'))
+        for _ in range(4):
+            node._on_tick()
+        assert len(published['counts']) == 3
+        node._backend.transport.fail = 'stream'
+        node._on_tick()                             # collects batch 3, then stream fails
+        node._on_tick()
+        assert len(published['counts']) == 4
+        node._publish_diagnostics()
+        status = published['diagnostics'][-1].status[0]
+        assert status.level == DiagnosticStatus.ERROR
+        assert 'stopped: fake Pulse Streamer: stream failed' in status.message
+        node._backend.transport.fail = ''
+        node._on_program(program_to_msg(ramsey(1e-6, 0.0, mw_frequency_hz=f_mw, shots=1000),
+                                        program_id='b'))
+        node._on_tick()
+        node._on_tick()
+        assert [c.program.program_id for c in published['counts']][-1] == 'b'
+        assert [c.batch_seq for c in published['counts']] == list(range(5))
+        node._publish_diagnostics()
+        assert published['diagnostics'][-1].status[0].level == DiagnosticStatus.OK
+    finally:
+        node.destroy_node()
+    assert node._backend.transport.closed            # outputs to 0 on the way out

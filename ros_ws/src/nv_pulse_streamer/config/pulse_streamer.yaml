@@ -21,6 +21,10 @@
     # The device (transport "device") or the doubles (transport "double": a dry run).
     address: "192.168.1.100"
     transport: "device"
+    # The photon counter ("module:Class" of a nv_pulse_streamer.device.Counter, built as
+    # Class(config)): your time tagger or DAQ adapter (docs/pulse_streamer.md, "The counter").
+    # Needed with transport "device"; unused by "double".
+    counter_class: ""
     # Digital outputs 0..7 and analog outputs 0, 1 (the source's I and Q inputs).
     laser_channel: 0
     mw_switch_channel: 1
@@ -44,7 +48,7 @@
     iq_hold_s: 10.0e-9
     # The source's carrier; programs within max_detuning_hz of it are played by phase advance.
     mw_source_frequency_hz: 2856536282.0
-    max_detuning_hz: 5.0e+6
+    max_detuning_hz: 2.0e+6
     laser_mw_guard_s: 0.0
     # The counter gate inside the readout window (gate_length_s 0: to the window's end).
     gate_start_s: 0.0

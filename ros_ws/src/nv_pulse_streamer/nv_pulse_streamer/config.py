@@ -99,7 +99,10 @@ class HardwareConfig:
         Carrier (LO) frequency of the microwave source [Hz]; the default is resonant at
         305 K for the paper's sensor.
     max_detuning_hz
-        Largest |f_mw - f_source| of a program realised by phase advance [Hz].
+        Largest |f_mw - f_source| of a program realised by phase advance [Hz]. The pulses are
+        played at the carrier, so they are detuned by up to this from a resonant drive: keep
+        it well below ``rabi_frequency_hz`` (default 2 MHz, 0.2 f_Rabi: a pi pulse then
+        inverts ~96 %; the model and the doubles do not include this error).
     laser_mw_guard_s
         Least time between the laser and the microwaves at the sample [s] (the AOM's fall
         time; 0 allows back to back): the program's ``t_dead_s`` must cover it before the
@@ -138,7 +141,7 @@ class HardwareConfig:
     iq_settle_s: float = 20e-9
     iq_hold_s: float = 10e-9
     mw_source_frequency_hz: float = round(resonant_frequency_hz(305.0))
-    max_detuning_hz: float = 5e6
+    max_detuning_hz: float = 2e6
     laser_mw_guard_s: float = 0.0
     gate_start_s: float = 0.0
     gate_length_s: float = 0.0

@@ -39,7 +39,7 @@ import time
 from typing import Callable, Optional
 
 import numpy as np
-from nv_core.errors import LimitError, NotArmedError
+from nv_core.errors import InterlockError, LimitError, NotArmedError
 from nv_core.programs import PulseProgram
 from nv_core.simulation import (apply_limits, ArmReport, Backend, BackendLimits, Batch,
                                 microwave_duty, optical_duty)
@@ -151,13 +151,25 @@ class PulseStreamerBackend(Backend):
     :class:`nv_core.simulation.Backend` on a Pulse Streamer (see the module docstring).
 
     ``clock`` is the wall clock of the rate of programs. Lab time advances by N t_cyc per
-    batch of N shots, t_cyc the played program's cycle (the device's period).
+    batch of N shots, t_cyc the played program's cycle (the device's period); with
+    ``lab_clock`` (seconds, e.g. :func:`time.monotonic`) a batch starts at the later of the
+    previous batch's end and the clock's time of its start (from the first batch on), so the
+    time between batches (upload, start, counter read-out) counts as lab time too, as it
+    does for a real sample that drifts meanwhile.
+
+    The interlock is applied to the program as requested (:func:`nv_core.simulation.apply_limits`)
+    and again to what the device plays: the duties of the compiled shot (laser windows and the
+    microwave pulses as played, over the period), so that ``'duration'`` pulses longer than t_p
+    or a rounded tau cannot pass a ceiling unnoticed.
     """
 
     def __init__(self, config: HardwareConfig, transport: Transport, counter: Counter, *,
                  limits: Optional[BackendLimits] = None, lab_time_s: float = 0.0,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 lab_clock: Optional[Callable[[], float]] = None) -> None:
         self.config = config
+        self._lab_clock = lab_clock
+        self._lab_origin: Optional[float] = None
         self.transport = transport
         self.counter = counter
         self._limits = limits if limits is not None else BackendLimits()
@@ -213,7 +225,7 @@ class PulseStreamerBackend(Backend):
         """
         limited = apply_limits(program, self._limits)
         now = self._rate.check()
-        compiled = compile_program(limited.program, self.config)
+        compiled = self._compile(limited.program)
         played = compiled.program
         self._rate.record(now)
         self._compiled = compiled
@@ -223,6 +235,29 @@ class PulseStreamerBackend(Backend):
             optical_duty=optical_duty(played), microwave_duty=microwave_duty(played),
             cycle_time_s=played.cycle_time_s, content_hash=played.content_hash())
         return self._armed
+
+    def _compile(self, program: PulseProgram) -> CompiledProgram:
+        # Compile, then the interlock on the shot as played (stretching the idle time again if
+        # that is the policy).
+        compiled = compile_program(program, self.config)
+        limits = self._limits
+        period_s = compiled.period_ns * 1e-9
+        laser_s = 1e-9 * sum(off - on for on, off in compiled.played.windows['laser'])
+        pulses_s = 1e-9 * sum(p.off_ns - p.on_ns for p in compiled.pulses)
+        needed = max(laser_s / limits.optical_duty_max, pulses_s / limits.microwave_duty_max)
+        if needed <= period_s * (1.0 + 1e-12):
+            return compiled
+        if limits.on_duty_violation == 'reject':
+            for name, busy, ceiling in (('optical_duty', laser_s, limits.optical_duty_max),
+                                        ('microwave_duty', pulses_s,
+                                         limits.microwave_duty_max)):
+                if busy / period_s > ceiling:
+                    raise InterlockError(
+                        name, f'{busy / period_s:.6g} as played ({busy * 1e9:.6g} ns of '
+                        f'{compiled.period_ns} ns) exceeds the ceiling {ceiling:.6g}; a '
+                        f't_dose_s >= {needed:.6g} s meets it')
+        return compile_program(program.replace(t_dose_s=math.ceil(needed * 1e9) * 1e-9),
+                               self.config)
 
     def start(self, shots: Optional[int] = None) -> int:
         """Stream ``shots`` shots (default the program's) and start them; return ``shots``."""
@@ -240,6 +275,11 @@ class PulseStreamerBackend(Backend):
         self.transport.stream(compiled.sequence, shots)
         self.counter.start(shots)
         self.transport.start_now()
+        if self._lab_clock is not None:
+            now = self._lab_clock()
+            if self._lab_origin is None:
+                self._lab_origin = now - self._lab_time_s
+            self._lab_time_s = max(self._lab_time_s, now - self._lab_origin)
         self._running = (report, compiled, shots)
         return shots
 

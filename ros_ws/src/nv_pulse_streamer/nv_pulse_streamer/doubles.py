@@ -35,7 +35,7 @@ from nv_core.simulation import BackendLimits, Batch, SimulatedSensor
 
 from .config import HardwareConfig
 from .device import Counter, Transport
-from .errors import DeviceError
+from .errors import CompileError, DeviceError
 from .played import decode, played_program
 
 
@@ -117,7 +117,12 @@ class SimulatedCounter(Counter):
         if sequence is None:
             raise DeviceError('simulated counter: nothing streamed')
         if self._key is not sequence:
-            self.sensor.arm(played_program(decode(sequence, self.config), self.config))
+            try:
+                program = played_program(decode(sequence, self.config), self.config)
+            except CompileError as error:
+                raise DeviceError(f'simulated counter: the sample cannot be simulated for '
+                                  f'this sequence: {error}') from None
+            self.sensor.arm(program)
             self._key = sequence
         self._shots = int(shots)
 

@@ -37,7 +37,7 @@ from nv_core.programs import PulseProgram
 from .config import ANALOG_ROLES, DIGITAL_ROLES, HardwareConfig
 from .errors import CompileError
 
-#: Analog full scale of the device's 16-bit outputs (the client's conversion factor).
+#: Analog full scale of the client's conversion (the 8/2's DACs resolve 14 bits of it).
 ANALOG_FULL_SCALE = 0x7FFF
 
 Run = Tuple[int, int, float]
@@ -175,13 +175,24 @@ def played_program(played: Played, config: HardwareConfig, *,
     drive frequency is ``mw_source_frequency_hz``; ``t_init_s`` is the first laser window,
     ``t_read_s`` the first counter-gate window, ``t_dose_s`` the sequence length (so the
     cycle time is the device's period) and ``t_p_s`` 0 (the pulses' time is in the
-    spacing). A sequence with fewer than two pulses has no free evolution the model can
-    express: :class:`~nv_pulse_streamer.errors.CompileError` (field ``'mw_switch'``).
+    spacing). With fewer than two pulses there is no free evolution: depth 1 with the pulse
+    (if any) and an identity 1 ns later. Centres off a grid raise
+    :class:`~nv_pulse_streamer.errors.CompileError` (field ``'mw_switch'``).
     """
     pulses = played.pulses
+    laser, gate = played.windows['laser'], played.windows['counter_gate']
+    if not laser or not gate:
+        raise CompileError('laser' if not laser else 'counter_gate',
+                           'expected a laser and a counter-gate window')
+    timing = {'t_p_s': 0.0, 'mw_frequency_hz': config.mw_source_frequency_hz,
+              't_init_s': (laser[0][1] - laser[0][0]) * 1e-9,
+              't_read_s': (gate[0][1] - gate[0][0]) * 1e-9, 't_dead_s': 0.0,
+              't_dose_s': played.duration_ns * 1e-9}
     if len(pulses) < 2:
-        raise CompileError('mw_switch', f'expected at least 2 microwave pulses, got '
-                           f'{len(pulses)}')
+        # No free evolution between pulses: one block (or none) and an identity after 1 ns.
+        blocks = [(p.drive_phase_rad, p.beta_rad, -p.drive_phase_rad) for p in pulses]
+        blocks = (blocks + [(0.0, 0.0, 0.0)] * 2)[:2]
+        return PulseProgram(protocol='qsp', depth=1, tau_s=1e-9, euler_rad=blocks, **timing)
     centres = np.array([p.centre_ns for p in pulses])
     gaps = np.diff(centres)
     base = float(gaps.min())
@@ -196,12 +207,5 @@ def played_program(played: Played, config: HardwareConfig, *,
     for k, pulse in zip(index, pulses):
         phase = pulse.drive_phase_rad
         blocks[k] = (phase, pulse.beta_rad, -phase)
-    laser, gate = played.windows['laser'], played.windows['counter_gate']
-    if not laser or not gate:
-        raise CompileError('laser' if not laser else 'counter_gate',
-                           'expected a laser and a counter-gate window')
     return PulseProgram(protocol='qsp', depth=depth, tau_s=tau_ns * 1e-9, euler_rad=blocks,
-                        t_p_s=0.0, mw_frequency_hz=config.mw_source_frequency_hz,
-                        t_init_s=(laser[0][1] - laser[0][0]) * 1e-9,
-                        t_read_s=(gate[0][1] - gate[0][0]) * 1e-9, t_dead_s=0.0,
-                        t_dose_s=played.duration_ns * 1e-9)
+                        **timing)

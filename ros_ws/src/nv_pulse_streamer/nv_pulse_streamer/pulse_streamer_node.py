@@ -22,19 +22,23 @@ the simulated backend (a sequencer and an estimator cannot tell them apart):
 - publishes ``program_status`` (``nv_msgs_py/msg/ProgramStatus``), one per received program:
   rejected with the field and the reason (the message checks, the backend limits, the
   interlock, then the compiler's device checks), or accepted, the reason then saying what
-  the device plays differently (``accepted; played with tau_s 1.3e-08 -> 1.3e-08 s, t_dose_s
-  0 -> 4.75e-06 s (lead pad 300 ns), cycle x 1.07``)
+  the device plays differently (``accepted; played with tau_s 1.33333333e-06 -> 1.333e-06
+  s, cycle x 0.999842``; ``accepted; played with t_dose_s 0 -> 4.75e-06 s (lead pad 300
+  ns), cycle x 1.07955``)
 - publishes ``counts`` (``nv_msgs_py/msg/PhotonCounts``), one per batch, carrying the program
-  as played, the lab-time span (shots x the device's period), ``batch_seq`` and
-  ``backend_instance_id``
+  as played, the lab-time span (shots x the device's period; on the device a batch starts at
+  the node's monotonic clock, so the time between batches counts as lab time, as it does for
+  the sample; with the doubles batches are contiguous, as in the simulated backend),
+  ``batch_seq`` and ``backend_instance_id``
 - publishes ``/diagnostics`` once per second; with ``transport:=double`` also
   ``sim/true_temperature`` (evaluation only, as the simulated backend)
 
 Batches: an accepted program replaces the armed one at the next batch boundary; each batch
 streams the compiled shot with ``n_runs`` = ``shots_per_batch`` (0: the program's shots), starts
 it, and is collected when the device reports it finished (the timer polls; the executor keeps
-serving programs meanwhile). A device or counter error stops the batches, is logged once and
-reported at ERROR on ``/diagnostics`` until a new program is accepted (which retries). On exit
+serving programs meanwhile). A device or counter error (or a sequence the counter double cannot
+simulate) stops the batches, is logged once and reported at ERROR on ``/diagnostics`` until a
+new program is accepted (which retries). On exit
 the device's outputs are set to 0 (laser and microwaves off).
 
 Parameters (read at start): every field of :class:`nv_pulse_streamer.config.HardwareConfig`
@@ -211,8 +215,9 @@ class PulseStreamerNode(Node):
                 self.destroy_node()
                 raise DeviceError(str(error)) from None
             transport = PulseStreamerTransport(config.address)
-        self._backend = PulseStreamerBackend(config, transport, counter,
-                                             limits=build_limits(values))
+        self._backend = PulseStreamerBackend(
+            config, transport, counter, limits=build_limits(values),
+            lab_clock=None if self._double else time.monotonic)
         self._shots_per_batch = values['shots_per_batch']
         self.instance_id = uuid.uuid4().hex
         self._frame_id = self.get_namespace().strip('/')
@@ -281,7 +286,7 @@ class PulseStreamerNode(Node):
             if backend.armed is not None:
                 backend.start(self._shots_per_batch or None)
                 self._running_id = self._program_id
-        except DeviceError as error:
+        except NVCoreError as error:         # the device, the counter, a double's model
             backend.abandon()
             self._fault = str(error)
             self.get_logger().error(f'stopped: {error} (a new program retries)')
