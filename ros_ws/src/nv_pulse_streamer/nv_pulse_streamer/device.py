@@ -34,16 +34,15 @@ device.
 
 import abc
 import math
-import numbers
 import time
 from typing import Callable, Optional
 
 import numpy as np
-from nv_core.errors import InterlockError, LimitError, NotArmedError
+from nv_core.errors import InterlockError, NotArmedError
 from nv_core.programs import PulseProgram
 from nv_core.simulation import (apply_limits, ArmReport, Backend, BackendLimits, Batch,
                                 microwave_duty, optical_duty)
-from nv_core.simulation.backend import ProgramRateLimiter
+from nv_core.simulation.backend import batch_shots, ProgramRateLimiter
 
 from .compiler import compile_program, CompiledProgram
 from .config import HardwareConfig
@@ -266,12 +265,7 @@ class PulseStreamerBackend(Backend):
         if self._running is not None:
             raise DeviceError('a batch is already running: collect it first')
         report, compiled = self._armed, self._compiled
-        shots = report.program.shots if shots is None else shots
-        if (isinstance(shots, bool) or not isinstance(shots, numbers.Integral)
-                or not 1 <= shots <= self._limits.max_shots_per_batch):
-            raise LimitError('shots', f'expected an integer in [1, '
-                             f'{self._limits.max_shots_per_batch}], got {shots!r}')
-        shots = int(shots)
+        shots = batch_shots(shots, report.program, self._limits)
         self.transport.stream(compiled.sequence, shots)
         self.counter.start(shots)
         self.transport.start_now()

@@ -65,14 +65,12 @@ import uuid
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
+from nv_bridge.backend_node import counts_msg, ProgramDesk, true_temperature_msg
 from nv_bridge.backend_parameters import (build_limits, check_shots_per_batch,
                                           LIMIT_PARAMETERS, SHOTS_PER_BATCH)
-from nv_bridge.conversions import (judge_program, lab_time_msg, photon_counts_to_msg,
-                                   program_status_to_msg, ProgramVerdict)
 from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, run_node
 from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, PROGRAM_SUBSCRIPTION_QOS, STATUS_QOS
 from nv_core.errors import FieldError, NVCoreError
-from nv_core.parameters import ZERO_CELSIUS_K
 from nv_core.simulation import make_trajectory
 from nv_msgs_py.msg import PhotonCounts, ProgramStatus
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
@@ -223,9 +221,7 @@ class PulseStreamerNode(Node):
         self._frame_id = self.get_namespace().strip('/')
         self._program_id = ''
         self._running_id = ''
-        self._accepted = 0
-        self._rejected = 0
-        self._rejected_kinds: Dict[str, int] = {}
+        self._desk = ProgramDesk(self.get_logger())
         self._fault = ''
         self._rate_mark = (time.monotonic(), 0, 0)
         self._shots_total = 0
@@ -247,30 +243,13 @@ class PulseStreamerNode(Node):
             + f', listening on {self._program_sub.topic_name}')
 
     def _on_program(self, msg: PulseProgramMsg) -> None:
-        verdict = judge_program(msg)
-        if verdict.accepted:
-            try:
-                self._backend.arm(verdict.program)
-            except NVCoreError as error:     # limits, rate, interlock, device checks
-                verdict = ProgramVerdict(None, error)
-        status = program_status_to_msg(msg, verdict)
+        status = self._desk.answer(
+            msg, self._backend.arm,
+            lambda: played_text(self._backend.armed, self._backend.compiled))
         status.header.stamp = self.get_clock().now().to_msg()
-        if verdict.accepted:
-            status.reason = played_text(self._backend.armed, self._backend.compiled)
+        if status.accepted:
             self._fault = ''
-            self._accepted += 1
             self._program_id = str(msg.program_id)
-            self.get_logger().info(f'accepted program {msg.program_id!r}'
-                                   + (f': {status.reason}' if status.reason else ''))
-        else:
-            self._rejected += 1
-            kind = str(getattr(verdict.error, 'field', '')) or type(verdict.error).__name__
-            seen = self._rejected_kinds.get(kind, 0)
-            self._rejected_kinds[kind] = seen + 1
-            if not seen:
-                self.get_logger().warning(
-                    f'rejected program {msg.program_id!r}: {verdict.error} (further '
-                    f'rejections for {kind!r} are counted on /diagnostics, not logged)')
         self._status_pub.publish(status)
 
     def _on_tick(self) -> None:
@@ -292,21 +271,14 @@ class PulseStreamerNode(Node):
             self.get_logger().error(f'stopped: {error} (a new program retries)')
 
     def _publish_batch(self, report, batch) -> None:
-        counts = photon_counts_to_msg(
-            report.program, batch.histogram, batch_seq=batch.batch_seq,
-            backend_instance_id=self.instance_id, lab_time_start_s=batch.lab_start_s,
-            lab_time_end_s=batch.lab_end_s, program_id=self._running_id)
-        counts.header.stamp = self.get_clock().now().to_msg()
-        counts.header.frame_id = self._frame_id
-        self._counts_pub.publish(counts)
+        self._counts_pub.publish(counts_msg(
+            report.program, batch, instance_id=self.instance_id, program_id=self._running_id,
+            frame_id=self._frame_id, stamp=self.get_clock().now().to_msg()))
         self._shots_total += batch.shots
         sampled = getattr(self._backend.counter, 'last_batch', None)
         if self._true_pub is not None and sampled is not None:
-            true = Temperature()
-            true.header.stamp = lab_time_msg(0.5 * (batch.lab_start_s + batch.lab_end_s))
-            true.header.frame_id = self._frame_id
-            true.temperature = sampled.true_temperature_k - ZERO_CELSIUS_K
-            self._true_pub.publish(true)
+            self._true_pub.publish(true_temperature_msg(batch, sampled.true_temperature_k,
+                                                        self._frame_id))
 
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()
@@ -325,9 +297,7 @@ class PulseStreamerNode(Node):
         if self._fault:
             level = DiagnosticStatus.ERROR
             text = f'stopped: {self._fault}; {text}'
-        rejected = ', '.join(f'{k}: {n}' for k, n in sorted(self._rejected_kinds.items()))
-        text += (f'; {self._accepted} programs accepted, {self._rejected} rejected'
-                 + (f' ({rejected})' if rejected else ''))
+        text += f'; {self._desk.tally()}'
         if self._double:
             text += '; transport double (no hardware)'
         self._diagnostics_pub.publish(health(self, level, text, 'nv_pulse_streamer'))

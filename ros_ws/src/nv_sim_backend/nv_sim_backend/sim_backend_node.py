@@ -81,10 +81,9 @@ import uuid
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
+from nv_bridge.backend_node import counts_msg, ProgramDesk, true_temperature_msg
 from nv_bridge.backend_parameters import (build_limits, check_shots_per_batch,
                                           LIMIT_PARAMETERS, SHOTS_PER_BATCH)
-from nv_bridge.conversions import (judge_program, lab_time_msg, photon_counts_to_msg,
-                                   program_status_to_msg, ProgramVerdict)
 from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, run_node
 from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, PROGRAM_SUBSCRIPTION_QOS, STATUS_QOS
 from nv_core.errors import FieldError, NVCoreError
@@ -255,9 +254,7 @@ class SimBackendNode(Node):
         self._program_id = ''
         self._wall_anchor: Optional[float] = None
         self._lab_anchor = 0.0
-        self._accepted = 0
-        self._rejected = 0
-        self._rejected_kinds: Dict[str, int] = {}
+        self._desk = ProgramDesk(self.get_logger())
         self._fault = ''
         self._set_errors = 0
         # (wall time, batches, shots) at the last /diagnostics: rates over the last period.
@@ -285,33 +282,15 @@ class SimBackendNode(Node):
 
     def _on_program(self, msg: PulseProgramMsg) -> None:
         # Only the suite's own errors are a rejection; anything else is a bug and propagates.
-        verdict = judge_program(msg)
-        if verdict.accepted:
-            try:
-                self._sensor.arm(verdict.program)
-            except NVCoreError as error:     # limits, rate of programs, interlock
-                verdict = ProgramVerdict(None, error)
-        status = program_status_to_msg(msg, verdict)
+        status = self._desk.answer(
+            msg, self._sensor.arm, lambda: stretch_text(self._sensor.armed, self._sensor.limits))
         status.header.stamp = self.get_clock().now().to_msg()
-        if verdict.accepted:
-            status.reason = stretch_text(self._sensor.armed, self._sensor.limits)
+        if status.accepted:
             self._fault = ''
-            self._accepted += 1
             self._program_id = str(msg.program_id)
             if self._wall_anchor is None:
                 self._wall_anchor = time.monotonic()
                 self._lab_anchor = self._sensor.lab_time_s
-            self.get_logger().info(f'accepted program {msg.program_id!r}'
-                                   + (f': {status.reason}' if status.reason else ''))
-        else:
-            self._rejected += 1
-            kind = str(getattr(verdict.error, 'field', '')) or type(verdict.error).__name__
-            seen = self._rejected_kinds.get(kind, 0)
-            self._rejected_kinds[kind] = seen + 1
-            if not seen:                     # logged once per kind of error
-                self.get_logger().warning(
-                    f'rejected program {msg.program_id!r}: {verdict.error} (further '
-                    f'rejections for {kind!r} are counted on /diagnostics, not logged)')
         self._status_pub.publish(status)
 
     def _on_set_temperature(self, msg: Temperature) -> None:
@@ -363,19 +342,12 @@ class SimBackendNode(Node):
     def _publish_batch(self) -> None:
         report = self._sensor.armed
         batch = self._sensor.run(self._shots_per_batch or None)
-        counts = photon_counts_to_msg(
-            report.program, batch.histogram, batch_seq=batch.batch_seq,
-            backend_instance_id=self.instance_id, lab_time_start_s=batch.lab_start_s,
-            lab_time_end_s=batch.lab_end_s, program_id=self._program_id)
-        counts.header.stamp = self.get_clock().now().to_msg()
-        counts.header.frame_id = self._frame_id
-        self._counts_pub.publish(counts)
+        self._counts_pub.publish(counts_msg(
+            report.program, batch, instance_id=self.instance_id, program_id=self._program_id,
+            frame_id=self._frame_id, stamp=self.get_clock().now().to_msg()))
         self._shots_total += batch.shots
-        true = Temperature()
-        true.header.stamp = lab_time_msg(0.5 * (batch.lab_start_s + batch.lab_end_s))
-        true.header.frame_id = self._frame_id
-        true.temperature = batch.true_temperature_k - ZERO_CELSIUS_K
-        self._true_pub.publish(true)
+        self._true_pub.publish(true_temperature_msg(batch, batch.true_temperature_k,
+                                                    self._frame_id))
 
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()
@@ -398,9 +370,7 @@ class SimBackendNode(Node):
                 lag_s = (self._lab_anchor + (time.monotonic() - self._wall_anchor)
                          * self._time_scale - self._sensor.lab_time_s)
                 text += f', {max(lag_s, 0.0):.3g} s of lab time behind the scaled clock'
-        rejected = ', '.join(f'{k}: {n}' for k, n in sorted(self._rejected_kinds.items()))
-        text += (f'; {self._accepted} programs accepted, {self._rejected} rejected'
-                 + (f' ({rejected})' if rejected else ''))
+        text += f'; {self._desk.tally()}'
         if self._set_errors:
             text += f'; {self._set_errors} sim/set_temperature values ignored'
         if isinstance(self._sensor.trajectory, ExternalTrajectory):

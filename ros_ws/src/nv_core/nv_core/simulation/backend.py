@@ -247,6 +247,21 @@ def apply_limits(program: PulseProgram, limits: BackendLimits) -> ArmReport:
                      cycle_time_s=run.cycle_time_s, content_hash=run.content_hash())
 
 
+def batch_shots(shots: Optional[int], program: PulseProgram, limits: BackendLimits) -> int:
+    """
+    Return the shots of a batch: ``shots``, or the program's if ``None``.
+
+    What every :meth:`Backend.run` checks: an integer in [1, ``limits.max_shots_per_batch``],
+    else :class:`~nv_core.errors.LimitError` (field ``'shots'``).
+    """
+    shots = program.shots if shots is None else shots
+    if (isinstance(shots, bool) or not isinstance(shots, numbers.Integral)
+            or not 1 <= shots <= limits.max_shots_per_batch):
+        raise LimitError('shots', f'expected an integer in [1, '
+                         f'{limits.max_shots_per_batch}], got {shots!r}')
+    return int(shots)
+
+
 def _least_cycle(busy_s: float, ceiling: float) -> float:
     # The least t_cyc with busy / t_cyc <= ceiling in floating point.
     if busy_s <= 0.0:

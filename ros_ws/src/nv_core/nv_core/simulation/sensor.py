@@ -55,13 +55,13 @@ from typing import Callable, Optional
 import numpy as np
 from nv_core.analysis import scale_amplitude
 from nv_core.checks import real_number
-from nv_core.errors import LimitError, NotArmedError, SimulationError
+from nv_core.errors import NotArmedError, SimulationError
 from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
 from nv_core.photons import sample_histogram
 from nv_core.programs import PulseProgram
 from nv_core.response import propagate
 from nv_core.simulation.backend import (apply_limits, ArmReport, Backend, BackendLimits, Batch,
-                                        ProgramRateLimiter)
+                                        batch_shots, ProgramRateLimiter)
 from nv_core.simulation.trajectories import TemperatureTrajectory
 
 #: Kinds of :attr:`Imperfections.efficiency_drift`.
@@ -241,13 +241,7 @@ class SimulatedSensor(Backend):
         if report is None:
             raise NotArmedError('no program armed: the backend is idle')
         program = report.program
-        if shots is None:
-            shots = program.shots
-        if (isinstance(shots, bool) or not isinstance(shots, numbers.Integral)
-                or not 1 <= shots <= self._limits.max_shots_per_batch):
-            raise LimitError('shots', f'expected an integer in [1, '
-                             f'{self._limits.max_shots_per_batch}], got {shots!r}')
-        shots = int(shots)
+        shots = batch_shots(shots, program, self._limits)
         t_cyc = report.cycle_time_s
         start = self._lab_time_s
         end = start + shots * t_cyc
