@@ -20,7 +20,8 @@ The scenario test runs the installed console script for 60 s of lab time at time
 written, the status line appears, the estimate tracks the truth, and eta_T measured from the
 posterior in the hold agrees with the model's. The comparison test runs the d = 3 / 2.3 us
 and d = 10 / 100 us settings with few segments and checks the measured gain against the
-paper's G_rate within its statistical error, and eta_T within 10 %.
+paper's G_rate within its statistical error, and eta_T within 10 %. The scenario also runs on
+the Pulse Streamer driver with its doubles (``--backend pulse_streamer``), with the same checks.
 """
 
 import json
@@ -104,6 +105,24 @@ def test_scenario_writes_bag_and_report_and_tracks(ros_domain, tmp_path):
     # The hold after the localisation: eta_T from the posterior against the model's.
     assert 0.85 < first['eta_ratio'] < 1.15, first
     assert check['coverage'] > 0.5, check
+
+
+def test_scenario_on_the_pulse_streamer_driver_and_its_doubles(ros_domain, tmp_path):
+    # The same scenario with the hardware backend in place of the simulated one (its doubles:
+    # every program compiled, streamed, decoded and simulated): the same end-to-end figures.
+    out = tmp_path / 'run'
+    stdout = run_demo(ros_domain, tmp_path, '--backend', 'pulse_streamer', '--out', str(out),
+                      '--lab-duration', '60', '--time-scale', '6', '--status-period', '2')
+    assert '(backend pulse_streamer)' in stdout and 'nv/pulse_streamer' in stdout
+    assert 'nv/sim_backend' not in stdout
+    check = json.loads((out / 'report' / 'demo_check.json').read_text())
+    first = check['holds'][0]
+    assert first['truth_k'] == 304.5 and first['estimates'] > 50
+    # The programs of the hold are the ones the driver played (tau in whole ns), known by id.
+    assert first['programs'] and all(p.startswith('retune/') for p in first['programs'])
+    assert 0.85 < first['eta_ratio'] < 1.15, first
+    assert check['coverage'] > 0.5, check
+    assert (out / 'report' / 'estimate.png').stat().st_size > 10_000
 
 
 def test_comparison_gains_against_the_paper(ros_domain, tmp_path):

@@ -181,7 +181,17 @@ def test_the_launch_arguments(fake_launch):
     description = load_launch_file(LAUNCH_FILE).generate_launch_description()
     declared = {e.name: e.default_value for e in description.entities
                 if isinstance(e, FakeDeclareLaunchArgument)}
-    assert declared == {'namespace': 'nv', 'record': 'true', 'output': ''}
+    assert declared == {'namespace': 'nv', 'record': 'true', 'output': '',
+                        'backend': 'sim_backend'}
+
+
+def test_the_pulse_streamer_backend_is_started_as_the_supervisor_starts_it(fake_launch):
+    nodes = launched_nodes(load_launch_file(LAUNCH_FILE), backend='pulse_streamer',
+                           output='/data/run1')
+    assert_same_processes(nodes, suite_commands(['nv'], Path('/data/run1'),
+                                                backend='pulse_streamer'))
+    assert 'pulse_streamer' in [n.kwargs['executable'] for n in nodes]
+    assert 'sim_backend' not in [n.kwargs['executable'] for n in nodes]
 
 
 def test_a_bad_record_flag_is_refused(fake_launch):
@@ -190,7 +200,9 @@ def test_a_bad_record_flag_is_refused(fake_launch):
 
 
 @pytest.mark.parametrize('old, new', [
-    pytest.param('for node in suite.SUITE:', 'for node in suite.SUITE[1:]:', id='node-missing'),
+    pytest.param('for node in suite.stack(backend):', 'for node in suite.stack(backend)[1:]:',
+                 id='node-missing'),
+    pytest.param('suite.stack(backend)', 'suite.stack()', id='backend-ignored'),
     pytest.param('name=node.name,', "name=node.name + '_x',", id='wrong-name'),
     pytest.param('for ref in node.params_files]', 'for ref in node.params_files[:0]]',
                  id='no-parameter-file'),
@@ -201,6 +213,8 @@ def test_the_check_finds_a_launch_file_that_drifted(fake_launch, tmp_path, old, 
     assert text.count(old) == 1
     drifted = tmp_path / 'drifted.launch.py'
     drifted.write_text(text.replace(old, new))
-    nodes = launched_nodes(load_launch_file(drifted), output='/data/run1')
+    backend = 'pulse_streamer' if old == 'suite.stack(backend)' else 'sim_backend'
+    nodes = launched_nodes(load_launch_file(drifted), output='/data/run1', backend=backend)
     with pytest.raises(AssertionError):
-        assert_same_processes(nodes, suite_commands(['nv'], Path('/data/run1')))
+        assert_same_processes(nodes, suite_commands(['nv'], Path('/data/run1'),
+                                                    backend=backend))

@@ -192,3 +192,33 @@ def test_a_device_error_stops_the_batches_until_a_new_program(ros_context, monke
     finally:
         node.destroy_node()
     assert node._backend.transport.closed            # outputs to 0 on the way out
+
+
+class TestDoubleTrajectory:
+
+    VALUES = {'double_trajectory_waypoints': [0.0], 'double_ramp_k_per_s': 0.0,
+              'double_true_temperature_k': 305.0}
+
+    def test_waypoints_ramp_and_constant(self):
+        from nv_pulse_streamer.pulse_streamer_node import double_trajectory
+
+        steps = double_trajectory({**self.VALUES,
+                                   'double_trajectory_waypoints': [0.0, 304.5, 10.0, 305.5]})
+        assert (steps.temperature_k(5.0), steps.temperature_k(20.0)) == (305.0, 305.5)
+        ramp = double_trajectory({**self.VALUES, 'double_ramp_k_per_s': 0.1})
+        assert ramp.temperature_k(10.0) == pytest.approx(306.0)
+        assert double_trajectory(self.VALUES).temperature_k(99.0) == 305.0
+
+    @pytest.mark.parametrize('changes, field', [
+        pytest.param({'double_trajectory_waypoints': [0.0, 304.5, 1.0]},
+                     'double_trajectory_waypoints', id='odd-length'),
+        pytest.param({'double_trajectory_waypoints': [0.0, 304.5], 'double_ramp_k_per_s': 0.1},
+                     'double_ramp_k_per_s', id='both'),
+    ])
+    def test_refused(self, changes, field):
+        from nv_core.errors import FieldError
+        from nv_pulse_streamer.pulse_streamer_node import double_trajectory
+
+        with pytest.raises(FieldError) as excinfo:
+            double_trajectory({**self.VALUES, **changes})
+        assert excinfo.value.field == field

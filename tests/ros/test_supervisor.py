@@ -288,6 +288,22 @@ class TestCommandLine:
         assert commands['lab/nv1/recorder'][-2:] == ['-p', f'output:={tmp_path}/lab_nv1']
         assert 'recorder' not in ' '.join(suite_commands(['nv'], None))
 
+    def test_commands_on_the_pulse_streamer_backend(self):
+        commands = suite_commands(['nv'], None, (), {'pulse_streamer': {'transport': 'double'}},
+                                  backend='pulse_streamer')
+        assert list(commands) == ['nv/sequencer', 'nv/pulse_streamer', 'nv/estimator']
+        rig = str(suite.params_file_path('nv_pulse_streamer/config/pulse_streamer.yaml'))
+        share = str(suite.params_file_path(suite.SUITE_PARAMS))
+        assert commands['nv/pulse_streamer'] == [
+            str(suite.executable_path(suite.PULSE_STREAMER)), '--ros-args',
+            '-r', '__node:=nv_pulse_streamer', '-r', '__ns:=/nv', '--params-file', rig,
+            '--params-file', share, '-p', 'transport:=double']
+        with pytest.raises(suite.SuiteError, match='not started'):
+            suite_commands(['nv'], None, (), {'sim_backend': {'seed': 1}},
+                           backend='pulse_streamer')
+        with pytest.raises(suite.SuiteError, match='unknown backend'):
+            suite_commands(['nv'], None, backend='opx')
+
     @pytest.mark.parametrize('overrides', [
         pytest.param({'bogus': {'x': 1}}, id='unknown-role'),
         pytest.param({'nv9/estimator': {'x': 1}}, id='namespace-not-started'),

@@ -24,6 +24,7 @@
        pip-only set-up). -->
   <exec_depend>nv_estimator</exec_depend>
   <exec_depend>nv_sim_backend</exec_depend>
+  <exec_depend>nv_pulse_streamer</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

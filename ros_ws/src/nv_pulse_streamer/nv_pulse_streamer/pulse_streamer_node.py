@@ -48,7 +48,8 @@ the backend limits and interlock of the simulated backend (``max_depth``, ...,
 
 - ``transport``: ``'device'`` (the Pulse Streamer at ``address``, counts from the counter named
   by ``counter_class``) or ``'double'`` (:mod:`nv_pulse_streamer.doubles`: a fake device and a
-  simulated sample at ``double_true_temperature_k`` + ``double_ramp_k_per_s`` t, seed
+  simulated sample at ``double_true_temperature_k`` + ``double_ramp_k_per_s`` t, or along
+  ``double_trajectory_waypoints`` (as the simulated backend's ``trajectory_waypoints``), seed
   ``double_seed``, playing at ``double_time_scale`` lab seconds per wall second; a dry run of a
   configuration and of the loop without hardware)
 - ``counter_class``: ``'module:Class'`` of a :class:`nv_pulse_streamer.device.Counter`
@@ -71,7 +72,8 @@ from nv_bridge.backend_parameters import (build_limits, check_shots_per_batch,
 from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, run_node
 from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, PROGRAM_SUBSCRIPTION_QOS, STATUS_QOS
 from nv_core.errors import FieldError, NVCoreError
-from nv_core.simulation import make_trajectory
+from nv_core.simulation import make_trajectory, TemperatureTrajectory
+from nv_core.simulation.trajectories import PiecewiseTrajectory
 from nv_msgs_py.msg import PhotonCounts, ProgramStatus
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 from nv_pulse_streamer.config import HardwareConfig
@@ -144,6 +146,9 @@ PARAMETERS.update({
     'double_ramp_k_per_s': ParameterSpec(
         0.0, 'transport double: linear ramp of the true temperature [K/s].', (-100.0, 100.0),
         read_only=True),
+    'double_trajectory_waypoints': ParameterSpec(
+        [0.0], 'transport double: piecewise-linear true temperature t0, T0, t1, T1, ... [s, '
+        "K] (as the simulated backend's trajectory_waypoints; [0.0]: off).", read_only=True),
     'double_seed': ParameterSpec(0, 'transport double: seed of the simulated counts.',
                                  (0, 2 ** 31 - 1), read_only=True),
     'double_time_scale': ParameterSpec(
@@ -173,9 +178,28 @@ def load_counter(path: str, config: HardwareConfig) -> Counter:
     return counter
 
 
+def double_trajectory(values: Dict[str, Any]) -> TemperatureTrajectory:
+    """Return the true temperature of the doubles' sample (``transport:=double``)."""
+    waypoints = tuple(values['double_trajectory_waypoints'])
+    ramp = values['double_ramp_k_per_s']
+    if waypoints != (0.0,):
+        if ramp:
+            raise FieldError('double_ramp_k_per_s', 'expected 0 with '
+                             'double_trajectory_waypoints')
+        try:
+            return PiecewiseTrajectory.from_flat(waypoints)
+        except FieldError as error:
+            raise FieldError('double_trajectory_waypoints', error.reason) from None
+    if ramp:
+        return make_trajectory('ramp', temperature_k=values['double_true_temperature_k'],
+                               rate_k_per_s=ramp)
+    return make_trajectory('constant', temperature_k=values['double_true_temperature_k'])
+
+
 def check_parameters(values: Dict[str, Any]) -> None:
     """Check the node's parameter values together (the ``declare_parameters`` check)."""
     build_config(values)
+    double_trajectory(values)
     build_limits(values)
     check_shots_per_batch(values)
     if values['transport'] not in TRANSPORTS:
@@ -200,11 +224,8 @@ class PulseStreamerNode(Node):
         self._double = values['transport'] == 'double'
         if self._double:
             transport = FakePulseStreamer(time_scale=values['double_time_scale'])
-            kind = 'ramp' if values['double_ramp_k_per_s'] else 'constant'
-            options = {'rate_k_per_s': values['double_ramp_k_per_s']} if kind == 'ramp' else {}
-            sample = make_sample(make_trajectory(
-                kind, temperature_k=values['double_true_temperature_k'], **options),
-                np.random.default_rng(values['double_seed']))
+            sample = make_sample(double_trajectory(values),
+                                 np.random.default_rng(values['double_seed']))
             counter: Counter = SimulatedCounter(transport, sample, config)
         else:
             try:

@@ -23,6 +23,8 @@ pip-only ``nv-suite`` starts. Usage (full ROS 2 Jazzy installation)::
 
 The recorder writes its bag to ``<output>/<namespace>`` (default output: ``recordings/<UTC
 time>``), as ``nv-suite --record <output>`` does; ``record:=false`` starts no recorder.
+``backend:=pulse_streamer`` starts the Pulse Streamer driver in place of the simulated backend
+(``nv_sequencer.suite.stack``), as ``nv-suite --backend pulse_streamer`` does.
 """
 
 from typing import List
@@ -49,8 +51,9 @@ def _nodes(context: LaunchContext) -> List[Node]:
     namespace = suite.namespace_path(LaunchConfiguration('namespace').perform(context))
     record = _flag(LaunchConfiguration('record').perform(context), 'record')
     output = LaunchConfiguration('output').perform(context) or str(suite.default_record_dir())
+    backend = LaunchConfiguration('backend').perform(context)
     nodes = []
-    for node in suite.SUITE:
+    for node in suite.stack(backend):
         parameters = [str(suite.params_file_path(ref)) for ref in node.params_files]
         if node is suite.RECORDER:
             if not record:
@@ -69,6 +72,9 @@ def generate_launch_description() -> LaunchDescription:
                               description='Sensor namespace of the topics.'),
         DeclareLaunchArgument('record', default_value='true',
                               description='Start the recorder (true or false).'),
+        DeclareLaunchArgument('backend', default_value=suite.SIM_BACKEND.role,
+                              description='The backend: sim_backend or pulse_streamer (the '
+                              'Pulse Streamer driver).'),
         DeclareLaunchArgument('output', default_value='',
                               description='Recording directory; the bag is <output>/<namespace>'
                               ' (default recordings/<UTC time>).'),

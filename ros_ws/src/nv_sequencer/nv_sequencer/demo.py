@@ -63,7 +63,7 @@ from ament_index_python.packages import get_package_prefix
 import numpy as np
 from nv_core import comparison
 from nv_core.inference import recommended_drift_k2_per_s
-from nv_core.library import choose_protocol
+from nv_core.library import build_program, choose_protocol
 from nv_core.parameters import DEFAULT_OVERHEAD_S, DEFAULT_T_P_S, T_TARGET_K
 from nv_sequencer import suite
 from nv_sequencer.status import StatusNode, StatusPrinter
@@ -72,6 +72,8 @@ import yaml
 
 #: The scenario's and the comparison's parameter files (refs in the share directory).
 DEMO_PARAMS = 'nv_sequencer/config/demo.yaml'
+#: The scenario's extra file per backend other than the simulated one (after DEMO_PARAMS).
+BACKEND_PARAMS = {'pulse_streamer': 'nv_sequencer/config/demo_pulse_streamer.yaml'}
 COMPARE_PARAMS = 'nv_sequencer/config/compare.yaml'
 #: Exit codes: 0 ok, 1 a node died / the report failed / the loop did not track, 2 usage.
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -224,32 +226,57 @@ def _echo_with(printer: StatusPrinter, quiet: bool):
 
 
 # ============================================================================ scenario
-def target_program(shots: int):
-    """Return the program ``protocol: auto`` runs at the paper's timing (the demo's target)."""
-    return choose_protocol(DEFAULT_OVERHEAD_S, DEFAULT_T_P_S, shots=shots).program
+def target_program(shots: int, sequencer: Optional[Dict[str, Any]] = None):
+    """
+    Return the demo's target: ``protocol: auto`` at the paper's timing (the default).
+
+    ``sequencer`` (a backend file's sequencer section) may set ``t_p_s`` and a fixed target:
+    ``protocol`` (not auto), ``depth``, ``t_over_t2star``, as the sequencer reads them.
+    """
+    sequencer = sequencer or {}
+    t_p_s = float(sequencer.get('t_p_s', DEFAULT_T_P_S))
+    protocol = sequencer.get('protocol', 'auto')
+    if protocol == 'auto':
+        return choose_protocol(DEFAULT_OVERHEAD_S, t_p_s, shots=shots).program
+    return build_program(protocol, depth=sequencer.get('depth'), shots=shots, t_p_s=t_p_s,
+                         t_over_t2star=sequencer.get('t_over_t2star'))
 
 
 def scenario_settings(params_file: Path, lab_scale: float, time_scale: Optional[float],
-                      shots: Optional[int] = None,
-                      lab_duration_s: Optional[float] = None) -> Dict[str, Any]:
-    """Return the scenario of ``params_file``: waypoints, durations, drift, overrides."""
+                      shots: Optional[int] = None, lab_duration_s: Optional[float] = None,
+                      backend_role: str = suite.SIM_BACKEND.role) -> Dict[str, Any]:
+    """
+    Return the scenario of ``params_file``: waypoints, durations, drift, overrides.
+
+    The true temperature is the simulated backend's section of the file; with
+    ``backend_role`` ``'pulse_streamer'`` it goes to the driver's doubles instead
+    (``double_trajectory_waypoints``, ``double_time_scale``), and the driver's file
+    (:data:`BACKEND_PARAMS`) sets the sequencer's pulse length and target.
+    """
     backend = read_section(params_file, 'nv_sim_backend')
     sequencer = read_section(params_file, 'nv_sequencer')
     own = read_section(params_file, 'nv_demo')
+    target = {}
+    if backend_role != suite.SIM_BACKEND.role:
+        target = read_section(suite.params_file_path(BACKEND_PARAMS[backend_role]),
+                              'nv_sequencer')
     points = [(t * lab_scale, v) for t, v in waypoint_pairs(backend['trajectory_waypoints'])]
     shots = int(sequencer.get('shots', 10000) if shots is None else shots)
-    rate = comparison.predict(target_program(shots), T_TARGET_K).info_per_second_k2_s
+    rate = comparison.predict(target_program(shots, target), T_TARGET_K).info_per_second_k2_s
     slope = steepest_slope_k_per_s(points)
     drift = recommended_drift_k2_per_s(slope, rate) if slope > 0.0 else 0.0
     scale = float(backend.get('time_scale', 1.0) if time_scale is None else time_scale)
-    backend_overrides = {'trajectory_waypoints': [v for p in points for v in p],
-                         'time_scale': scale}
+    flat = [v for p in points for v in p]
+    backend_overrides = ({'trajectory_waypoints': flat, 'time_scale': scale}
+                         if backend_role == suite.SIM_BACKEND.role else
+                         {'double_trajectory_waypoints': flat, 'double_time_scale': scale})
     duration = (float(own['lab_duration_s']) * lab_scale if lab_duration_s is None
                 else lab_duration_s)
     return {'points': points, 'lab_duration_s': duration,
             'wall_timeout_s': float(own.get('wall_timeout_s', 600.0)), 'drift_k2_per_s': drift,
             'time_scale': scale, 'shots': shots, 'slope_k_per_s': slope,
-            'overrides': {'sim_backend': backend_overrides,
+            'backend': backend_role,
+            'overrides': {backend_role: backend_overrides,
                           'estimator': {'drift_k2_per_s': drift},
                           'sequencer': {'shots': shots}}}
 
@@ -329,14 +356,17 @@ def run_demo(args: argparse.Namespace) -> int:
     params_file = Path(args.params_file) if args.params_file else suite.params_file_path(
         DEMO_PARAMS)
     settings = scenario_settings(params_file, args.lab_scale, args.time_scale, args.shots,
-                                 args.lab_duration)
+                                 args.lab_duration, args.backend)
     out = Path(args.out) if args.out else Path('recordings') / (
         'demo_' + datetime.datetime.now(datetime.timezone.utc).strftime('%Y%m%dT%H%M%SZ'))
     ns = args.namespace
-    commands = suite_commands([ns], out, [params_file], settings['overrides'])
+    files = [params_file] + ([suite.params_file_path(BACKEND_PARAMS[args.backend])]
+                             if args.backend in BACKEND_PARAMS else [])
+    commands = suite_commands([ns], out, files, settings['overrides'], backend=args.backend)
     bag = suite.bag_directory(out, ns)
     report_dir = out / 'report'
-    print(f'[demo] {len(commands)} nodes in /{suite.namespace_key(ns)}; lab time '
+    print(f'[demo] {len(commands)} nodes in /{suite.namespace_key(ns)} (backend '
+          f'{args.backend}); lab time '
           f'{settings["lab_duration_s"]:.0f} s at time_scale {settings["time_scale"]:g}; '
           f'truth through {settings["points"]}; recording to {bag}', flush=True)
     printer = StatusPrinter(period_s=args.status_period)
@@ -530,6 +560,11 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument('--params-file', help='scenario/comparison parameter file (default '
                         "the package's config/demo.yaml or config/compare.yaml)")
     parser.add_argument('--namespace', default=suite.DEFAULT_NAMESPACE)
+    parser.add_argument('--backend', choices=sorted(suite.BACKENDS),
+                        default=suite.SIM_BACKEND.role,
+                        help='scenario: the backend, sim_backend (default) or pulse_streamer '
+                        '(the Pulse Streamer driver with its doubles: config/'
+                        'demo_pulse_streamer.yaml after the scenario file)')
     parser.add_argument('--lab-scale', type=float, default=1.0,
                         help="scenario: multiply the trajectory's times and the lab duration")
     parser.add_argument('--time-scale', type=float, default=None,

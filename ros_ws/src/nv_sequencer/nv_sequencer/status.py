@@ -35,7 +35,7 @@ from typing import Any, Dict, List, Optional, TextIO
 
 from nv_bridge.qos import PROGRAM_SUBSCRIPTION_QOS, reliable
 from nv_core.parameters import ZERO_CELSIUS_K
-from nv_msgs_py.msg import FisherDiagnostics, PulseProgram, TemperatureEstimate
+from nv_msgs_py.msg import FisherDiagnostics, PhotonCounts, PulseProgram, TemperatureEstimate
 import rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import Temperature
@@ -58,7 +58,11 @@ class StatusNode(Node):
         self.fisher: List[Dict[str, Any]] = []
         self.programs: List[Dict[str, Any]] = []
         self.program_msgs: Dict[str, Any] = {}
+        # Programs as the backend played them (a hardware backend rounds tau, may raise
+        # t_dose): the estimates carry their hash, the counts carry them and their id.
+        self._played_ids: Dict[str, str] = {}
         qos = reliable(QUEUE)
+        self.create_subscription(PhotonCounts, 'counts', self._on_counts, qos)
         self.create_subscription(TemperatureEstimate, 'estimate', self._on_estimate, qos)
         self.create_subscription(Temperature, 'sim/true_temperature', self._on_truth, qos)
         self.create_subscription(FisherDiagnostics, 'fisher', self._on_fisher, qos)
@@ -89,12 +93,24 @@ class StatusNode(Node):
                               'wall_s': time.monotonic()})
         self.program_msgs[msg.content_hash] = msg
 
+    def _on_counts(self, msg: PhotonCounts) -> None:
+        played = msg.program
+        if played.content_hash not in self._played_ids:
+            self._played_ids[played.content_hash] = played.program_id
+            self.program_msgs.setdefault(played.content_hash, played)
+
     def program_id(self, content_hash: str) -> str:
-        """Return the ``program_id`` of the program with ``content_hash`` ('' if unseen)."""
+        """
+        Return the ``program_id`` of the program with ``content_hash`` ('' if unseen).
+
+        The sequencer's programs first; then the programs as played (from the counts), for a
+        backend that changed what it was sent (the hash of the played program is what the
+        estimates carry).
+        """
         for row in reversed(self.programs):
             if row['content_hash'] == content_hash:
                 return row['program_id']
-        return ''
+        return self._played_ids.get(content_hash, '')
 
     def lab_time_s(self) -> Optional[float]:
         """Return the lab time of the latest estimate or truth (None before any)."""

@@ -30,6 +30,10 @@ estimator    nv_estimator   nv_estimator     counts -> temperature + Fisher diag
 recorder     nv_estimator   nv_recorder      the namespace's topics -> rosbag2-layout bag
 ============ ============== ================ ======================================
 
+:func:`stack` ``('pulse_streamer')`` puts the hardware backend (``nv_pulse_streamer``, a
+Swabian Pulse Streamer 8/2, or its doubles) in place of ``sim_backend``; it reads its rig's
+file ``nv_pulse_streamer/config/pulse_streamer.yaml`` before the suite's.
+
 The role is the executable's name (``ros2 run <package> <role>``). Every node reads the suite's
 parameter file ``nv_sequencer/config/nv_suite.yaml``, whose sections are keyed
 ``/**/<node name>`` so that one file serves every namespace; an extra file can target one
@@ -90,14 +94,28 @@ ESTIMATOR = NodeSpec('nv_estimator', 'estimator', 'nv_estimator', (SUITE_PARAMS,
 RECORDER = NodeSpec('nv_estimator', 'recorder', 'nv_recorder', (SUITE_PARAMS,))
 #: The nodes of one sensor stack.
 SUITE: Tuple[NodeSpec, ...] = (SEQUENCER, SIM_BACKEND, ESTIMATOR, RECORDER)
+#: The hardware backend (a Pulse Streamer 8/2), in place of the simulated one: its rig's
+#: configuration, then the suite's file (its ``transport`` chooses the device or the doubles).
+PULSE_STREAMER = NodeSpec('nv_pulse_streamer', 'pulse_streamer', 'nv_pulse_streamer',
+                          ('nv_pulse_streamer/config/pulse_streamer.yaml', SUITE_PARAMS))
+#: The backends a stack can run on, by role.
+BACKENDS = {SIM_BACKEND.role: SIM_BACKEND, PULSE_STREAMER.role: PULSE_STREAMER}
+
+
+def stack(backend: str = SIM_BACKEND.role) -> Tuple[NodeSpec, ...]:
+    """Return the nodes of one sensor stack on ``backend`` (a role of :data:`BACKENDS`)."""
+    if backend not in BACKENDS:
+        raise SuiteError(f'unknown backend {backend!r}: expected one of {sorted(BACKENDS)}')
+    return tuple(BACKENDS[backend] if node is SIM_BACKEND else node for node in SUITE)
 
 
 def spec(role: str) -> NodeSpec:
-    """Return the node of the suite whose role (executable) is ``role``."""
-    for node in SUITE:
+    """Return the node of the suite (or the backend) whose role (executable) is ``role``."""
+    for node in SUITE + (PULSE_STREAMER,):
         if node.role == role:
             return node
-    raise SuiteError(f'unknown role {role!r}: expected one of {[n.role for n in SUITE]}')
+    raise SuiteError(f'unknown role {role!r}: expected one of '
+                     f'{[n.role for n in SUITE + (PULSE_STREAMER,)]}')
 
 
 def executable_path(node: NodeSpec) -> Path:

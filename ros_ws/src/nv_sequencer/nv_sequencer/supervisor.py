@@ -19,6 +19,7 @@ nv-suite: start the suite's nodes as processes, the pip-only stand-in for ``ros2
 carry. ``nv-suite`` starts the same node executables (where ``ros2 run`` finds them), with the
 same parameter files, both built from :data:`nv_sequencer.suite.SUITE`: per sensor namespace a
 sequencer, a simulated backend, an estimator and a recorder, all on one ``ROS_DOMAIN_ID``.
+``--backend pulse_streamer`` puts the Pulse Streamer driver in place of the simulated backend.
 
 Several sensors: ``--sensors K`` starts K independent stacks in the namespaces nv0 ... nv<K-1>
 (or name them with a repeated ``--namespace``), ONE RECORDER PER SENSOR: the bag of namespace
@@ -403,7 +404,8 @@ class Supervisor:
 
 def suite_commands(namespaces: Sequence[str], record: Optional[Path],
                    extra_params_files: Sequence[Path] = (),
-                   overrides: Mapping[str, Mapping[str, Any]] = None) -> Dict[str, List[str]]:
+                   overrides: Mapping[str, Mapping[str, Any]] = None, *,
+                   backend: str = suite.SIM_BACKEND.role) -> Dict[str, List[str]]:
     """
     Return the command lines of the sensor stacks in ``namespaces``, by name.
 
@@ -412,7 +414,9 @@ def suite_commands(namespaces: Sequence[str], record: Optional[Path],
     ``record`` is the recording directory (the bag of namespace ns is
     :func:`nv_sequencer.suite.bag_directory` ``(record, ns)``); None starts no recorder.
     ``overrides`` maps a role (every namespace) or a name (that namespace only, winning over
-    the role's) to parameters set with ``-p``.
+    the role's) to parameters set with ``-p``. ``backend`` is the backend's role
+    (:data:`nv_sequencer.suite.BACKENDS`: ``'sim_backend'``, or ``'pulse_streamer'``, the
+    hardware backend).
     """
     overrides = dict(overrides or {})
     paths = [suite.namespace_path(ns) for ns in namespaces]
@@ -420,7 +424,8 @@ def suite_commands(namespaces: Sequence[str], record: Optional[Path],
         raise suite.SuiteError('expected at least one namespace')
     if len(set(paths)) != len(paths):
         raise suite.SuiteError(f'namespaces repeated: {list(namespaces)}')
-    order = [suite.RECORDER] + [n for n in suite.SUITE if n is not suite.RECORDER]
+    nodes_of_stack = suite.stack(backend)
+    order = [suite.RECORDER] + [n for n in nodes_of_stack if n is not suite.RECORDER]
     nodes = [n for n in order if record is not None or n is not suite.RECORDER]
     commands: Dict[str, List[str]] = {}
     for ns in paths:
@@ -432,7 +437,7 @@ def suite_commands(namespaces: Sequence[str], record: Optional[Path],
             values.update(overrides.get(node.role, {}))
             values.update(overrides.get(name, {}))
             commands[name] = suite.node_argv(node, ns, extra_params_files, values)
-    roles = {n.role for n in suite.SUITE}
+    roles = {n.role for n in nodes_of_stack}
     unknown = sorted(set(overrides) - roles - set(commands))
     if unknown:
         raise suite.SuiteError(f'parameters for nodes that are not started: {unknown} '
@@ -472,6 +477,12 @@ def _parser() -> argparse.ArgumentParser:
                         help='restart a node that dies (default: a death stops the suite)')
     parser.add_argument('--respawn-delay', type=float, default=1.0, metavar='S',
                         help='seconds before a restart (default 1)')
+    parser.add_argument('--backend', choices=sorted(suite.BACKENDS),
+                        default=suite.SIM_BACKEND.role,
+                        help='the backend of every stack: sim_backend (default) or '
+                        'pulse_streamer (the Pulse Streamer driver: its config/'
+                        'pulse_streamer.yaml, then the suite file; --param '
+                        'pulse_streamer:transport=double runs its doubles)')
     parser.add_argument('--params-file', type=Path, action='append', default=[],
                         help=f'extra parameter file for every node, after {suite.SUITE_PARAMS}'
                         ' (a key /nv2/nv_sim_backend targets one sensor); repeatable')
@@ -509,7 +520,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             if not path.is_file():
                 raise suite.SuiteError(f'--params-file: no file {str(path)!r}')
         commands = suite_commands(namespaces, record, [p.resolve() for p in args.params_file],
-                                  overrides)
+                                  overrides, backend=args.backend)
     except (suite.SuiteError, LookupError) as error:
         # LookupError: ament_index_python's PackageNotFoundError (the workspace not sourced).
         print(f'nv-suite: error: {error}', file=sys.stderr)
