@@ -58,7 +58,7 @@ import time
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
-from nv_bridge.conversions import photon_counts_to_msg
+from nv_bridge.conversions import estimate_to_msg, photon_counts_to_msg
 from nv_bridge.qos import COUNTS_QOS, RESULTS_QOS
 from nv_core.angle_table import load_default_angle_table
 from nv_core.inference import TemperatureFilter
@@ -100,12 +100,7 @@ def sample_messages():
         filt.update(program, batch.histogram, lab_time_end_s=batch.lab_end_s,
                     lab_span_s=batch.lab_end_s - batch.lab_start_s)
         summary = filt.summary()
-        estimate = TemperatureEstimate(
-            mean_k=summary.mean_k, std_k=summary.std_k, mode_k=summary.mode_k,
-            modes=summary.modes, main_mode_probability=summary.main_mode_probability,
-            credible_level=summary.credible_level, credible_low_k=summary.credible_low_k,
-            credible_high_k=summary.credible_high_k, shots_used=summary.shots_used,
-            lab_time_used_s=summary.lab_time_used_s, content_hash=summary.content_hash)
+        estimate = estimate_to_msg(summary)
         estimate.header.frame_id = 'nv'
         estimate_pool.append(serialize_message(estimate))
     return {'/nv/counts': (PhotonCounts, COUNTS_QOS, counts_pool),

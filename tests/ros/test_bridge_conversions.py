@@ -320,3 +320,17 @@ def test_lab_time_msg_is_rclpy_time(lab_s):
     assert (msg.sec, msg.nanosec) == (Time(nanoseconds=int(round(lab_s * 1e9))).to_msg().sec,
                                       Time(nanoseconds=int(round(lab_s * 1e9))).to_msg().nanosec)
     assert 0 <= msg.nanosec < 10 ** 9
+
+
+def test_estimate_to_msg_carries_every_field_of_the_summary():
+    from nv_core.inference import TemperatureFilter
+
+    posterior = TemperatureFilter()
+    posterior.update(ramsey(1e-6, 1.5), np.array([900, 80, 20]))
+    summary = posterior.summary()
+    msg = conversions.estimate_to_msg(summary)
+    for name in conversions.ESTIMATE_FIELDS:
+        assert getattr(msg, name) == getattr(summary, name), name
+    # Every field of the message but the header comes from the summary.
+    fields = set(TemperatureEstimate.get_fields_and_field_types()) - {'header'}
+    assert fields == set(conversions.ESTIMATE_FIELDS)

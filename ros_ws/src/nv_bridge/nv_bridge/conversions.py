@@ -296,3 +296,23 @@ def photon_counts_to_msg(program: PulseProgram, histogram: Any, *, batch_seq: in
     msg.lab_time_start_s = read_value('lab_time_start_s', lab_time_start_s, 'double')
     msg.lab_time_end_s = read_value('lab_time_end_s', lab_time_end_s, 'double')
     return msg
+
+
+#: The fields of a ``TemperatureEstimate`` taken from a posterior summary, by name.
+ESTIMATE_FIELDS = ('mean_k', 'std_k', 'mode_k', 'modes', 'main_mode_probability',
+                   'credible_level', 'credible_low_k', 'credible_high_k', 'shots_used',
+                   'lab_time_used_s', 'content_hash')
+
+
+def estimate_to_msg(summary: Any, msg: Optional[TemperatureEstimate] = None
+                    ) -> TemperatureEstimate:
+    """
+    Return the ``TemperatureEstimate`` of a posterior summary (the header left to the caller).
+
+    ``summary`` is a :class:`nv_core.inference.PosteriorSummary` (or any object with its
+    fields of :data:`ESTIMATE_FIELDS`).
+    """
+    msg = TemperatureEstimate() if msg is None else msg
+    for name in ESTIMATE_FIELDS:
+        setattr(msg, name, getattr(summary, name))
+    return msg

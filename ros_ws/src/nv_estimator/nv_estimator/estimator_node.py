@@ -89,7 +89,7 @@ import time
 from typing import Any, Dict, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from nv_bridge.conversions import lab_time_msg, photon_counts_from_msg
+from nv_bridge.conversions import estimate_to_msg, lab_time_msg, photon_counts_from_msg
 from nv_bridge.node_runtime import declare_parameters, health, parameter_values, \
     ParameterSpec, run_node
 from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, RESULTS_QOS
@@ -229,12 +229,7 @@ class EstimatorNode(Node):
     def _publish(self, program, lab_end_s: float, frame_id: str) -> None:
         summary = self._filter.summary()
         stamp = lab_time_msg(lab_end_s)
-        estimate = TemperatureEstimate(
-            mean_k=summary.mean_k, std_k=summary.std_k, mode_k=summary.mode_k,
-            modes=summary.modes, main_mode_probability=summary.main_mode_probability,
-            credible_level=summary.credible_level, credible_low_k=summary.credible_low_k,
-            credible_high_k=summary.credible_high_k, shots_used=summary.shots_used,
-            lab_time_used_s=summary.lab_time_used_s, content_hash=summary.content_hash)
+        estimate = estimate_to_msg(summary)
         temperature = Temperature(temperature=summary.mean_k - ZERO_CELSIUS_K,
                                   variance=summary.std_k ** 2)
         for msg in (estimate, temperature):
