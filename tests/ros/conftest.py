@@ -36,6 +36,9 @@ Fixtures:
 ``ros_context``
     An initialised ``rclpy.Context`` in the test's domain, to make a node in-process (e.g. to
     call its callbacks directly).
+
+Helper modules of the tests sit beside this file (``mcap_read``: reading recordings back);
+this directory is put on ``sys.path`` so that the test modules import them.
 """
 
 import fcntl
@@ -51,6 +54,11 @@ import time
 from typing import Callable, Dict, List, Optional
 
 import pytest
+
+# The helper modules beside this file (the test modules import them; --import-mode=importlib
+# does not put test directories on sys.path).
+if str(Path(__file__).resolve().parent) not in sys.path:
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 #: Domains handed out to tests: 0 (the default a developer uses) and ids above 101 (whose Fast
 #: DDS ports fall in the ephemeral range) are never used.

@@ -42,11 +42,7 @@ import collections
 import signal
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
-from mcap.records import Channel, Message, Schema
-from mcap.stream_reader import StreamReader
-from mcap_ros2.decoder import DecoderFactory
+from mcap_read import read_finished_mcap, stream_read_mcap
 from nv_bridge.qos import COUNTS_QOS, PROGRAM_QOS, RESULTS_QOS
 from nv_estimator import bag
 from nv_msgs_py.msg import PhotonCounts
@@ -207,14 +203,7 @@ class Suite:
 
 def read_bag(bag_dir):
     """Decode every message of a finished bag (mcap_ros2): topic -> [msg] in file order."""
-    decoded = collections.defaultdict(list)
-    for path in bag.mcap_paths(bag_dir):
-        with open(path, 'rb') as stream:
-            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
-            assert reader.get_summary() is not None
-            for _, channel, _, msg in reader.iter_decoded_messages(log_time_order=False):
-                decoded[channel.topic].append(msg)
-    return decoded
+    return read_finished_mcap(bag.mcap_paths(bag_dir))
 
 
 def batch_runs(counts):
@@ -437,29 +426,6 @@ def test_a_stopped_backend_is_reported_silent_and_the_loop_recovers(ros_processe
     assert runs[1][1] == batches[second][0] or not unrecorded
 
 
-def _stream_read(path):
-    """Read an unfinished file with mcap's stream reader: every record before the cut."""
-    schemas, channels, messages = {}, {}, []
-    error = None
-    with open(path, 'rb') as stream:
-        try:
-            for record in StreamReader(stream, validate_crcs=True).records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Channel):
-                    channels[record.id] = record
-                elif isinstance(record, Message):
-                    messages.append(record)
-        except (McapError, EOFError) as cut:
-            error = cut
-    decoders = {sid: DecoderFactory().decoder_for('cdr', s) for sid, s in schemas.items()}
-    decoded = collections.defaultdict(list)
-    for message in messages:
-        channel = channels[message.channel_id]
-        decoded[channel.topic].append(decoders[channel.schema_id](message.data))
-    return decoded, error
-
-
 def test_a_killed_recorder_leaves_a_file_readable_and_repairable(ros_processes, ros_probe,
                                                                  tmp_path):
     suite = Suite(ros_processes, ros_probe, tmp_path / 'bag')
@@ -479,7 +445,8 @@ def test_a_killed_recorder_leaves_a_file_readable_and_repairable(ros_processes, 
     path = tmp_path / 'bag' / 'bag_0.mcap'
     assert not (tmp_path / 'bag' / 'metadata.yaml').exists()
 
-    streamed, cut = _stream_read(path)
+    streamed_file = stream_read_mcap(path)
+    streamed, cut = streamed_file.decoded(), streamed_file.error
     assert cut is not None                      # no footer: the file was not finished
     for topic, count in counted.items():
         assert len(streamed[topic[len('count '):]]) >= count, topic

@@ -26,7 +26,7 @@ nodes, and each bag must hold its own sensor's topics and no other's.
 
 from pathlib import Path
 
-from mcap.reader import make_reader
+from mcap_read import topic_counts
 from nv_bridge.qos import RESULTS_QOS
 from nv_msgs_py.msg import TemperatureEstimate
 from nv_sequencer import suite
@@ -65,15 +65,6 @@ def _describe(estimate) -> str:
     return (f'{estimate.mean_k:.3f} K [{estimate.credible_low_k:.3f}, '
             f'{estimate.credible_high_k:.3f}], {estimate.modes} mode(s), '
             f'{estimate.shots_used} shots')
-
-
-def _bag_topics(bag: Path) -> dict:
-    counts: dict = {}
-    for path in sorted(bag.glob('*.mcap')):
-        with open(path, 'rb') as stream:
-            for _, channel, _ in make_reader(stream).iter_messages():
-                counts[channel.topic] = counts.get(channel.topic, 0) + 1
-    return counts
 
 
 def test_four_sensors_on_one_domain(ros_domain, ros_probe, tmp_path):
@@ -131,7 +122,7 @@ def test_four_sensors_on_one_domain(ros_domain, ros_probe, tmp_path):
     for ns in TRUE_K:
         prefixes = {prefix for prefix, _ in lines if prefix.startswith(f'{ns}/')}
         assert prefixes == {suite.command_key(ns, n.role) for n in suite.SUITE}
-        topics = _bag_topics(suite.bag_directory(record, ns))
+        topics = topic_counts(suite.bag_directory(record, ns))
         assert topics[f'/{ns}/estimate'] >= 1 and topics[f'/{ns}/counts'] >= 1
         assert {t for t in topics if t != '/diagnostics'} <= {
             f'/{ns}/{t}' for t in NAMESPACE_TOPICS + ('temperature', 'program_status')}

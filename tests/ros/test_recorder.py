@@ -35,11 +35,8 @@ import subprocess
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray
-from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Schema
-from mcap.stream_reader import StreamReader
-from mcap_ros2.decoder import DecoderFactory
+from mcap_read import read_finished_mcap, stream_read_mcap
 import numpy as np
 from nv_bridge.conversions import photon_counts_to_msg
 from nv_bridge.qos import COUNTS_QOS, PROGRAM_QOS, RESULTS_QOS, STATUS_QOS
@@ -148,20 +145,6 @@ def _tail(recorded, seen):
     assert recorded[len(recorded) - len(seen):] == seen
 
 
-def _read_mcap_ros2(paths):
-    """Decode every message with mcap_ros2 (summary and indexes); return topic -> [msg]."""
-    decoded = collections.defaultdict(list)
-    for path in paths:
-        with open(path, 'rb') as stream:
-            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
-            assert reader.get_summary() is not None
-            for schema, channel, message, msg in reader.iter_decoded_messages(
-                    log_time_order=False):
-                assert schema.encoding == 'ros2msg' and channel.message_encoding == 'cdr'
-                decoded[channel.topic].append(msg)
-    return decoded
-
-
 def _read_rosbags(bag_dir):
     """Deserialise every message with rosbags' AnyReader on the bag directory."""
     decoded = collections.defaultdict(list)
@@ -190,7 +173,7 @@ def _counts(decoded):
 
 def _check_readers(bag_dir, paths):
     """Read with the three readers; check they agree message by message; return one."""
-    by_mcap, by_rosbags, by_rclpy = (_read_mcap_ros2(paths), _read_rosbags(bag_dir),
+    by_mcap, by_rosbags, by_rclpy = (read_finished_mcap(paths), _read_rosbags(bag_dir),
                                      _read_rclpy(paths))
     assert _counts(by_mcap) == _counts(by_rosbags) == _counts(by_rclpy)
     seqs = [[m.batch_seq for m in decoded['/nv/counts']]
@@ -288,24 +271,6 @@ def test_a_closed_loop_run_is_recorded_and_read_by_three_readers(ros_processes, 
     assert (tmp_path / 'report' / 'estimate.png').is_file()
 
 
-def _stream_read(path):
-    """Read an unfinished file with mcap's stream reader: every record before the cut."""
-    schemas, channels, messages = {}, {}, []
-    error = None
-    with open(path, 'rb') as stream:
-        try:
-            for record in StreamReader(stream, validate_crcs=True).records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Channel):
-                    channels[record.id] = record
-                elif isinstance(record, Message):
-                    messages.append(record)
-        except (McapError, EOFError) as cut:
-            error = cut
-    return schemas, channels, messages, error
-
-
 def test_a_killed_recorder_leaves_a_readable_file_that_repair_completes(
         ros_processes, ros_probe, tmp_path):
     bag_dir = tmp_path / 'killed'
@@ -325,16 +290,18 @@ def test_a_killed_recorder_leaves_a_readable_file_that_repair_completes(
     path = bag_dir / 'killed_0.mcap'
 
     # The stream reader reads to the last complete chunk; every message there decodes.
-    schemas, channels, messages, cut = _stream_read(path)
-    assert cut is not None                       # no footer: the file was not finished
-    decoders = {sid: DecoderFactory().decoder_for('cdr', s) for sid, s in schemas.items()}
+    streamed = stream_read_mcap(path)
+    assert streamed.error is not None            # no footer: the file was not finished
+    schemas, channels, messages = streamed.schemas, streamed.channels, streamed.messages
+    decoded = iter(m for topic, msgs in streamed.decoded().items() for m in msgs
+                   if topic == '/nv/counts')
     seqs = []
     for message in messages:
         channel = channels[message.channel_id]
         schema = schemas[channel.schema_id]
-        msg = decoders[schema.id](message.data)
         again = deserialize_message(message.data, message_class(schema.name))
         if channel.topic == '/nv/counts':
+            msg = next(decoded)
             seqs.append(msg.batch_seq)
             assert again.batch_seq == msg.batch_seq
     assert seqs == list(range(len(seqs))) and len(seqs) >= first

@@ -31,7 +31,7 @@ import sys
 import time
 
 from ament_index_python.packages import get_package_prefix
-from mcap.reader import make_reader
+from mcap_read import topic_counts
 from nv_bridge.qos import RESULTS_QOS
 from nv_msgs_py.msg import TemperatureEstimate
 from nv_sequencer import suite
@@ -123,16 +123,6 @@ def run_suite(ros_domain, ros_probe, tmp_path):
         run.close()
 
 
-def bag_counts(bag: Path) -> dict:
-    """Messages per topic of a bag's MCAP files (read with the mcap package's reader)."""
-    counts: dict = {}
-    for path in sorted(bag.glob('*.mcap')):
-        with open(path, 'rb') as stream:
-            for _, channel, _ in make_reader(stream).iter_messages():
-                counts[channel.topic] = counts.get(channel.topic, 0) + 1
-    return counts
-
-
 def metadata_counts(bag: Path) -> dict:
     """Messages per topic (those with any) that the bag's ``metadata.yaml`` lists."""
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
@@ -173,7 +163,7 @@ class TestSuiteRuns:
             assert f'[supervisor] nv/{role} exited with code 0' in out
         assert '[supervisor] every node stopped cleanly' in out
         bag = tmp_path / 'rec' / 'nv'
-        counts = bag_counts(bag)
+        counts = topic_counts(bag)
         assert counts == metadata_counts(bag)
         assert counts['/nv/estimate'] >= 1 and counts['/nv/counts'] >= 1
         assert counts['/nv/program'] >= 1
@@ -217,8 +207,8 @@ class TestNodeDeaths:
             assert f'[supervisor] nv/{role} exited with code 0' in out
         assert ('[supervisor] FAILED: nv/estimator died (killed by SIGKILL); nv/recorder died '
                 '(killed by SIGKILL)') in out
-        assert bag_counts(record / 'nv.1')['/nv/estimate'] >= 1
-        assert bag_counts(record / 'nv.1') == metadata_counts(record / 'nv.1')
+        assert topic_counts(record / 'nv.1')['/nv/estimate'] >= 1
+        assert topic_counts(record / 'nv.1') == metadata_counts(record / 'nv.1')
 
     def test_without_respawn_a_death_stops_the_suite(self, run_suite, ros_probe):
         estimates = ros_probe.subscribe(TemperatureEstimate, '/nv/estimate', RESULTS_QOS)
