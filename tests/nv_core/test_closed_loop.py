@@ -126,6 +126,39 @@ class TestRetuneProgram:
 
 
 # ----------------------------------------------------------------------------- schedule
+class TestShortestTau:
+    """A backend's shortest tau (min_tau_s) against the ladder's first stage."""
+
+    def test_a_first_stage_above_the_shortest_tau_passes(self):
+        config = LoopConfig(target=target_d10(), min_tau_s=12e-9)     # tau_0 = 12.9 ns
+        assert config.taus()[0] >= 12e-9
+
+    def test_the_range_it_names_is_playable(self):
+        # The range the refusal names: a ladder over it starts at >= min_tau_s, and over a
+        # range 5 % wider it would not (the range is the widest, not just a safe one).
+        low, high = LoopConfig(target=target_d10()).coverable_range_k(80e-9)
+        assert low < 305.0 < high
+        config = LoopConfig(target=target_d10(), min_tau_s=80e-9, search_low_k=low,
+                            search_high_k=high)
+        assert config.taus()[0] >= 80e-9 * (1 - 1e-9)
+        margin = 0.05 * (high - low)
+        wider = LoopConfig(target=target_d10(), search_low_k=low - margin,
+                           search_high_k=high + margin)
+        assert wider.taus()[0] < 80e-9
+
+
+class TestShortestTauErrors:
+
+    def test_a_first_stage_below_the_shortest_tau_is_refused_with_the_range(self):
+        with pytest.raises(OptionError, match=r'min_tau_s: the first localisation stage needs '
+                           r'tau 1\.289e-08 s .* covers \[303\.6\d, 306\.0\d\] K'):
+            LoopConfig(target=target_d10(), min_tau_s=80e-9)
+
+    def test_negative(self):
+        with pytest.raises(OptionError):
+            LoopConfig(target=target_d10(), min_tau_s=-1e-9)
+
+
 class TestSchedule:
 
     def test_geometric_ladder(self):

@@ -117,6 +117,18 @@ def test_estimator_check_in_process(ros_context):
     assert info.value.field == 'prior_low_k'
 
 
+def test_sequencer_refuses_a_ladder_the_backend_cannot_play(ros_context):
+    # The default 20 K search range needs a 12.9 ns first stage: refused for a backend whose
+    # shortest tau is 80 ns (a Pulse Streamer's 50 ns pulses with the I/Q settle and hold).
+    from nv_sequencer.sequencer_node import SequencerNode
+
+    with pytest.raises(InvalidParameterError) as info:
+        SequencerNode(context=ros_context,
+                      parameter_overrides=[Parameter('min_tau_s', value=80e-9)])
+    assert info.value.field == 'min_tau_s'
+    assert 'narrow search_low_k / search_high_k' in info.value.reason
+
+
 def _set(probe, node_name, name, value):
     request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
     return probe.call(SetParameters, f'{node_name}/set_parameters', request).results[0]

@@ -291,6 +291,11 @@ class LoopConfig:
         Last stage's tau [s]; ``None``: T2* / 2 of ``params``.
     stage_shots
         Shots of a stage program; ``None``: the target's.
+    min_tau_s
+        The backend's shortest tau [s] (>= 0; 0: none): pulse centres closer than this cannot
+        be played (a Pulse Streamer's pulses, I/Q settle and hold). A ladder whose first stage
+        is shorter is refused, naming the search range a stage of ``min_tau_s`` covers: a
+        longer first stage would not be monotonic over the range and could lock on an alias.
     advance_fraction, handover_fraction
         Credible width, as a fraction of the next stage's / the target's W, below which the
         ladder advances / hands over.
@@ -315,6 +320,7 @@ class LoopConfig:
     tau_ratio: float = 2.0
     max_tau_s: Optional[float] = None
     stage_shots: Optional[int] = None
+    min_tau_s: float = 0.0
     advance_fraction: float = 0.5
     handover_fraction: float = 0.75
     unimodal_probability: float = 0.99
@@ -343,6 +349,7 @@ class LoopConfig:
             'lost_main_mode_probability': lambda v: 0.0 < v <= 1.0,
             'search_low_k': lambda v: v > 0.0,
             'search_high_k': lambda v: v > 0.0,
+            'min_tau_s': lambda v: v >= 0.0,
         }
         for name, ok in checks.items():
             value = _number(name, getattr(self, name))
@@ -370,6 +377,17 @@ class LoopConfig:
                 or not isinstance(self.stage_shots, numbers.Integral) or self.stage_shots < 1):
             raise OptionError(f'stage_shots: expected an integer >= 1, got '
                               f'{self.stage_shots!r}')
+        if self.min_tau_s > 0.0:
+            first = self.taus()[0]
+            if first < self.min_tau_s * (1.0 - 1e-9):
+                low, high = self.coverable_range_k(self.min_tau_s)
+                raise OptionError(
+                    f'min_tau_s: the first localisation stage needs tau {first:.4g} s to be '
+                    f'monotonic over the search range [{self.search_low_k:g}, '
+                    f'{self.search_high_k:g}] K, shorter than the shortest of the backend, '
+                    f'{self.min_tau_s:.4g} s; a stage of {self.min_tau_s:.4g} s covers '
+                    f'[{low:.2f}, {high:.2f}] K: narrow search_low_k / search_high_k to it '
+                    f'(or play shorter pulses)')
 
     def taus(self) -> Tuple[float, ...]:
         """Return the localisation ladder tau_0 ... tau_max [s] (see the module docstring)."""
@@ -380,6 +398,24 @@ class LoopConfig:
             first = first_stage_tau_s(centre, self.search_low_k, self.search_high_k,
                                       self.params, margin=self.first_stage_margin)
         return schedule_taus(min(first, last), self.tau_ratio, last)
+
+    def coverable_range_k(self, tau_s: float) -> Tuple[float, float]:
+        """
+        Return the widest range [low, high] K that a stage of ``tau_s`` covers.
+
+        Around the first centre (the target's operating temperature, clipped), with the
+        margin of :func:`first_stage_tau_s`: the stage is monotonic over the range.
+        """
+        centre = self.clip(self.target.operating_temperature_k)
+        limit = self.first_stage_margin * 0.5 * math.pi / float(tau_s)
+        omega0 = qubit_frequency_rad_s(centre, self.params)
+        ends = []
+        for direction in (-1.0, 1.0):
+            temps = centre + direction * np.linspace(0.0, 50.0, 20001)
+            inside = np.abs(qubit_frequency_rad_s(temps, self.params) - omega0) <= limit
+            last = np.argmin(inside) - 1 if not inside.all() else inside.size - 1
+            ends.append(float(temps[max(last, 0)]))
+        return ends[0], ends[1]
 
     def clip(self, temperature_k: float) -> float:
         """Return ``temperature_k`` clipped into the search range [K]."""

@@ -41,6 +41,8 @@
     depth: 3
     t_over_t2star: 1.108
     t_p_s: 10.0e-9
+    # the driver's shortest tau here: a 10 ns pulse and the 2 + 2 ns I/Q settle and hold
+    min_tau_s: 14.0e-9
     search_low_k: 300.0
     search_high_k: 310.0
 /**/nv_estimator:

@@ -40,9 +40,11 @@ Parameters (``--help`` lists them with their ranges): the target program (``prot
 ``shots``, ``operating_temperature_k``), the loop (``closed_loop``, ``localise``,
 ``retune_fraction``, ``min_retune_interval_s``, ``search_low_k``, ``search_high_k``), and the
 backend's limits the sequencer respects (``max_depth``, ``optical_duty_max``,
-``microwave_duty_max``). Every change is validated by building the program (a value that
-makes no valid program is refused with the reason, the running program unchanged) and is
-published as a new program; a change of the target restarts the loop at the last estimate.
+``microwave_duty_max``, ``min_tau_s``: the shortest tau a hardware backend plays, against
+which the localisation ladder is checked). Every change is validated by building the program
+(a value that makes no valid program is refused with the reason, the running program
+unchanged) and is published as a new program; a change of the target restarts the loop at
+the last estimate.
 """
 
 import os
@@ -63,7 +65,7 @@ from nv_bridge.node_runtime import declare_parameters, health, parameter_values,
     ParameterSpec, run_node  # noqa: E402
 from nv_bridge.qos import DEFAULT_QOS, PROGRAM_QOS, RESULTS_QOS, STATUS_QOS  # noqa: E402
 from nv_core.closed_loop import LoopConfig, LoopController  # noqa: E402
-from nv_core.errors import FieldError, NVCoreError  # noqa: E402
+from nv_core.errors import FieldError, NVCoreError, OptionError  # noqa: E402
 from nv_core.library import build_program, choose_protocol, PROTOCOLS  # noqa: E402
 from nv_core.programs import MAX_DEPTH, PulseProgram  # noqa: E402
 from nv_core.simulation import apply_limits, BackendLimits  # noqa: E402
@@ -111,6 +113,10 @@ PARAMETERS = {
                                   "estimator's prior).", (200.0, 400.0)),
     'search_high_k': ParameterSpec(315.0, 'High end of the localisation range [K].',
                                    (200.0, 400.0)),
+    'min_tau_s': ParameterSpec(
+        0.0, "The backend's shortest tau [s] (pulse centres closer cannot be played; 0: "
+        'none): a localisation ladder whose first stage is shorter is refused, naming the '
+        'search range it covers.', (0.0, 1e-3)),
     'silence_timeout_s': ParameterSpec(5.0, 'Seconds without an estimate before /diagnostics '
                                        'reports the estimator silent.', (0.1, 3600.0)),
     'period_s': ParameterSpec(1.0, 'Seconds between two /diagnostics reports.', (0.01, 3600.0),
@@ -198,9 +204,30 @@ def backend_limits(values: Dict[str, Any]) -> BackendLimits:
                          microwave_duty_max=values['microwave_duty_max'])
 
 
+def loop_config(values: Dict[str, Any], target: PulseProgram) -> LoopConfig:
+    """
+    Return the closed loop's configuration of the parameter values ``values``.
+
+    Raises :class:`~nv_core.errors.FieldError` (field ``'min_tau_s'``) if the ladder's first
+    stage is shorter than the backend can play.
+    """
+    try:
+        return LoopConfig(target, retune_fraction=values['retune_fraction'],
+                          min_retune_interval_s=values['min_retune_interval_s'],
+                          search_low_k=values['search_low_k'],
+                          search_high_k=values['search_high_k'],
+                          min_tau_s=values['min_tau_s'])
+    except OptionError as error:
+        if not str(error).startswith('min_tau_s: '):
+            raise
+        raise FieldError('min_tau_s', str(error)[len('min_tau_s: '):]) from None
+
+
 def check_parameters(values: Dict[str, Any]) -> None:
-    """Check the parameter values together: they must make a valid target program."""
-    build_target(values)
+    """Check the parameter values together: a valid target program, a playable ladder."""
+    target, _ = build_target(values)
+    if values['closed_loop']:
+        loop_config(values, target)
 
 
 class SequencerNode(Node):
@@ -242,11 +269,7 @@ class SequencerNode(Node):
             microwave_duty_max=values['microwave_duty_max'], on_duty_violation='stretch')
         self._controller: Optional[LoopController] = None
         if values['closed_loop']:
-            config = LoopConfig(self._target, retune_fraction=values['retune_fraction'],
-                                min_retune_interval_s=values['min_retune_interval_s'],
-                                search_low_k=values['search_low_k'],
-                                search_high_k=values['search_high_k'])
-            self._controller = LoopController(config)
+            self._controller = LoopController(loop_config(values, self._target))
             now = time.monotonic()
             if values['localise'] or not start:
                 program = self._controller.start(now, self._last_estimate)
