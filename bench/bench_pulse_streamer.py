@@ -78,10 +78,10 @@ def vendor_floor(pattern_map):
     """Build the shot from finished patterns with the client alone, and merge it."""
     sequence = Sequence()
     for role in DIGITAL_ROLES:
-        sequence.setDigital(CONFIG.digital_channel(role),
+        sequence.setDigital(CONFIG.channel(role),
                             [(d, int(v)) for d, v in pattern_map[role]])
     for role in ANALOG_ROLES:
-        sequence.setAnalog(getattr(CONFIG, f'{role}_channel'), pattern_map[role])
+        sequence.setAnalog(CONFIG.channel(role), pattern_map[role])
     return sequence.getData()
 
 

@@ -69,10 +69,10 @@ def _shot(duration_ns, config=CONFIG, **patterns):
     """
     sequence = Sequence()
     for role in DIGITAL_ROLES:
-        sequence.setDigital(config.digital_channel(role),
+        sequence.setDigital(config.channel(role),
                             patterns.get(role, [(duration_ns, 0)]))
     for role in ANALOG_ROLES:
-        sequence.setAnalog(getattr(config, f'{role}_channel'),
+        sequence.setAnalog(config.channel(role),
                            patterns.get(role, [(duration_ns, 0.0)]))
     return sequence
 
@@ -536,15 +536,15 @@ class TestAssembleErrors:
         second = Sequence()
         for other in DIGITAL_ROLES:
             if other != role:
-                second.setDigital(CONFIG.digital_channel(other), [(100, 0)])
+                second.setDigital(CONFIG.channel(other), [(100, 0)])
         for other in ANALOG_ROLES:
             if other != role:
-                second.setAnalog(getattr(CONFIG, f'{other}_channel'), [(100, 0.0)])
+                second.setAnalog(CONFIG.channel(other), [(100, 0.0)])
         if pattern is not None:
             if role in DIGITAL_ROLES:
-                second.setDigital(CONFIG.digital_channel(role), pattern)
+                second.setDigital(CONFIG.channel(role), pattern)
             else:
-                second.setAnalog(getattr(CONFIG, f'{role}_channel'), pattern)
+                second.setAnalog(CONFIG.channel(role), pattern)
         parts = [_part(100, 1), second]
         with pytest.raises(CompileError) as excinfo:
             assemble(parts, CONFIG)

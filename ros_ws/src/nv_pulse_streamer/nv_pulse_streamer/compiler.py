@@ -73,7 +73,6 @@ from dataclasses import dataclass
 import math
 from typing import Dict, List, Optional, Sequence as SequenceType, Tuple
 
-import numpy as np
 from nv_core.programs import PulseProgram
 from pulsestreamer import Sequence
 
@@ -257,9 +256,9 @@ def compile_program(program: PulseProgram, config: HardwareConfig) -> CompiledPr
     if period > end_eff:
         idle = Sequence()
         for role in DIGITAL_ROLES:
-            idle.setDigital(config.digital_channel(role), [(period - end_eff, 0)])
+            idle.setDigital(config.channel(role), [(period - end_eff, 0)])
         for role in ANALOG_ROLES:
-            idle.setAnalog(getattr(config, f'{role}_channel'), [(period - end_eff, 0.0)])
+            idle.setAnalog(config.channel(role), [(period - end_eff, 0.0)])
         parts.append(idle)
     sequence = assemble(parts, config)
     shifted = tuple(PulsePlan(p.block, p.on_ns + lead, p.off_ns + lead, p.beta_rad,
@@ -344,7 +343,7 @@ def _body(windows: Dict[str, List[Tuple[int, int]]], levels: List[Tuple[int, flo
             pattern += [(on + shift - now, 0), (off - on, 1)]
             now = off + shift
         pattern.append((end_eff - now, 0))
-        body.setDigital(config.digital_channel(role), pattern)
+        body.setDigital(config.channel(role), pattern)
     shift = lead - config.delay_ns('i')
     for index, role in enumerate(ANALOG_ROLES):
         pattern, now, value = [], 0, 0.0
@@ -352,7 +351,7 @@ def _body(windows: Dict[str, List[Tuple[int, int]]], levels: List[Tuple[int, flo
             pattern.append((t + shift - now, value))
             now, value = t + shift, (i_v, q_v)[index]
         pattern.append((end_eff - now, value))
-        body.setAnalog(getattr(config, f'{role}_channel'), pattern)
+        body.setAnalog(config.channel(role), pattern)
     return body
 
 
@@ -366,8 +365,8 @@ def assemble(parts: SequenceType[Sequence], config: HardwareConfig) -> Sequence:
     """
     if not parts:
         raise CompileError('sequence', 'expected at least one part')
-    digital = [(role, config.digital_channel(role)) for role in DIGITAL_ROLES]
-    analog = [(role, getattr(config, f'{role}_channel')) for role in ANALOG_ROLES]
+    digital = [(role, config.channel(role)) for role in DIGITAL_ROLES]
+    analog = [(role, config.channel(role)) for role in ANALOG_ROLES]
     for number, part in enumerate(parts):
         duration = part.getDuration()
         channels = part.getDigital(as_ndarray=True)
@@ -456,13 +455,3 @@ def validate_sequence(sequence: Sequence, config: HardwareConfig, *,
                                    f'{settle} ns before or {hold} ns after the microwave '
                                    f'window [{on}, {off}) ns (or that span leaves the shot)')
     return played
-
-
-def lead_and_period(compiled: CompiledProgram) -> Tuple[int, int]:
-    """Return (lead pad, period) [ns] of ``compiled`` (a convenience for reports)."""
-    return compiled.lead_ns, compiled.period_ns
-
-
-def amplitudes(compiled: CompiledProgram) -> np.ndarray:
-    """Return the I/Q amplitude of every pulse [V], in time order."""
-    return np.array([p.amplitude_v for p in compiled.pulses])

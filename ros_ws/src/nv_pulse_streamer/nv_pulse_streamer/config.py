@@ -154,17 +154,15 @@ class HardwareConfig:
         if not isinstance(self.address, str):
             raise ConfigError('address', f'expected a string, got {self.address!r}')
         for role in DIGITAL_ROLES:
-            _set(self, f'{role}_channel', _integer(f'{role}_channel',
-                                                   getattr(self, f'{role}_channel'),
+            _set(self, f'{role}_channel', _integer(f'{role}_channel', self.channel(role),
                                                    0, DIGITAL_CHANNELS - 1))
         for role in ANALOG_ROLES:
-            _set(self, f'{role}_channel', _integer(f'{role}_channel',
-                                                   getattr(self, f'{role}_channel'),
+            _set(self, f'{role}_channel', _integer(f'{role}_channel', self.channel(role),
                                                    0, ANALOG_CHANNELS - 1))
         for roles in (DIGITAL_ROLES, ANALOG_ROLES):
             seen: Dict[int, str] = {}
             for role in roles:
-                channel = getattr(self, f'{role}_channel')
+                channel = self.channel(role)
                 if channel in seen:
                     raise ConfigError(f'{role}_channel', f'expected a channel of its own, got '
                                       f'{channel}, already {seen[channel]}_channel')
@@ -201,8 +199,8 @@ class HardwareConfig:
                                                   1, 2_000_000))
 
     # -------------------------------------------------------------- derived
-    def digital_channel(self, role: str) -> int:
-        """Return the digital output of ``role`` (one of :data:`DIGITAL_ROLES`)."""
+    def channel(self, role: str) -> int:
+        """Return the output of ``role`` (a digital or an analog role: the device's channel)."""
         return getattr(self, f'{role}_channel')
 
     def delay_ns(self, role: str) -> int:

@@ -229,7 +229,7 @@ class PulseStreamerBackend(Backend):
         self._rate.record(now)
         self._compiled = compiled
         self._armed = ArmReport(
-            program=played if played != program else program, requested=program,
+            program=played, requested=program,
             stretch_factor=played.cycle_time_s / program.cycle_time_s,
             optical_duty=optical_duty(played), microwave_duty=microwave_duty(played),
             cycle_time_s=played.cycle_time_s, content_hash=played.content_hash())

@@ -126,7 +126,7 @@ def decode(sequence, config: HardwareConfig) -> Played:
     duration = int(counts.sum())
     runs: Dict[str, List[Run]] = {}
     for role in DIGITAL_ROLES:
-        bits = (data['digi'].astype(np.int64) >> config.digital_channel(role)) & 1
+        bits = (data['digi'].astype(np.int64) >> config.channel(role)) & 1
         runs[role] = _runs(starts, duration, bits.astype(float))
     for role, column in zip(ANALOG_ROLES, _analog_columns(config)):
         runs[role] = _runs(starts, duration, data[column].astype(float) / ANALOG_FULL_SCALE)
