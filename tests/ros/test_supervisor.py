@@ -346,7 +346,9 @@ class TestSupervisorClass:
                            'print("ready", flush=True); time.sleep(60)')
         polite = _python('import time\ntry:\n print("ready", flush=True); time.sleep(60)\n'
                          'except KeyboardInterrupt:\n pass')
-        supervisor = Supervisor({'stubborn': stubborn, 'polite': polite}, grace_s=0.5,
+        # A grace of 2 s: a loaded machine can take longer than 0.5 s to let the polite
+        # interpreter unwind its KeyboardInterrupt (a fresh-clone run killed it at 0.5 s).
+        supervisor = Supervisor({'stubborn': stubborn, 'polite': polite}, grace_s=2.0,
                                 echo=lambda p, line: lines.append(f'[{p}] {line}'))
         with supervisor:
             deadline = time.monotonic() + 30
@@ -356,7 +358,7 @@ class TestSupervisorClass:
             started = time.monotonic()
             assert supervisor.stop() == 1
         assert time.monotonic() - started < 10
-        assert '[supervisor] stubborn did not exit within 0.5 s of SIGINT: SIGKILL' in lines
+        assert '[supervisor] stubborn did not exit within 2.0 s of SIGINT: SIGKILL' in lines
         assert '[supervisor] stubborn exited: killed by SIGKILL' in lines
         assert '[supervisor] polite exited with code 0' in lines
         assert supervisor.deaths == []
