@@ -346,9 +346,7 @@ class TestSupervisorClass:
                            'print("ready", flush=True); time.sleep(60)')
         polite = _python('import time\ntry:\n print("ready", flush=True); time.sleep(60)\n'
                          'except KeyboardInterrupt:\n pass')
-        # A grace of 2 s: a loaded machine can take longer than 0.5 s to let the polite
-        # interpreter unwind its KeyboardInterrupt (a fresh-clone run killed it at 0.5 s).
-        supervisor = Supervisor({'stubborn': stubborn, 'polite': polite}, grace_s=2.0,
+        supervisor = Supervisor({'stubborn': stubborn, 'polite': polite}, grace_s=0.5,
                                 echo=lambda p, line: lines.append(f'[{p}] {line}'))
         with supervisor:
             deadline = time.monotonic() + 30
@@ -358,10 +356,30 @@ class TestSupervisorClass:
             started = time.monotonic()
             assert supervisor.stop() == 1
         assert time.monotonic() - started < 10
-        assert '[supervisor] stubborn did not exit within 2.0 s of SIGINT: SIGKILL' in lines
+        assert '[supervisor] stubborn did not exit within 0.5 s of SIGINT: SIGKILL' in lines
         assert '[supervisor] stubborn exited: killed by SIGKILL' in lines
         assert '[supervisor] polite exited with code 0' in lines
         assert supervisor.deaths == []
+
+    def test_nodes_stop_on_sigint_even_if_the_supervisor_ignores_it(self):
+        # A background job of a non-interactive shell, or a process whose SIGINT an earlier
+        # in-process run_node left ignored: the nodes must still get SIGINT's default.
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            lines = []
+            polite = _python('import time\ntry:\n print("ready", flush=True); time.sleep(60)\n'
+                             'except KeyboardInterrupt:\n pass')
+            supervisor = Supervisor({'polite': polite}, grace_s=5.0,
+                                    echo=lambda p, line: lines.append(f'[{p}] {line}'))
+            with supervisor:
+                deadline = time.monotonic() + 30
+                while '[polite] ready' not in lines:
+                    assert time.monotonic() < deadline, lines
+                    supervisor.poll(0.1)
+                assert supervisor.stop() == 0
+        finally:
+            signal.signal(signal.SIGINT, previous)
+        assert '[supervisor] polite exited with code 0' in lines, lines
 
     def test_respawn_uses_the_respawn_command_line(self):
         lines = []

@@ -113,6 +113,14 @@ def _die_with_parent() -> None:
     prctl = getattr(_LIBC, 'prctl', None)
     if prctl is not None:
         prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM))
+    # An ignored SIGINT or SIGTERM survives exec: a supervisor started as a background job of
+    # a non-interactive shell (SIGINT ignored), or from a process that ignores them, would pass
+    # that on and its nodes would never stop on SIGINT. Back to the default (libc signal(),
+    # after the fork: no Python handler can run here).
+    libc_signal = getattr(_LIBC, 'signal', None)
+    if libc_signal is not None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            libc_signal(int(sig), 0)        # SIG_DFL
 
 
 class _Child:
