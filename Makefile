@@ -57,7 +57,7 @@ lint: build
 	TEST_JOBS=0 bash scripts/run_tests.sh -m linter ros_ws/src/*/test
 
 demo: build
-	source scripts/env.sh && python -m nv_sequencer.demo $(DEMO_ARGS)
+	source scripts/env.sh && python -m nv_bringup.demo $(DEMO_ARGS)
 
 # Re-pin requirements/constraints.txt from a fresh resolution of requirements/dev.txt
 # (in a scratch venv; review the diff before committing it).

@@ -36,7 +36,7 @@ recorder's CPU share (``/proc/<pid>/stat``, utime + stime over the step's wall t
 Compared with the suite's own peak rate: the backend at ``time_scale:=0`` makes ~1500
 batches/s (bench (g)); the real sensor at 10^4 shots ~40.
 
-(b) The default demo (``nv-suite`` = ``python -m nv_sequencer.supervisor --no-record``:
+(b) The default demo (``nv-suite`` = ``python -m nv_bringup.supervisor --no-record``:
 sequencer, backend at real time, estimator, ``nv_suite.yaml``) with this bench's recorder, for
 ``DEMO_S`` seconds: bytes of the bag per hour of lab time (the lab time covered by the recorded
 ``/nv/counts``), and per topic.
@@ -64,7 +64,7 @@ from nv_core.angle_table import load_default_angle_table
 from nv_core.inference import TemperatureFilter
 from nv_core.simulation import SimulatedSensor
 from nv_core.simulation.trajectories import ConstantTrajectory
-from nv_estimator import bag
+from nv_recording import bag
 from nv_msgs_py.msg import PhotonCounts, TemperatureEstimate
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -151,7 +151,7 @@ class Bench:
 
 def start_recorder(output, log):
     """Start a ``recorder`` process writing ``output``."""
-    return subprocess.Popen([executable_path('nv_estimator', 'recorder'), '--ros-args', '-p',
+    return subprocess.Popen([executable_path('nv_recording', 'recorder'), '--ros-args', '-p',
                              f'output:={output}'], stdin=subprocess.DEVNULL, stdout=log,
                             stderr=subprocess.STDOUT, env=dict(os.environ),
                             start_new_session=True)
@@ -236,7 +236,7 @@ def part_b(workdir, log):
     output = Path(workdir) / 'demo'
     recorder = start_recorder(output, log)
     supervisor = subprocess.Popen(
-        [sys.executable, '-m', 'nv_sequencer.supervisor', '--duration', str(DEMO_S),
+        [sys.executable, '-m', 'nv_bringup.supervisor', '--duration', str(DEMO_S),
          '--no-record'],
         stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ),
         start_new_session=True)

@@ -35,7 +35,7 @@ SRC = ROOT / 'ros_ws' / 'src'
 PYTHON_PACKAGES = sorted(p.parent.name for p in SRC.glob('*/setup.py'))
 LINT_TESTS = ('test_copyright.py', 'test_flake8.py', 'test_pep257.py')
 SUITE_MODULES = ('nv_core', 'nv_msgs_py', 'nv_bridge', 'nv_sim_backend', 'nv_sequencer',
-                 'nv_estimator')
+                 'nv_estimator', 'nv_recording', 'nv_pulse_streamer', 'nv_bringup')
 #: Required test dependencies: import name -> distribution name in requirements/dev.txt.
 REQUIRED = {'qutip': 'qutip', 'pytest_timeout': 'pytest-timeout', 'xdist': 'pytest-xdist',
             'tqdm': 'tqdm', 'numpy': 'numpy', 'scipy': 'scipy'}
@@ -64,7 +64,8 @@ def importorskip_targets(path):
 
 
 def test_python_packages_found():
-    assert {'nv_core', 'nv_estimator', 'nv_sequencer', 'nv_sim_backend'} <= set(PYTHON_PACKAGES)
+    assert {'nv_core', 'nv_estimator', 'nv_sequencer', 'nv_sim_backend', 'nv_recording',
+            'nv_bringup'} <= set(PYTHON_PACKAGES)
 
 
 @pytest.mark.parametrize('package', PYTHON_PACKAGES)

@@ -15,9 +15,12 @@
 """
 The packages' import rules, read from their source (ast), so that nodes meet only on topics.
 
-- No node package (nv_sequencer, nv_sim_backend, nv_estimator, nv_pulse_streamer) imports another
-  node package:
-  what they share lives in nv_bridge.
+- No node package (nv_sequencer, nv_sim_backend, nv_estimator, nv_recording, nv_pulse_streamer)
+  imports another node package: what they share lives in nv_bridge. The one exception is
+  nv_recording's use of the estimator's ROS-free settings, ``nv_estimator.streams`` (replay
+  treats a recorded stream as the node treats a live one); nothing else of nv_estimator.
+- nv_bringup starts every node (it is the only package whose package.xml depends on all of
+  them) and imports none of them.
 - nv_bridge imports no node package.
 - nv_core imports nothing of ROS (rclpy, the message packages, nv_bridge).
 
@@ -33,7 +36,10 @@ from typing import Iterator, List, Set, Tuple
 import pytest
 
 SRC = Path(__file__).resolve().parents[1] / 'ros_ws' / 'src'
-NODE_PACKAGES = ('nv_sequencer', 'nv_sim_backend', 'nv_estimator', 'nv_pulse_streamer')
+NODE_PACKAGES = ('nv_sequencer', 'nv_sim_backend', 'nv_estimator', 'nv_recording',
+                 'nv_pulse_streamer')
+#: The one allowed import between node packages: (importer, module).
+ALLOWED = {('nv_recording', 'nv_estimator.streams')}
 #: What nv_core must never import (nothing of ROS).
 ROS_MODULES = ('rclpy', 'nv_msgs_py', 'nv_bridge', 'rosidl_runtime_py', 'rcl_interfaces',
                'std_msgs', 'diagnostic_msgs', 'sensor_msgs', 'builtin_interfaces', 'launch',
@@ -41,28 +47,41 @@ ROS_MODULES = ('rclpy', 'nv_msgs_py', 'nv_bridge', 'rosidl_runtime_py', 'rcl_int
 EXCLUDED_PARTS = {'build', 'install', 'log', '__pycache__'}
 
 
-def imported_modules(source: str, filename: str = '<source>') -> Iterator[Tuple[int, str]]:
-    """Yield (line, top-level module name) of every import in ``source``."""
+def imported_names(source: str, filename: str = '<source>') -> Iterator[Tuple[int, str]]:
+    """Yield (line, full dotted module name) of every import in ``source``."""
     tree = ast.parse(source, filename=filename)
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             for alias in node.names:
-                yield node.lineno, alias.name.split('.')[0]
+                yield node.lineno, alias.name
         elif isinstance(node, ast.ImportFrom):
             if node.level == 0 and node.module:
-                yield node.lineno, node.module.split('.')[0]
+                if node.module.count('.') == 0:
+                    # ``from pkg import module``: each name may be a module of pkg.
+                    for alias in node.names:
+                        yield node.lineno, f'{node.module}.{alias.name}'
+                else:
+                    yield node.lineno, node.module
         elif isinstance(node, ast.Call) and node.args and \
                 isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str):
             func = node.func
             name = func.attr if isinstance(func, ast.Attribute) else getattr(func, 'id', '')
             if name in ('import_module', '__import__'):
-                yield node.lineno, node.args[0].value.split('.')[0]
+                yield node.lineno, node.args[0].value
 
 
-def forbidden_imports(source: str, forbidden: Set[str], filename: str = '<source>') -> List[str]:
+def imported_modules(source: str, filename: str = '<source>') -> Iterator[Tuple[int, str]]:
+    """Yield (line, top-level module name) of every import in ``source``."""
+    for line, name in imported_names(source, filename):
+        yield line, name.split('.')[0]
+
+
+def forbidden_imports(source: str, forbidden: Set[str], filename: str = '<source>',
+                      allowed: Set[str] = frozenset()) -> List[str]:
     """Return ``'file:line imports module'`` for each import of a module in ``forbidden``."""
-    return [f'{filename}:{line} imports {module}'
-            for line, module in imported_modules(source, filename) if module in forbidden]
+    return [f'{filename}:{line} imports {name.split(".")[0]}'
+            for line, name in imported_names(source, filename)
+            if name.split('.')[0] in forbidden and name not in allowed]
 
 
 def python_files(package: str, src: Path = SRC) -> List[Path]:
@@ -74,10 +93,11 @@ def python_files(package: str, src: Path = SRC) -> List[Path]:
 
 
 def violations(package: str, forbidden: Set[str], src: Path = SRC) -> List[str]:
+    allowed = {module for importer, module in ALLOWED if importer == package}
     found = []
     for path in python_files(package, src):
         found += forbidden_imports(path.read_text(encoding='utf-8'), forbidden,
-                                   str(path.relative_to(src)))
+                                   str(path.relative_to(src)), allowed)
     return found
 
 
@@ -93,6 +113,24 @@ class TestThePackages:
         modules = {module for path in python_files(package)
                    for _, module in imported_modules(path.read_text(encoding='utf-8'))}
         assert 'nv_bridge' in modules
+
+    def test_recording_uses_only_the_estimators_ros_free_settings(self):
+        names = {name for path in python_files('nv_recording')
+                 for _, name in imported_names(path.read_text(encoding='utf-8'))
+                 if name.split('.')[0] == 'nv_estimator'}
+        assert names == {'nv_estimator.streams'}
+
+    def test_bringup_imports_no_node_package(self):
+        assert python_files('nv_bringup')
+        assert violations('nv_bringup', set(NODE_PACKAGES)) == []
+
+    def test_bringup_is_the_only_package_that_depends_on_every_node_package(self):
+        def depends_on_all(package):
+            text = (SRC / package / 'package.xml').read_text(encoding='utf-8')
+            return all(f'<exec_depend>{node}</exec_depend>' in text for node in NODE_PACKAGES)
+
+        packages = sorted(p.parent.name for p in SRC.glob('*/package.xml'))
+        assert [p for p in packages if depends_on_all(p)] == ['nv_bringup']
 
     def test_bridge_imports_no_node_package(self):
         assert python_files('nv_bridge')
@@ -113,10 +151,13 @@ class TestThePackages:
             if dependency != package:
                 assert f'<exec_depend>{dependency}</exec_depend>' in text
 
-    def test_sequencer_declares_the_nodes_its_launch_file_starts(self):
-        text = (SRC / 'nv_sequencer' / 'package.xml').read_text(encoding='utf-8')
-        for package in ('nv_sim_backend', 'nv_estimator'):
-            assert f'<exec_depend>{package}</exec_depend>' in text
+    def test_node_package_depends_on_no_other_node_package_but_the_allowed(self):
+        for package in NODE_PACKAGES:
+            text = (SRC / package / 'package.xml').read_text(encoding='utf-8')
+            allowed = {module.split('.')[0] for importer, module in ALLOWED
+                       if importer == package}
+            for other in set(NODE_PACKAGES) - {package} - allowed:
+                assert f'<exec_depend>{other}</exec_depend>' not in text, (package, other)
 
 
 OFFENDING = [
@@ -145,6 +186,15 @@ class TestTheChecker:
     ])
     def test_allows_what_is_not_a_peer_import(self, source):
         assert forbidden_imports(source, {'nv_sequencer'}) == []
+
+    def test_allowed_module_passes_and_its_siblings_do_not(self):
+        source = ('from nv_estimator.streams import lab_span\n'
+                  'from nv_estimator import streams\n'
+                  'from nv_estimator import estimator_node\n'
+                  'import nv_estimator.estimator_node\n')
+        assert forbidden_imports(source, {'nv_estimator'}, 'fake.py',
+                                 {'nv_estimator.streams'}) == [
+            'fake.py:3 imports nv_estimator', 'fake.py:4 imports nv_estimator']
 
     def test_fails_on_a_synthetic_node_package(self, tmp_path):
         package = tmp_path / 'nv_estimator' / 'nv_estimator'

@@ -17,7 +17,7 @@ A recording written without ROS, for the ROS-free replay tests.
 
 :func:`write_bag` writes a bag in the rosbag2 layout (``metadata.yaml`` + ``<name>_0.mcap``,
 profile ``ros2``, ``ros2msg`` schemas with their dependencies from
-:func:`nv_estimator.bag.message_definition`, channels with their QoS metadata, zstd chunks)
+:func:`nv_recording.bag.message_definition`, channels with their QoS metadata, zstd chunks)
 with ``mcap.writer.Writer`` and the CDR encoder of ``mcap_ros2`` (dict -> CDR). Its content
 is what the suite's nodes publish in a run: the sequencer's programs (a program change half
 way), the backend's ``program_status``, ``counts`` (``SimulatedSensor``, seeded) and
@@ -42,7 +42,7 @@ from nv_core import library
 from nv_core.inference import TemperatureFilter
 from nv_core.inference.diagnostics import fisher_diagnostics, fisher_record
 from nv_core.simulation import RampTrajectory, SimulatedSensor
-from nv_estimator import bag
+from nv_recording import bag
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -28,7 +28,7 @@ import sys
 import tracemalloc
 
 import numpy as np
-from nv_estimator import replay
+from nv_recording import replay
 import pytest
 
 
@@ -446,7 +446,7 @@ class Block(importlib.abc.MetaPathFinder):
             raise ImportError(f'blocked: {name}')
         return None
 sys.meta_path.insert(0, Block())
-from nv_estimator import replay
+from nv_recording import replay
 code = replay.main(sys.argv[1:])
 loaded = sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'nv_msgs_py'))
 print('LOADED', loaded, file=sys.stderr)

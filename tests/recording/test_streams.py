@@ -26,7 +26,7 @@ import sys
 
 from nv_core.errors import FieldError
 from nv_core.inference import TemperatureFilter
-from nv_estimator import replay, streams
+from nv_recording import replay, streams
 import pytest
 
 

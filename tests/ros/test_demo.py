@@ -30,7 +30,7 @@ import subprocess
 
 from ament_index_python.packages import get_package_prefix
 import numpy as np
-from nv_sequencer import demo
+from nv_bringup import demo
 from nv_sim_backend.sim_backend_node import build_trajectory, PARAMETERS
 import pytest
 
@@ -39,7 +39,7 @@ pytestmark = pytest.mark.serial
 
 
 def run_demo(ros_domain, tmp_path, *args, timeout=150):
-    exe = f'{get_package_prefix("nv_sequencer")}/lib/nv_sequencer/nv-demo'
+    exe = f'{get_package_prefix("nv_bringup")}/lib/nv_bringup/nv-demo'
     done = subprocess.run([exe, '--quiet', *args],
                           env=ros_domain.env, cwd=tmp_path, capture_output=True, text=True,
                           timeout=timeout)

@@ -44,7 +44,7 @@ import signal
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from mcap_read import read_finished_mcap, stream_read_mcap
 from nv_bridge.qos import COUNTS_QOS, PROGRAM_QOS, RESULTS_QOS
-from nv_estimator import bag
+from nv_recording import bag
 from nv_msgs_py.msg import PhotonCounts
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 from nv_msgs_py.msg import TemperatureEstimate
@@ -85,7 +85,7 @@ class Suite:
         self.programs = ros_probe.subscribe(PulseProgramMsg, '/nv/program', PROGRAM_QOS)
         self.diagnostics = ros_probe.subscribe(DiagnosticArray, '/diagnostics', 100)
         self.started = collections.Counter()
-        self.recorder = self._start('nv_estimator', 'recorder', 'recorder',
+        self.recorder = self._start('nv_recording', 'recorder', 'recorder',
                                     '-p', f'output:={bag_dir}', '-p', 'discovery_period_s:=0.1',
                                     '-p', 'flush_period_s:=0.2')
         self.backend = self.start_backend(wait=False)

@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-The Foxglove layout shipped with nv_estimator names only topics and fields that exist.
+The Foxglove layout shipped with nv_recording names only topics and fields that exist.
 
 Every topic of the layout must be in the README's Topics table (which gives its type), and
 every message path (``/topic.field.subfield``) must resolve through the ``.msg`` files: the
@@ -29,7 +29,7 @@ from ament_index_python.packages import get_package_share_directory
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-LAYOUT = ROOT / 'ros_ws' / 'src' / 'nv_estimator' / 'foxglove' / 'nv_thermometry.json'
+LAYOUT = ROOT / 'ros_ws' / 'src' / 'nv_recording' / 'foxglove' / 'nv_thermometry.json'
 SUITE_MSG_DIR = ROOT / 'ros_ws' / 'src' / 'nv_msgs_py' / 'msg'
 NUMERIC = {'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16',
            'int32', 'uint32', 'int64', 'uint64'}
@@ -161,5 +161,5 @@ def test_the_panel_tree_uses_every_panel_once(layout):
 
 
 def test_the_layout_is_installed_with_the_package(layout):
-    installed = Path(get_package_share_directory('nv_estimator')) / 'foxglove' / LAYOUT.name
+    installed = Path(get_package_share_directory('nv_recording')) / 'foxglove' / LAYOUT.name
     assert json.loads(installed.read_text(encoding='utf-8')) == layout

@@ -20,7 +20,7 @@ they record the arguments of every ``Node(...)`` and evaluate ``LaunchConfigurat
 dictionary of launch arguments. The installed launch file is loaded by path and its nodes are
 turned into the command line ``launch_ros`` runs (``<lib/pkg/exe> --ros-args -r __node:=name
 -r __ns:=/ns --params-file f ...``, a parameter dictionary as ``-p name:=value``), which must
-equal :func:`nv_sequencer.supervisor.suite_commands`' for the same namespace and recording
+equal :func:`nv_bringup.supervisor.suite_commands`' for the same namespace and recording
 directory: executables, packages, node names, namespaces, parameter files and parameters.
 """
 
@@ -31,11 +31,11 @@ import sys
 import types
 
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
-from nv_sequencer import suite
-from nv_sequencer.supervisor import suite_commands
+from nv_bringup import suite
+from nv_bringup.supervisor import suite_commands
 import pytest
 
-LAUNCH_FILE = Path(get_package_share_directory('nv_sequencer')) / 'launch' / 'nv_suite.launch.py'
+LAUNCH_FILE = Path(get_package_share_directory('nv_bringup')) / 'launch' / 'nv_suite.launch.py'
 
 
 class FakeContext:

@@ -38,9 +38,9 @@ from nv_core.analysis import optimize_readout_phase
 from nv_core.programs import ramsey
 from nv_core.simulation import SimulatedSensor
 from nv_core.simulation.trajectories import ConstantTrajectory
-from nv_estimator import bag
+from nv_recording import bag
 from nv_estimator.estimator_node import build_filter, PARAMETERS, ZERO_CELSIUS_K
-from nv_estimator.play import parse_topics, playback_qos
+from nv_recording.play import parse_topics, playback_qos
 from nv_msgs_py.msg import PhotonCounts, TemperatureEstimate
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 import pytest
@@ -167,7 +167,7 @@ def recording(tmp_path):
 
 
 def _start_play(ros_processes, recording, *args):
-    return ros_processes.start('nv_estimator', 'play', '-p', f'bag:={recording.bag_dir}',
+    return ros_processes.start('nv_recording', 'play', '-p', f'bag:={recording.bag_dir}',
                                *args, name='play')
 
 
@@ -328,7 +328,7 @@ def test_loop_plays_the_recording_again_until_a_signal(ros_processes, ros_probe,
 
 
 def test_a_missing_bag_exits_with_code_2(ros_processes, tmp_path):
-    play = ros_processes.start('nv_estimator', 'play', '-p', f'bag:={tmp_path / "none"}',
+    play = ros_processes.start('nv_recording', 'play', '-p', f'bag:={tmp_path / "none"}',
                                name='play')
     assert _wait_exit(play) == 2
     assert 'no such file or directory' in play.log()

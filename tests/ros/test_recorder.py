@@ -41,8 +41,8 @@ import numpy as np
 from nv_bridge.conversions import photon_counts_to_msg
 from nv_bridge.qos import COUNTS_QOS, PROGRAM_QOS, RESULTS_QOS, STATUS_QOS
 from nv_core import library
-from nv_estimator import bag
-from nv_estimator.recorder import message_class
+from nv_recording import bag
+from nv_recording.recorder import message_class
 from nv_msgs_py.msg import FisherDiagnostics, PhotonCounts, ProgramStatus
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 from nv_msgs_py.msg import TemperatureEstimate
@@ -83,7 +83,7 @@ def _start_loop(ros_processes, ros_probe, bag_dir, *recorder_args):
     """Start recorder, backend, estimator, then the sequencer; return (processes, inboxes)."""
     inboxes = {name: ros_probe.subscribe(t, name, qos) for name, (t, qos) in WATCHED.items()}
     diagnostics = ros_probe.subscribe(DiagnosticArray, '/diagnostics')
-    recorder = ros_processes.start('nv_estimator', 'recorder', '-p', f'output:={bag_dir}',
+    recorder = ros_processes.start('nv_recording', 'recorder', '-p', f'output:={bag_dir}',
                                    '-p', 'discovery_period_s:=0.1', *recorder_args)
     recorder.wait_for_log('recording /diagnostics')
     backend = ros_processes.start('nv_sim_backend', 'sim_backend', '-p', 'time_scale:=1.0',
@@ -254,7 +254,7 @@ def test_a_closed_loop_run_is_recorded_and_read_by_three_readers(ros_processes, 
     assert 'rosbag2' in run and 'serialized_metadata' in run['rosbag2']
     # The ROS-free replay re-runs the estimator core over the recorded counts with the
     # recorded settings and reproduces the live estimates (same core code).
-    replay = subprocess.run([sys.executable, '-m', 'nv_estimator.replay', 'estimate',
+    replay = subprocess.run([sys.executable, '-m', 'nv_recording.replay', 'estimate',
                              str(bag_dir), '--quiet'], capture_output=True, text=True,
                             timeout=300)
     assert replay.returncode == 0, replay.stderr
@@ -263,7 +263,7 @@ def test_a_closed_loop_run_is_recorded_and_read_by_three_readers(ros_processes, 
     assert comparison['matched'] == comparison['recorded'] > 0
     assert comparison['max_abs_diff_mean_k'] <= 1e-9
     assert comparison['max_abs_diff_std_k'] <= 1e-9
-    report = subprocess.run([sys.executable, '-m', 'nv_estimator.replay', 'report',
+    report = subprocess.run([sys.executable, '-m', 'nv_recording.replay', 'report',
                              str(bag_dir), '--out', str(tmp_path / 'report'), '--quiet'],
                             capture_output=True, text=True, timeout=300)
     assert report.returncode == 0, report.stderr
@@ -373,7 +373,7 @@ def test_other_compressions_are_read_by_the_three_readers(ros_processes, ros_pro
     bag_dir = tmp_path / compression
     diagnostics = ros_probe.subscribe(DiagnosticArray, '/diagnostics')
     publisher = ros_probe.publisher(PhotonCounts, '/nv/counts', COUNTS_QOS)
-    recorder = ros_processes.start('nv_estimator', 'recorder', '-p', f'output:={bag_dir}',
+    recorder = ros_processes.start('nv_recording', 'recorder', '-p', f'output:={bag_dir}',
                                    '-p', 'discovery_period_s:=0.1', '-p',
                                    f'compression:={compression}', '-p', 'chunk_size_bytes:=4096')
     recorder.wait_for_log('matched /nv/counts ')

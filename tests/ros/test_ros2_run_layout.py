@@ -31,11 +31,12 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 README = (ROOT / 'README.md').read_text(encoding='utf-8')
-NODE_PACKAGES = ('nv_sequencer', 'nv_sim_backend', 'nv_estimator', 'nv_pulse_streamer')
+NODE_PACKAGES = ('nv_sequencer', 'nv_sim_backend', 'nv_estimator', 'nv_recording',
+                 'nv_pulse_streamer', 'nv_bringup')
 DOCUMENTED = sorted(set(re.findall(r'^ros2 run (\w+) ([\w-]+)', README, re.MULTILINE)))
 #: Executables that are tools, not nodes of the running suite (the demo does not start them).
-TOOLS = {('nv_estimator', 'play'), ('nv_estimator', 'nv-replay'), ('nv_sequencer', 'nv-suite'),
-         ('nv_sequencer', 'nv-demo')}
+TOOLS = {('nv_recording', 'play'), ('nv_recording', 'nv-replay'), ('nv_bringup', 'nv-suite'),
+         ('nv_bringup', 'nv-demo')}
 #: The hardware backend: it replaces the simulated one on a rig (the demo does not start it).
 HARDWARE = {('nv_pulse_streamer', 'pulse_streamer')}
 
@@ -60,7 +61,7 @@ def test_readme_documents_every_executable():
 def test_readme_tells_how_to_build_with_colcon():
     assert 'source /opt/ros/jazzy/setup.bash' in README
     assert '\ncolcon build\n' in README
-    assert 'ros2 launch nv_sequencer nv_suite.launch.py' in README
+    assert 'ros2 launch nv_bringup nv_suite.launch.py' in README
 
 
 @pytest.mark.parametrize('package, executable', DOCUMENTED)
@@ -79,9 +80,9 @@ def test_documented_executable_is_where_ros2_run_looks(package, executable):
 def test_the_suite_description_starts_the_documented_nodes():
     # The launch file and the supervisor both start suite.SUITE (tests/ros/test_launch_parity.py
     # proves it); here: SUITE is what the README documents, less the tools.
-    from nv_sequencer import suite
+    from nv_bringup import suite
 
-    share = Path(get_package_share_directory('nv_sequencer'))
+    share = Path(get_package_share_directory('nv_bringup'))
     assert (share / 'launch' / 'nv_suite.launch.py').is_file()
     assert (share / 'config' / 'nv_suite.yaml').is_file()
     assert sorted((n.package, n.executable) for n in suite.SUITE) == sorted(

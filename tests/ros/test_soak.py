@@ -55,7 +55,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
 from nv_bridge.qos import RESULTS_QOS
-from nv_estimator import bag
+from nv_recording import bag
 from nv_msgs_py.msg import TemperatureEstimate
 import pytest
 
@@ -136,7 +136,7 @@ def test_an_hour_of_lab_time_drops_no_batch_and_keeps_memory_flat(ros_processes,
     diagnostics = ros_probe.subscribe(DiagnosticArray, '/diagnostics', 100)
     bag_dir = tmp_path / 'soak'
     nodes = {
-        'recorder': ros_processes.start('nv_estimator', 'recorder', '-p', f'output:={bag_dir}',
+        'recorder': ros_processes.start('nv_recording', 'recorder', '-p', f'output:={bag_dir}',
                                         '-p', 'discovery_period_s:=0.1'),
         'backend': ros_processes.start('nv_sim_backend', 'sim_backend',
                                        '-p', f'time_scale:={TIME_SCALE}', '-p', 'seed:=21',

@@ -34,8 +34,8 @@ from ament_index_python.packages import get_package_prefix
 from mcap_read import topic_counts
 from nv_bridge.qos import RESULTS_QOS
 from nv_msgs_py.msg import TemperatureEstimate
-from nv_sequencer import suite
-from nv_sequencer.supervisor import parse_param, suite_commands, Supervisor
+from nv_bringup import suite
+from nv_bringup.supervisor import parse_param, suite_commands, Supervisor
 import pytest
 import yaml
 
@@ -47,8 +47,8 @@ ROLES = ('recorder', 'sequencer', 'sim_backend', 'estimator')
 
 
 def nv_suite_path() -> Path:
-    """Where ``ros2 run nv_sequencer nv-suite`` finds the console script."""
-    return Path(get_package_prefix('nv_sequencer')) / 'lib' / 'nv_sequencer' / 'nv-suite'
+    """Where ``ros2 run nv_bringup nv-suite`` finds the console script."""
+    return Path(get_package_prefix('nv_bringup')) / 'lib' / 'nv_bringup' / 'nv-suite'
 
 
 class SuiteRun:

@@ -25,7 +25,6 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/foxglove', ['foxglove/nv_thermometry.json']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -37,9 +36,6 @@ setup(
     entry_points={
         'console_scripts': [
             'estimator = nv_estimator.estimator_node:main',
-            'recorder = nv_estimator.recorder:main',
-            'play = nv_estimator.play:main',
-            'nv-replay = nv_estimator.replay:main',
         ],
     },
 )

@@ -4,9 +4,8 @@
   <name>nv_sequencer</name>
   <version>0.1.0</version>
   <description>
-    Sequencer node of the NV thermometry suite (chooses the pulse program to run next), the
-    suite's description (nv_sequencer.suite), its launch file and parameter file, and the
-    pip-only supervisor nv-suite that starts the same nodes as processes.
+    Sequencer node of the NV thermometry suite: chooses the pulse program to run next and
+    closes the loop on the temperature estimates.
   </description>
   <maintainer email="maintainers@nv-suite.invalid">NV thermometry suite maintainers</maintainer>
   <license>Apache-2.0</license>
@@ -18,16 +17,6 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
-  <!-- The nodes that launch/nv_suite.launch.py and nv-suite start (never imported), the
-       ament index that finds them, and the launch packages (launch file only; not on the
-       pip-only set-up). -->
-  <exec_depend>nv_estimator</exec_depend>
-  <exec_depend>nv_sim_backend</exec_depend>
-  <exec_depend>nv_pulse_streamer</exec_depend>
-  <exec_depend>ament_index_python</exec_depend>
-  <exec_depend>launch</exec_depend>
-  <exec_depend>launch_ros</exec_depend>
 
   <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>

@@ -14,8 +14,6 @@
 
 """Packaging of nv_sequencer (ament_python)."""
 
-from glob import glob
-
 from setuptools import find_packages, setup
 
 package_name = 'nv_sequencer'
@@ -27,22 +25,17 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='NV thermometry suite maintainers',
     maintainer_email='maintainers@nv-suite.invalid',
-    description=("Sequencer node of the NV thermometry suite, the suite's description, launch "
-                 'and parameter files, and its pip-only supervisor (nv-suite).'),
+    description='Sequencer node of the NV thermometry suite (what to run next; closes the loop).',
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'sequencer = nv_sequencer.sequencer_node:main',
-            'nv-suite = nv_sequencer.supervisor:main',
-            'nv-demo = nv_sequencer.demo:main',
         ],
     },
 )

@@ -16,7 +16,7 @@
 The estimator's treatment of a stream of count batches, ROS-free (node and replay share it).
 
 The estimator node (:mod:`nv_estimator.estimator_node`, which imports rclpy) and the ROS-free
-replay (:mod:`nv_estimator.replay`) must treat the recorded batches the same way, so what
+replay (:mod:`nv_recording.replay`) must treat the recorded batches the same way, so what
 they share is defined once, here, with no ROS import:
 
 - :data:`ESTIMATOR_SETTINGS`: the estimator's parameters (default, description, bounds; the

@@ -12,4 +12,4 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The node that decides what the NV sensor runs next (and the suite's launch file)."""
+"""The node that decides what the NV sensor runs next and closes the loop on the estimates."""

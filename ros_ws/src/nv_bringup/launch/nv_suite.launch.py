@@ -15,16 +15,16 @@
 """
 Launch one sensor stack of the NV thermometry suite under one namespace.
 
-The nodes are those of ``nv_sequencer.suite.SUITE`` (sequencer, simulated backend, estimator,
+The nodes are those of ``nv_bringup.suite.SUITE`` (sequencer, simulated backend, estimator,
 recorder), with its parameter files: the same executables, names and parameters as the
 pip-only ``nv-suite`` starts. Usage (full ROS 2 Jazzy installation)::
 
-    ros2 launch nv_sequencer nv_suite.launch.py namespace:=nv record:=true output:=recordings/run1
+    ros2 launch nv_bringup nv_suite.launch.py namespace:=nv record:=true output:=recordings/run1
 
 The recorder writes its bag to ``<output>/<namespace>`` (default output: ``recordings/<UTC
 time>``), as ``nv-suite --record <output>`` does; ``record:=false`` starts no recorder.
 ``backend:=pulse_streamer`` starts the Pulse Streamer driver in place of the simulated backend
-(``nv_sequencer.suite.stack``), as ``nv-suite --backend pulse_streamer`` does.
+(``nv_bringup.suite.stack``), as ``nv-suite --backend pulse_streamer`` does.
 """
 
 from typing import List
@@ -33,7 +33,7 @@ from launch import LaunchContext, LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
-from nv_sequencer import suite
+from nv_bringup import suite
 
 _TRUE, _FALSE = ('true', '1', 'yes', 'on'), ('false', '0', 'no', 'off')
 

@@ -601,7 +601,7 @@ def rewrite_mcap(content: Mapping[str, Any], output: PathLike,
     """Write the records of :func:`read_unfinished` as a complete MCAP file; return messages."""
     header = content.get('header')
     profile = header.profile if header is not None else PROFILE
-    library = header.library if header is not None else 'nv_estimator.bag'
+    library = header.library if header is not None else 'nv_recording.bag'
     written = 0
     with Path(output).open('wb') as stream:
         writer = Writer(stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)

@@ -16,13 +16,13 @@
 The closed-loop thermometry demo (``nv-demo``, ``make demo``) and its comparison run.
 
 **The scenario** (``nv-demo``; ``config/demo.yaml``): the suite (sequencer, simulated backend,
-estimator, recorder; :mod:`nv_sequencer.supervisor`) runs in one namespace with the demo's
+estimator, recorder; :mod:`nv_bringup.supervisor`) runs in one namespace with the demo's
 parameter file after ``nv_suite.yaml``. The true temperature follows the backend's
 ``trajectory_waypoints``: 0.5 K below the programmed working point, a hold while the loop
 localises the fringe, a ramp through the hydrogel transition (T_c = 305.15 K), a hold, a step.
 The estimator's drift is set to :func:`nv_core.inference.recommended_drift_k2_per_s` of the
 steepest segment and the target program's information rate. A status line
-(:mod:`nv_sequencer.status`) shows lab time, estimate +- sigma, truth, eta_T and program while
+(:mod:`nv_bringup.status`) shows lab time, estimate +- sigma, truth, eta_T and program while
 it runs. At the end the replay report is made by the installed ``nv-replay report`` (a
 subprocess: this package does not import the estimator's), and a section *End-to-end check*
 is appended to its ``summary.md``: in every hold of the trajectory, the eta_T measured from
@@ -65,16 +65,16 @@ from nv_core import comparison
 from nv_core.inference import recommended_drift_k2_per_s
 from nv_core.library import build_program, choose_protocol
 from nv_core.parameters import DEFAULT_OVERHEAD_S, DEFAULT_T_P_S, T_TARGET_K
-from nv_sequencer import suite
-from nv_sequencer.status import StatusNode, StatusPrinter
-from nv_sequencer.supervisor import default_echo, suite_commands, Supervisor
+from nv_bringup import suite
+from nv_bringup.status import StatusNode, StatusPrinter
+from nv_bringup.supervisor import default_echo, suite_commands, Supervisor
 import yaml
 
 #: The scenario's and the comparison's parameter files (refs in the share directory).
-DEMO_PARAMS = 'nv_sequencer/config/demo.yaml'
+DEMO_PARAMS = 'nv_bringup/config/demo.yaml'
 #: The scenario's extra file per backend other than the simulated one (after DEMO_PARAMS).
-BACKEND_PARAMS = {'pulse_streamer': 'nv_sequencer/config/demo_pulse_streamer.yaml'}
-COMPARE_PARAMS = 'nv_sequencer/config/compare.yaml'
+BACKEND_PARAMS = {'pulse_streamer': 'nv_bringup/config/demo_pulse_streamer.yaml'}
+COMPARE_PARAMS = 'nv_bringup/config/compare.yaml'
 #: Exit codes: 0 ok, 1 a node died / the report failed / the loop did not track, 2 usage.
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -164,7 +164,7 @@ def truth_at(truths: Sequence[Dict[str, float]], lab_s: float) -> Optional[float
 
 def replay_executable() -> str:
     """Return the installed ``nv-replay`` (the estimator package's console script)."""
-    return str(Path(get_package_prefix('nv_estimator')) / 'lib' / 'nv_estimator' / 'nv-replay')
+    return str(Path(get_package_prefix('nv_recording')) / 'lib' / 'nv_recording' / 'nv-replay')
 
 
 class _Ros:

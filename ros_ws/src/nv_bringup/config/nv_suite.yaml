@@ -1,7 +1,7 @@
 # Parameters of the NV thermometry suite's nodes, read by every node of every sensor stack
-# (ros2 launch nv_sequencer nv_suite.launch.py, and the pip-only nv-suite): the /**/ keys match
+# (ros2 launch nv_bringup nv_suite.launch.py, and the pip-only nv-suite): the /**/ keys match
 # the node in any namespace. A file passed after it (nv-suite --params-file) wins; a key such as
-# /nv2/nv_sim_backend in it sets one sensor only. The list of nodes is nv_sequencer/suite.py.
+# /nv2/nv_sim_backend in it sets one sensor only. The list of nodes is nv_bringup/suite.py.
 /**/nv_sequencer:
   ros__parameters:
     period_s: 1.0

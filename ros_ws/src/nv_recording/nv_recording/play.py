@@ -15,7 +15,7 @@
 """
 The ``play`` executable: republish a recording on its topics, at the recorded pace or faster.
 
-``ros2 run nv_estimator play --ros-args -p bag:=<dir>`` reads a bag in the rosbag2 layout (a
+``ros2 run nv_recording play --ros-args -p bag:=<dir>`` reads a bag in the rosbag2 layout (a
 directory with ``metadata.yaml`` and its ``.mcap`` files, or one bare ``.mcap`` file) with the
 ``mcap`` reader and publishes every message on its recorded topic, as the recorded CDR bytes
 (``Publisher.publish`` of the serialized data: nothing is decoded or encoded again), so that a
@@ -57,7 +57,7 @@ from typing import Any, Dict, Iterable, Iterator, List, NamedTuple, Optional, Se
 from mcap.reader import make_reader
 from nv_bridge.node_runtime import declare_parameters, InvalidParameterError, ParameterSpec, \
     run_node, SPIN_PERIOD_S
-from nv_estimator import bag as bag_module
+from nv_recording import bag as bag_module
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -129,7 +129,7 @@ def mcap_files(bag: str) -> List[Path]:
     """
     Return the ``.mcap`` files of a recording, in the order to play them.
 
-    ``bag`` is a bag directory (:func:`nv_estimator.bag.mcap_paths`: its ``metadata.yaml``'s
+    ``bag`` is a bag directory (:func:`nv_recording.bag.mcap_paths`: its ``metadata.yaml``'s
     ``relative_file_paths``, or without one its ``.mcap`` files in split order) or one
     ``.mcap`` file.
     """
@@ -457,7 +457,7 @@ def _play(node: PlayNode, executor: SingleThreadedExecutor, stop: threading.Even
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    """Entry point of ``ros2 run nv_estimator play``: play the bag, then exit."""
+    """Entry point of ``ros2 run nv_recording play``: play the bag, then exit."""
     return run_node(PlayNode, program=PROGRAM, description=DESCRIPTION, parameters=PARAMETERS,
                     args=args, body=_play, fatal_errors=(PlayError, OSError))
 

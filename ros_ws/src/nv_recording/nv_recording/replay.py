@@ -52,7 +52,7 @@ by :mod:`nv_bridge.records` (the nodes' own, duck-typed code).
   eta_T, efficiency, coverage and, per program, the measured gain over Ramsey beside the
   model's prediction (:func:`nv_core.inference.diagnostics.fisher_diagnostics` at the truth and
   :func:`nv_core.library.choose_protocol` for the program's overhead).
-- ``repair``: rebuilds an unfinished recording (:func:`nv_estimator.bag.repair`).
+- ``repair``: rebuilds an unfinished recording (:func:`nv_recording.bag.repair`).
 
 A bad input (no such path, not a bag, a corrupt file, a bad option) prints one line
 ``error: ...`` on stderr and exits with code 2. A progress bar goes to stderr while reading
@@ -1279,7 +1279,7 @@ def _report(args) -> int:
 
 
 def _repair(args) -> int:
-    from nv_estimator import bag as bag_module
+    from nv_recording import bag as bag_module
 
     path = Path(args.bag)
     if not path.is_dir():

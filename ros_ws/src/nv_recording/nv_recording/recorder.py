@@ -25,7 +25,7 @@ last :data:`SUBSCRIPTION_DEPTH`.
 
 The bag is a directory ``output`` (default ``recordings/nv_<UTC time>``) with
 ``<name>_0.mcap`` (then ``_1``, ... when ``split_size_bytes`` or ``split_duration_s`` start a
-new file) and ``metadata.yaml`` (rosbag2 version 9), written with :mod:`nv_estimator.bag`:
+new file) and ``metadata.yaml`` (rosbag2 version 9), written with :mod:`nv_recording.bag`:
 profile ``ros2``, ``ros2msg`` schemas with the full dependency text, ``cdr`` channels with
 ``offered_qos_profiles`` and ``topic_type_hash``, zstd chunks, summary and indexes. The log
 time of a message is its reception time and the publish time its source time (system clock,
@@ -43,7 +43,7 @@ write). After a SIGKILL the file holds every chunk written so far: a chunk is wr
 reaches ``chunk_size_bytes`` (uncompressed) or when ``flush_period_s`` has passed, so at most
 the last ``flush_period_s`` (or one chunk) of messages are lost, and the file reads with an
 MCAP stream reader up to its last complete chunk; ``nv-replay repair`` (or
-:func:`nv_estimator.bag.repair`) then rebuilds the summary, indexes and ``metadata.yaml``.
+:func:`nv_recording.bag.repair`) then rebuilds the summary, indexes and ``metadata.yaml``.
 Data is handed to the operating system at each chunk (it survives the process, not a power
 cut: no fsync).
 
@@ -66,7 +66,7 @@ from nv_bridge.node_runtime import (declare_parameters, health, InvalidParameter
                                     parameter_values, ParameterSpec, run_node)
 from nv_bridge.qos import DEFAULT_QOS
 from nv_core.errors import FieldError
-from nv_estimator import bag
+from nv_recording import bag
 from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
@@ -213,7 +213,7 @@ class BagWriter:
     def __init__(self, bag_dir: Path, *, chunk_size: int = bag.DEFAULT_CHUNK_SIZE,
                  compression: CompressionType = CompressionType.ZSTD,
                  split_size_bytes: int = 0, split_duration_ns: int = 0,
-                 library: str = 'nv_estimator.recorder') -> None:
+                 library: str = 'nv_recording.recorder') -> None:
         self.bag_dir = Path(bag_dir)
         self.bag_dir.mkdir(parents=True, exist_ok=True)
         self._chunk_size = chunk_size
@@ -567,7 +567,7 @@ def _hash_text(publishers: List[Any]) -> str:
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    """Entry point of ``ros2 run nv_estimator recorder``."""
+    """Entry point of ``ros2 run nv_recording recorder``."""
     return run_node(RecorderNode, program=PROGRAM, description=DESCRIPTION,
                     parameters=PARAMETERS, args=args)
 

@@ -15,9 +15,9 @@
 """
 nv-suite: start the suite's nodes as processes, the pip-only stand-in for ``ros2 launch``.
 
-``ros2 launch nv_sequencer nv_suite.launch.py`` needs the launch packages, which PyPI does not
+``ros2 launch nv_bringup nv_suite.launch.py`` needs the launch packages, which PyPI does not
 carry. ``nv-suite`` starts the same node executables (where ``ros2 run`` finds them), with the
-same parameter files, both built from :data:`nv_sequencer.suite.SUITE`: per sensor namespace a
+same parameter files, both built from :data:`nv_bringup.suite.SUITE`: per sensor namespace a
 sequencer, a simulated backend, an estimator and a recorder, all on one ``ROS_DOMAIN_ID``.
 ``--backend pulse_streamer`` puts the Pulse Streamer driver in place of the simulated backend.
 
@@ -59,7 +59,7 @@ import threading
 import time
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
-from nv_sequencer import suite
+from nv_bringup import suite
 
 #: Prefix of the supervisor's own lines.
 SELF = 'supervisor'
@@ -155,7 +155,7 @@ class Supervisor:
     command line, started in this order. ``env`` is the environment of every node (default:
     this process's). A node that dies is reported; with ``respawn`` it is started again after
     ``respawn_delay_s`` with ``respawn_argv(argv, restart)`` (default
-    :func:`nv_sequencer.suite.respawn_argv`: a new output directory for the recorder).
+    :func:`nv_bringup.suite.respawn_argv`: a new output directory for the recorder).
     """
 
     def __init__(self, commands: Mapping[str, Sequence[str]], *,
@@ -420,10 +420,10 @@ def suite_commands(namespaces: Sequence[str], record: Optional[Path],
     Names are ``<ns>/<role>`` (``'nv0/estimator'``); per namespace the recorder comes first
     (so it is up when the others publish), then the sequencer, the backend and the estimator.
     ``record`` is the recording directory (the bag of namespace ns is
-    :func:`nv_sequencer.suite.bag_directory` ``(record, ns)``); None starts no recorder.
+    :func:`nv_bringup.suite.bag_directory` ``(record, ns)``); None starts no recorder.
     ``overrides`` maps a role (every namespace) or a name (that namespace only, winning over
     the role's) to parameters set with ``-p``. ``backend`` is the backend's role
-    (:data:`nv_sequencer.suite.BACKENDS`: ``'sim_backend'``, or ``'pulse_streamer'``, the
+    (:data:`nv_bringup.suite.BACKENDS`: ``'sim_backend'``, or ``'pulse_streamer'``, the
     hardware backend).
     """
     overrides = dict(overrides or {})

@@ -24,7 +24,7 @@ measured figures from them) and renders :meth:`StatusNode.line`::
     lab   42.1 s | T 305.2137 +- 0.0041 K | truth 305.2122 K | eta_T 6.21 mK/sqrt(Hz) | target/3
 
 :class:`StatusPrinter` writes the line in place (carriage return) on a terminal and as a new
-line every ``period_s`` otherwise (a log file, CI). ``python -m nv_sequencer.status
+line every ``period_s`` otherwise (a log file, CI). ``python -m nv_bringup.status
 [--namespace nv]`` runs the node alone next to a running suite.
 """
 
@@ -173,8 +173,8 @@ class StatusPrinter:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    """Run the status line alone (``python -m nv_sequencer.status``) until Ctrl-C."""
-    parser = argparse.ArgumentParser(prog='python -m nv_sequencer.status',
+    """Run the status line alone (``python -m nv_bringup.status``) until Ctrl-C."""
+    parser = argparse.ArgumentParser(prog='python -m nv_bringup.status',
                                      description='Live status line of one NV sensor.')
     parser.add_argument('--namespace', default='nv')
     parser.add_argument('--period', type=float, default=5.0,

@@ -16,7 +16,7 @@
 The suite's description: which node executables make one sensor stack, with which parameters.
 
 ROS-free (no rclpy, no launch): the launch file ``launch/nv_suite.launch.py`` and the pip-only
-supervisor (``nv-suite``, :mod:`nv_sequencer.supervisor`) both build their processes from
+supervisor (``nv-suite``, :mod:`nv_bringup.supervisor`) both build their processes from
 :data:`SUITE`, so the two cannot drift apart (``tests/ros/test_launch_parity.py`` proves it).
 
 One sensor stack, under one namespace (default ``/nv``):
@@ -27,7 +27,7 @@ role         package        node name        does
 sequencer    nv_sequencer   nv_sequencer     chooses the pulse program, closes the loop
 sim_backend  nv_sim_backend nv_sim_backend   runs programs, publishes photon counts
 estimator    nv_estimator   nv_estimator     counts -> temperature + Fisher diagnostics
-recorder     nv_estimator   nv_recorder      the namespace's topics -> rosbag2-layout bag
+recorder     nv_recording   nv_recorder      the namespace's topics -> rosbag2-layout bag
 ============ ============== ================ ======================================
 
 :func:`stack` ``('pulse_streamer')`` puts the hardware backend (``nv_pulse_streamer``, a
@@ -35,7 +35,7 @@ Swabian Pulse Streamer 8/2, or its doubles) in place of ``sim_backend``; it read
 file ``nv_pulse_streamer/config/pulse_streamer.yaml`` before the suite's.
 
 The role is the executable's name (``ros2 run <package> <role>``). Every node reads the suite's
-parameter file ``nv_sequencer/config/nv_suite.yaml``, whose sections are keyed
+parameter file ``nv_bringup/config/nv_suite.yaml``, whose sections are keyed
 ``/**/<node name>`` so that one file serves every namespace; an extra file can target one
 sensor with a key ``/nv2/nv_sim_backend``. The recorder's ``namespace_filter`` is left at its
 default, its own namespace, so each stack records its own topics (plus ``/diagnostics``).
@@ -48,7 +48,7 @@ import re
 from typing import Any, List, Mapping, Optional, Sequence, Tuple
 
 #: The suite's parameter file, as a reference ``<package>/<path in its share directory>``.
-SUITE_PARAMS = 'nv_sequencer/config/nv_suite.yaml'
+SUITE_PARAMS = 'nv_bringup/config/nv_suite.yaml'
 #: Namespace of a single sensor stack.
 DEFAULT_NAMESPACE = 'nv'
 #: The recorder's parameter that names its bag directory (renumbered on a restart).
@@ -91,7 +91,7 @@ class NodeSpec:
 SEQUENCER = NodeSpec('nv_sequencer', 'sequencer', 'nv_sequencer', (SUITE_PARAMS,))
 SIM_BACKEND = NodeSpec('nv_sim_backend', 'sim_backend', 'nv_sim_backend', (SUITE_PARAMS,))
 ESTIMATOR = NodeSpec('nv_estimator', 'estimator', 'nv_estimator', (SUITE_PARAMS,))
-RECORDER = NodeSpec('nv_estimator', 'recorder', 'nv_recorder', (SUITE_PARAMS,))
+RECORDER = NodeSpec('nv_recording', 'recorder', 'nv_recorder', (SUITE_PARAMS,))
 #: The nodes of one sensor stack.
 SUITE: Tuple[NodeSpec, ...] = (SEQUENCER, SIM_BACKEND, ESTIMATOR, RECORDER)
 #: The hardware backend (a Pulse Streamer 8/2), in place of the simulated one: its rig's
