@@ -15,16 +15,18 @@
 """
 Bayesian inference of the temperature from photon counts.
 
-:mod:`~nv_core.inference.filter` (:class:`TemperatureFilter`, the posterior on an adaptive
-grid with drift and jump handling; :class:`PosteriorSummary`, :class:`UpdateReport`,
-:func:`recommended_drift_k2_per_s`), :mod:`~nv_core.inference.diagnostics` (the Fisher-rate
-figures of merit of a program at an estimate) and :mod:`~nv_core.inference.cli`
-(``python -m nv_core.inference estimate``).
+The filter :class:`TemperatureFilter` (:mod:`~nv_core.inference.filter`: the posterior of each
+batch's count histogram, :class:`UpdateReport`) and its parts: the adaptive grid
+(:mod:`~nv_core.inference.grid`), the random-walk drift (:mod:`~nv_core.inference.drift`,
+:func:`recommended_drift_k2_per_s`), the CUSUM jump check (:mod:`~nv_core.inference.jump`) and
+the summary of the posterior (:mod:`~nv_core.inference.summary`, :class:`PosteriorSummary`);
+:mod:`~nv_core.inference.diagnostics` (the Fisher-rate figures of merit of a program at an
+estimate) and :mod:`~nv_core.inference.cli` (``python -m nv_core.inference estimate``).
 """
 
-from nv_core.inference.filter import (DEFAULT_GRID_POINTS, PosteriorSummary,
-                                      recommended_drift_k2_per_s, TemperatureFilter,
-                                      UpdateReport)
+from nv_core.inference.drift import recommended_drift_k2_per_s
+from nv_core.inference.filter import DEFAULT_GRID_POINTS, TemperatureFilter, UpdateReport
+from nv_core.inference.summary import PosteriorSummary
 
 __all__ = ['DEFAULT_GRID_POINTS', 'PosteriorSummary', 'recommended_drift_k2_per_s',
            'TemperatureFilter', 'UpdateReport']

@@ -31,151 +31,52 @@ grid. The table log P(k | z(T_i)) of a program is computed once per grid and cac
 program's ``content_hash``, so the update of an already seen program is one small
 matrix-vector product (no propagation).
 
-Representation
---------------
-The posterior density is held as its logarithm on a set of grid points: one or more uniform
-segments (cell-centred points, each point the mass of its cell). The response is periodic in
-T, so the posterior can have several separated modes; each cluster of probability gets a
-segment of its own. After every batch the grid is checked: where the posterior has become
-narrow compared with the spacing (a cluster on fewer than 24 points, or the ideal grid, every
-cluster padded by half its width on each side, more than 2.5x finer), the batch that made it
-so is evaluated again, exactly, on the finer grid (the previous posterior, which the old grid
-resolved, interpolated onto it by a cubic spline of log p), as often as needed: a batch of any
-size is resolved. Where the posterior touches the end of a segment (it moved or widened), the
-grid is rebuilt around the clusters and the log density interpolated onto it (a cubic spline
-of the resolved log p on each old segment). So the resolution never limits the accuracy; a
-grid change costs one propagation per program at its next batch.
-
-Drift
+Parts
 -----
-Between batches the posterior diffuses as a random walk of diffusion constant D
-(``drift_k2_per_s``, the backend's convention): Var grows by 2 D dt over dt seconds of lab
-time (from the end of the previous batch to the end of this one). For a truth that ramps at
-r K/s and a program of Fisher information rate I (1/(K^2 s), ``info_per_second`` of the
-diagnostics), a Kalman analysis of the random-walk model gives the steady posterior variance
-P = sqrt(2D / I) and the lag r / sqrt(2 D I); the lag is at most half a posterior standard
-deviation (the truth then stays inside the 95 % interval in ~93 % of the updates) for
-D >= (2 r)^(4/3) I^(-1/3) / 2 (:func:`recommended_drift_k2_per_s`). D = 0 (the default) is
-the constant-temperature model, whose posterior is the exact Bayes posterior of all the data.
-
-With drift the information of old batches fades, and the bound the posterior is compared with
-(``fisher_information_k2``, ``cramer_rao_variance_k2``, ``efficiency`` of the summary) is that of
-the random-walk model: the posterior Cramér-Rao recursion J_k = J_{k-1} / (1 + 2 D dt_k J_{k-1})
-+ n_k F_k (Tichavský, Muravchik and Nehorai, IEEE Trans. Signal Process. 46, 1386 (1998), for a
-random walk observed through batches of n_k shots of photon Fisher information F_k per shot),
-F_k evaluated at the posterior mean when the batch enters (again only when the mean has moved
-by more than :data:`FISHER_REFRESH_SD` posterior standard deviations since the program's last
-evaluation). At a fixed program and dt it converges to J = n F / 2 + sqrt((n F / 2)^2
-+ n F / (2 D dt)), the steady Kalman information. With D = 0 the bound is the sum over every
-batch of n_k F_k at the current mean.
-
-Jumps
------
-Before each batch enters, its total photon count S is compared with the posterior predictive
-distribution (mean and variance of S under the current posterior; per shot the count has
-mean n̄(z) and variance n̄(z) + p0 p1 (n0 - n1)^2): Z = (S - E S) / sd S. A two-sided CUSUM
-of Z (C+ = max(0, C+ + Z - k), C- = max(0, C- - Z - k), k = ``jump_slack`` = 0.5) flags the
-batch when C+ or C- exceeds ``jump_threshold`` (h = 10: one false alarm per ~10^5 batches of
-unchanged temperature) and accumulates small persistent deviations, so a step too small to
-see in one batch is still detected. After ``jump_batches`` (2) consecutive flagged batches
-the filter widens back to its prior and replays the batches of the CUSUM excursion that
-crossed the threshold (since that side was last zero; at most :data:`REPLAY_BATCHES`) from the
-most likely time of the jump on (the start j maximising sum_{i>=j} Z_i / sqrt(n - j)), so the
-new temperature is picked up from the evidence that revealed it. A step whose mean shift per
-batch is s (in units of the batch's predictive sd) is flagged after about (h + 1.2) / (s - k)
-batches (the CUSUM's delay), plus ``jump_batches`` - 1.
+The posterior lives on an adaptive grid (:mod:`nv_core.inference.grid`: segments around each
+cluster of probability, refined until every batch is resolved), diffuses between batches
+under the random-walk drift (:mod:`nv_core.inference.drift`, with the Cramér-Rao bound of the
+random walk), and each batch is first checked for a jump of the temperature
+(:mod:`nv_core.inference.jump`: a CUSUM of its predictive z-score; after a jump the filter
+widens back to its prior and replays the evidence). :mod:`nv_core.inference.summary` gives
+the summary's mathematics (credible interval, mode, modes). The efficiency of the summary is
+the Cramér-Rao variance 1 / J over the posterior variance, J the sum over the batches used of
+shots x photon Fisher information at the posterior mean (D = 0) or the random-walk recursion
+of :mod:`nv_core.inference.drift` (D > 0).
 """
 
-from collections import deque, OrderedDict
-from dataclasses import asdict, dataclass
+from collections import OrderedDict
+from dataclasses import dataclass
 import math
 import numbers
-from typing import Deque, Dict, List, Optional, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 from nv_core.checks import option_error, real_number
 from nv_core.errors import FieldError, HistogramError, OptionError, ProgramError
+from nv_core.inference.drift import (diffuse, faded_information, FISHER_MEMO_SIZE,
+                                     FISHER_REFRESH_SD, recommended_drift_k2_per_s)
+from nv_core.inference.grid import (cell_masses, Cluster, find_clusters, Grid, ideal_layout,
+                                    interpolate, LOG_TAIL, too_coarse, touches_edge)
+from nv_core.inference.jump import JumpCheck, predictive_z
+from nv_core.inference.summary import count_modes, mode, PosteriorSummary, quantile
 from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
 from nv_core.photons import (fisher_photon_exact, log_count_probabilities, mean_photons,
                              photon_cutoff, validate_histogram)
 from nv_core.programs import PulseProgram
 from nv_core.response import response
-from scipy.interpolate import CubicSpline
-from scipy.signal import fftconvolve
 
-#: Log-density range below the maximum that counts as probability (e^-25 ~ 1e-11).
-LOG_TAIL = 25.0
-#: Floor of the log density under a regrid's spline (far below LOG_TAIL: no probability).
-SPLINE_FLOOR = 60.0
-#: Log density of points that carry no probability (exp underflows to exactly 0).
-LOG_FLOOR = -1.0e4
-#: Fewest points of a segment.
-MIN_SEGMENT_POINTS = 64
-#: A cluster of probability narrower than this many points is not resolved.
-MIN_RESOLVED_POINTS = 24
-#: Most points of a grid, in units of ``grid_points`` (many narrow modes in one segment).
-MAX_GRID_FACTOR = 16
-#: Regrid when the grid is coarser than the ideal grid by more than this factor.
-COARSE_FACTOR = 2.5
-#: Cells from a segment end within which probability triggers a regrid.
-EDGE_CELLS = 2
-#: Most batches kept for the replay after a jump.
-REPLAY_BATCHES = 256
-#: With drift: a program's Fisher information is evaluated again at the posterior mean when the
-#: mean has moved by more than this many posterior standard deviations.
-FISHER_REFRESH_SD = 0.25
-#: With drift: most programs whose Fisher information is kept (least recently used dropped).
-FISHER_MEMO_SIZE = 64
+__all__ = ['DEFAULT_GRID_POINTS', 'PosteriorSummary',
+           'recommended_drift_k2_per_s', 'TemperatureFilter', 'UpdateReport']
+
 #: Most programs whose likelihood tables are cached per grid.
 CACHE_PROGRAMS = 32
 #: Default number of grid points.
 DEFAULT_GRID_POINTS = 1024
-#: HPD level whose connected components are the modes of the posterior.
-MODE_LEVEL = 0.999
-
-
-def recommended_drift_k2_per_s(ramp_k_per_s: float, info_per_second_k2_s: float) -> float:
-    """
-    Return the diffusion constant D [K^2/s] that tracks a ramp of r K/s with lag <= sd / 2.
-
-    D = (2 |r|)^(4/3) I^(-1/3) / 2 for a program of Fisher information rate I [1/(K^2 s)]
-    (module docstring, *Drift*).
-    """
-    r = abs(_real('ramp_k_per_s', ramp_k_per_s))
-    info = _real('info_per_second_k2_s', info_per_second_k2_s)
-    if not info > 0.0:
-        raise OptionError(f'info_per_second_k2_s: expected > 0, got {info!r}')
-    return 0.5 * (2.0 * r) ** (4.0 / 3.0) * info ** (-1.0 / 3.0)
 
 
 def _real(name: str, value) -> float:
     return real_number(name, value, option_error)
-
-
-@dataclass(frozen=True)
-class PosteriorSummary:
-    """What the posterior says about the temperature (every figure of the full posterior)."""
-
-    mean_k: float
-    std_k: float
-    mode_k: float
-    credible_low_k: float
-    credible_high_k: float
-    credible_level: float
-    modes: int
-    main_mode_probability: float
-    shots_used: int
-    batches_used: int
-    lab_time_used_s: float
-    fisher_information_k2: float
-    cramer_rao_variance_k2: float
-    posterior_variance_k2: float
-    efficiency: float
-    content_hash: str
-
-    def as_dict(self) -> Dict[str, object]:
-        """Return the fields as a plain dict (JSON-able)."""
-        return asdict(self)
 
 
 @dataclass(frozen=True)
@@ -190,28 +91,6 @@ class UpdateReport:
     cache_hit: bool
 
 
-class _Grid:
-    """Uniform segments of cell-centred points; ``x`` sorted, ``w`` the cell widths."""
-
-    def __init__(self, intervals: List[Tuple[float, float]], points: int) -> None:
-        total = sum(b - a for a, b in intervals)
-        xs, ws, bounds = [], [], []
-        start = 0
-        for a, b in intervals:
-            n = max(MIN_SEGMENT_POINTS, int(round(points * (b - a) / total)))
-            h = (b - a) / n
-            xs.append(a + h * (np.arange(n) + 0.5))
-            ws.append(np.full(n, h))
-            bounds.append((start, start + n, a, b, h))
-            start += n
-        self.x = np.concatenate(xs)
-        self.w = np.concatenate(ws)
-        self.segments = tuple(bounds)     # (first index, end index, low, high, spacing)
-        self.segments_ends = tuple(end for _, end, _, _, _ in bounds)
-        self.left = self.x - 0.5 * self.w
-        self.right = self.x + 0.5 * self.w
-
-
 @dataclass
 class _Table:
     log_p: np.ndarray           # log P(k | z(T_i)), shape (k_max + 1, N)
@@ -221,7 +100,7 @@ class _Table:
 
 class TemperatureFilter:
     """
-    Bayesian filter over the temperature of the sensor (see the module docstring).
+    Bayesian filter over the temperature of the sensor (see the module docstrings).
 
     Parameters
     ----------
@@ -237,7 +116,8 @@ class TemperatureFilter:
     params
         Sensor parameters (the model of the sample and of the readout).
     jump_threshold, jump_slack, jump_batches
-        CUSUM threshold h, slack k, and flagged batches before widening (module docstring).
+        CUSUM threshold h, slack k, and flagged batches before widening
+        (:mod:`nv_core.inference.jump`).
 
     """
 
@@ -286,7 +166,7 @@ class TemperatureFilter:
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Go back to the prior: no data, the grid over the prior range."""
-        self._set_grid(_Grid([(self.prior_low_k, self.prior_high_k)], self.grid_points),
+        self._set_grid(Grid([(self.prior_low_k, self.prior_high_k)], self.grid_points),
                        np.zeros(self.grid_points))
         self._shots = 0
         self._batches = 0
@@ -295,15 +175,10 @@ class TemperatureFilter:
         self._programs: Dict[str, Tuple[PulseProgram, int]] = {}
         self._drift_information = 0.0
         self._last_hash = ''
-        self._cusum = [0.0, 0.0]
-        self._excursion = [0, 0]
-        self._seen = 0
-        self._flagged_run = 0
-        self._replay: Deque[Tuple[int, float, PulseProgram, np.ndarray, float, float]] = deque(
-            maxlen=REPLAY_BATCHES)
+        self._jumps = JumpCheck(self.jump_threshold, self.jump_slack, self.jump_batches)
         self._summary: Optional[PosteriorSummary] = None
 
-    def _set_grid(self, grid: _Grid, log_p: np.ndarray) -> None:
+    def _set_grid(self, grid: Grid, log_p: np.ndarray) -> None:
         self._grid = grid
         self._log_p = log_p
         self._tables: Dict[str, _Table] = {}
@@ -323,7 +198,8 @@ class TemperatureFilter:
         Return the information of the bound [1/K^2] (the efficiency's Cramér-Rao variance).
 
         Without drift: the sum over the batches used of shots x photon Fisher information at
-        the posterior mean; with drift: the random-walk recursion of the module docstring.
+        the posterior mean; with drift: the random-walk recursion of
+        :mod:`nv_core.inference.drift`.
         """
         return self.summary().fisher_information_k2
 
@@ -332,11 +208,10 @@ class TemperatureFilter:
         return self._grid.x.copy(), self._mass()
 
     def _mass(self) -> np.ndarray:
-        m = np.exp(self._log_p - self._log_p.max()) * self._grid.w
-        return m / m.sum()
+        return cell_masses(self._grid, self._log_p)
 
     # ----------------------------------------------------------------- tables
-    def _table(self, program: PulseProgram, k_max: int, grid: Optional[_Grid] = None
+    def _table(self, program: PulseProgram, k_max: int, grid: Optional[Grid] = None
                ) -> Tuple[_Table, bool]:
         own = grid is None
         grid = self._grid if own else grid
@@ -395,21 +270,15 @@ class TemperatureFilter:
         self._summary = None
         self._diffuse(dt)
         table, hit = self._table(program, h.size - 1)
-        z_score = self._predictive_z(h, table)
-        flagged = self._cusum_step(z_score)
-        self._replay.append((self._seen, z_score, program, h, float(span), end))
-        self._seen += 1
+        z_score = predictive_z(h, self._mass(), table.mean_count, table.var_count)
+        flagged, jump = self._jumps.step(z_score, (program, h, float(span), end))
         regridded = self._absorb(program, h, table)
         self._account(program, shots, float(span), dt)
         self._last_end = end
         widened = False
-        if flagged:
-            self._flagged_run += 1
-            if self._flagged_run >= self.jump_batches:
-                self._widen()
-                widened = regridded = True
-        else:
-            self._flagged_run = 0
+        if jump:
+            self._widen()
+            widened = regridded = True
         regridded = self._maybe_regrid() or regridded
         return UpdateReport(shots=shots, predictive_z=z_score, flagged=flagged,
                             widened=widened, regridded=regridded, cache_hit=hit)
@@ -419,35 +288,12 @@ class TemperatureFilter:
         old = self._programs.get(key, (program, 0))[1]
         self._programs[key] = (program, old + shots)
         if self.drift_k2_per_s > 0.0:
-            info = self._drift_information
-            if dt > 0.0:
-                info /= 1.0 + 2.0 * self.drift_k2_per_s * dt * info
+            info = faded_information(self._drift_information, self.drift_k2_per_s, dt)
             self._drift_information = info + shots * self._fisher_per_shot(program, key)
         self._shots += shots
         self._batches += 1
         self._lab_used += span
         self._last_hash = key
-
-    def _predictive_z(self, h: np.ndarray, table: _Table) -> float:
-        shots = float(h.sum())
-        photons = float(np.dot(np.arange(h.size, dtype=float), h))
-        q = self._mass()
-        m = shots * table.mean_count
-        mean = float(np.dot(q, m))
-        var = float(np.dot(q, shots * table.var_count) + np.dot(q, (m - mean) ** 2))
-        return (photons - mean) / math.sqrt(var) if var > 0.0 else 0.0
-
-    def _cusum_step(self, z_score: float) -> bool:
-        # Two one-sided CUSUMs; each remembers the batch where its current excursion began
-        # (the batch after it was last zero), the evidence replayed after a jump.
-        k = self.jump_slack
-        up = max(0.0, self._cusum[0] + z_score - k)
-        down = max(0.0, self._cusum[1] - z_score - k)
-        self._cusum = [up, down]
-        for side, value in enumerate((up, down)):
-            if value == 0.0:
-                self._excursion[side] = self._seen + 1
-        return max(up, down) > self.jump_threshold
 
     def _log_likelihood(self, h: np.ndarray, table: _Table) -> np.ndarray:
         used = np.flatnonzero(h)
@@ -465,7 +311,7 @@ class TemperatureFilter:
             if not self._too_coarse():
                 break
             grid = self._ideal_grid()
-            log_p = self._interpolate(prior_grid, prior_log_p, grid)
+            log_p = interpolate(prior_grid, prior_log_p, grid)
             fine, _ = self._table(program, h.size - 1, grid)
             log_p = log_p + self._log_likelihood(h, fine)
             self._set_grid(grid, log_p - log_p.max())
@@ -473,9 +319,8 @@ class TemperatureFilter:
         return refined
 
     # ------------------------------------------------------------------- grid
-    def _clusters(self) -> List[Tuple[float, float, int]]:
+    def _clusters(self) -> List[Cluster]:
         """Return (low edge, high edge, points) of each cluster of probability."""
-        # The log density is replaced, never changed in place: memoise on its identity.
         self._memo()
         return self._clusters_memo
 
@@ -485,117 +330,37 @@ class TemperatureFilter:
         if self._clusters_of is not self._log_p:
             self._sig_memo = self._log_p > -LOG_TAIL
             self._coarse_memo = None
-            self._clusters_memo = self._find_clusters(np.flatnonzero(self._sig_memo))
+            self._clusters_memo = find_clusters(self._grid, np.flatnonzero(self._sig_memo))
             self._clusters_of = self._log_p
 
     def _significant(self) -> np.ndarray:
         self._memo()
         return self._sig_memo
 
-    def _find_clusters(self, sig: np.ndarray) -> List[Tuple[float, float, int]]:
-        g = self._grid
-        # Split where consecutive significant points are not neighbours on the grid (points
-        # of two segments are never neighbours: a segment end is a cluster end).
-        cut = np.flatnonzero(np.diff(sig) > 1)
-        ends = [int(e) for e in g.segments_ends]
-        first = np.concatenate(([sig[0]], sig[cut + 1]))
-        last = np.concatenate((sig[cut], [sig[-1]]))
-        if len(ends) > 1:
-            # A run across a segment boundary is two clusters.
-            extra_first, extra_last = [], []
-            for e in ends[:-1]:
-                inside = (first < e) & (last >= e)
-                if inside.any():
-                    extra_last.append(e - 1)
-                    extra_first.append(e)
-            if extra_first:
-                first = np.sort(np.concatenate((first, extra_first))).astype(int)
-                last = np.sort(np.concatenate((last, extra_last))).astype(int)
-        return [(float(g.left[a]), float(g.right[b]), int(b - a + 1))
-                for a, b in zip(first, last)]
-
-    def _merge(self, intervals) -> List[Tuple[float, float]]:
-        lo, hi = self.prior_low_k, self.prior_high_k
-        clipped = sorted((max(lo, a), min(hi, b)) for a, b in intervals)
-        merged: List[List[float]] = []
-        for a, b in clipped:
-            if merged and a <= merged[-1][1]:
-                merged[-1][1] = max(merged[-1][1], b)
-            else:
-                merged.append([a, b])
-        return [(a, b) for a, b in merged if b > a]
-
     def _ideal(self, extra_k: float = 0.0) -> Tuple[List[Tuple[float, float]], int]:
-        # Every cluster padded by half its width (plus extra_k), merged where they overlap,
-        # on grid_points points, or more (up to MAX_GRID_FACTOR x) where many narrow
-        # clusters share one segment and each needs 2 x MIN_RESOLVED_POINTS points.
-        clusters = self._clusters()
-        intervals = self._merge([(a - 0.5 * (b - a) - extra_k, b + 0.5 * (b - a) + extra_k)
-                                 for a, b, _ in clusters])
-        total = sum(b - a for a, b in intervals)
-        # A cluster cut by the prior's bound is narrow because it is cut, not sharp: it sets
-        # the resolution only if every cluster is cut.
-        inner = [b - a for a, b, _ in clusters
-                 if a > self.prior_low_k and b < self.prior_high_k]
-        narrowest = min(inner or [b - a for a, b, _ in clusters])
-        needed = total * 2 * MIN_RESOLVED_POINTS / max(narrowest, 1e-300)
-        points = int(min(max(self.grid_points, needed), MAX_GRID_FACTOR * self.grid_points))
-        return intervals, points
+        return ideal_layout(self._clusters(), self.prior_low_k, self.prior_high_k,
+                            self.grid_points, extra_k)
 
-    def _ideal_grid(self, extra_k: float = 0.0) -> _Grid:
-        return _Grid(*self._ideal(extra_k))
+    def _ideal_grid(self, extra_k: float = 0.0) -> Grid:
+        return Grid(*self._ideal(extra_k))
 
     def _too_coarse(self) -> bool:
         self._memo()
         if self._coarse_memo is None:
-            self._coarse_memo = self._check_coarse()
+            self._coarse_memo = too_coarse(self._grid, self._clusters(), self._significant(),
+                                           *self._ideal())
         return self._coarse_memo
 
-    def _check_coarse(self) -> bool:
-        # A cluster on fewer than MIN_RESOLVED_POINTS points, or a segment holding probability
-        # more than COARSE_FACTOR x coarser than the ideal grid.
-        intervals, points = self._ideal()
-        ideal_h = sum(b - a for a, b in intervals) / points
-        if any(n < MIN_RESOLVED_POINTS and b - a > 1.5 * MIN_RESOLVED_POINTS * ideal_h
-               for a, b, n in self._clusters()):
-            return True
-        sig = self._significant()
-        return any(h > COARSE_FACTOR * ideal_h and sig[first:end].any()
-                   for first, end, _, _, h in self._grid.segments)
-
     def _needs_regrid(self, extra_k: float = 0.0) -> bool:
-        if self._too_coarse():
-            return True
-        sig = self._significant()
-        for first, end, low, high, h in self._grid.segments:
-            seg = sig[first:end]
-            reach = min(seg.size, max(EDGE_CELLS, int(math.ceil(extra_k / h))))
-            if (low > self.prior_low_k and seg[:reach].any()) or (
-                    high < self.prior_high_k and seg[-reach:].any()):
-                return True
-        return False
-
-    def _interpolate(self, grid: _Grid, log_p: np.ndarray, new: _Grid) -> np.ndarray:
-        # A cubic spline of log p on each old segment (log p is smooth: near-quadratic at a
-        # mode, so the error is O(h^4)); log p is floored at -SPLINE_FLOOR first, so that the
-        # spline does not ring at the edge of a region without probability. Outside the old
-        # segments (gaps, beyond the ends) the old grid had no probability.
-        floored = np.maximum(log_p - log_p.max(), -SPLINE_FLOOR)
-        out = np.full(new.x.size, -SPLINE_FLOOR)
-        for first, end, low, high, _ in grid.segments:
-            x, y = grid.x[first:end], floored[first:end]
-            inside = (new.x >= x[0]) & (new.x <= x[-1])
-            if inside.any():
-                out[inside] = CubicSpline(x, y)(new.x[inside])
-            edge = ((new.x >= low) & (new.x < x[0])) | ((new.x > x[-1]) & (new.x <= high))
-            out[edge] = np.interp(new.x[edge], x, y)
-        return np.clip(out, -SPLINE_FLOOR, 0.0)
+        return self._too_coarse() or touches_edge(self._grid, self._significant(),
+                                                  self.prior_low_k, self.prior_high_k,
+                                                  extra_k)
 
     def _maybe_regrid(self, extra_k: float = 0.0) -> bool:
         if not self._needs_regrid(extra_k):
             return False
         grid = self._ideal_grid(extra_k)
-        log_p = self._interpolate(self._grid, self._log_p, grid)
+        log_p = interpolate(self._grid, self._log_p, grid)
         self._set_grid(grid, log_p - log_p.max())
         return True
 
@@ -606,34 +371,11 @@ class TemperatureFilter:
         sigma = math.sqrt(2.0 * self.drift_k2_per_s * dt)
         if sigma > self.prior_high_k - self.prior_low_k:
             # The walk has forgotten everything: back to the flat prior.
-            self._set_grid(_Grid([(self.prior_low_k, self.prior_high_k)], self.grid_points),
+            self._set_grid(Grid([(self.prior_low_k, self.prior_high_k)], self.grid_points),
                            np.zeros(self.grid_points))
             return
         self._maybe_regrid(extra_k=7.0 * sigma)
-        g = self._grid
-        p = np.exp(self._log_p - self._log_p.max())
-        out = np.empty_like(p)
-        for first, end, _, _, h in g.segments:
-            seg = p[first:end]
-            r = sigma / h
-            if r <= 0.7:
-                a = 0.5 * r * r          # 3-point kernel of variance exactly sigma^2
-                conv = (1.0 - 2.0 * a) * seg
-                conv[1:] += a * seg[:-1]
-                conv[:-1] += a * seg[1:]
-            else:
-                half = int(math.ceil(6.0 * r))
-                kern = np.exp(-0.5 * (np.arange(-half, half + 1) / r) ** 2)
-                kern /= kern.sum()
-                if kern.size > 64:
-                    conv = fftconvolve(seg, kern, mode='full')[half:half + seg.size]
-                else:
-                    conv = np.convolve(seg, kern, mode='full')[half:half + seg.size]
-            out[first:end] = conv
-        with np.errstate(divide='ignore'):
-            log_p = np.log(np.maximum(out, 0.0))
-        log_p = np.maximum(log_p, LOG_FLOOR)
-        self._log_p = log_p - log_p.max()
+        self._log_p = diffuse(self._grid, self._log_p, sigma)
 
     def _fisher_per_shot(self, program: PulseProgram, key: str) -> float:
         # The photon Fisher information per shot of ``program`` at the posterior mean, kept
@@ -657,18 +399,9 @@ class TemperatureFilter:
     # ------------------------------------------------------------------- jump
     def _widen(self) -> None:
         # Back to the prior, then the batches of the excursion that revealed the jump.
-        # The jump is placed where the excursion's evidence is strongest: the start j that
-        # maximises sign x sum_{i >= j} Z_i / sqrt(n - j) (the likelihood-ratio estimate of the
-        # time of a mean shift), so that batches from before the jump are not replayed.
-        side = 0 if self._cusum[0] >= self._cusum[1] else 1
-        sign = 1.0 if side == 0 else -1.0
-        replay = [item for item in self._replay if item[0] >= self._excursion[side]]
-        if replay:
-            tail = np.cumsum([sign * item[1] for item in replay][::-1])[::-1]
-            score = tail / np.sqrt(np.arange(len(replay), 0, -1))
-            replay = replay[int(np.argmax(score)):]
+        replay = self._jumps.replay_batches()
         self.reset()
-        for _, _, program, h, span, end in replay:
+        for program, h, span, end in replay:
             self._summary = None
             dt = 0.0 if self._last_end is None else max(0.0, end - self._last_end)
             self._diffuse(dt)
@@ -691,8 +424,8 @@ class TemperatureFilter:
         mean = float(np.dot(m, g.x))
         var = float(np.dot(m, (g.x - mean) ** 2))
         tail = 0.5 * (1.0 - self.credible_level)
-        low, high = self._quantile(m, tail), self._quantile(m, 1.0 - tail)
-        modes, main = self._modes(m)
+        low, high = quantile(g, m, tail), quantile(g, m, 1.0 - tail)
+        modes, main = count_modes(g, m)
         if self.drift_k2_per_s > 0.0:
             fisher = self._drift_information
         else:
@@ -704,49 +437,9 @@ class TemperatureFilter:
         crv = 1.0 / fisher if fisher > 0.0 else math.inf
         eff = crv / var if var > 0.0 and math.isfinite(crv) else 0.0
         return PosteriorSummary(
-            mean_k=mean, std_k=math.sqrt(var), mode_k=self._mode(), credible_low_k=low,
+            mean_k=mean, std_k=math.sqrt(var), mode_k=mode(g, self._log_p), credible_low_k=low,
             credible_high_k=high, credible_level=self.credible_level, modes=modes,
             main_mode_probability=main, shots_used=self._shots, batches_used=self._batches,
             lab_time_used_s=self._lab_used, fisher_information_k2=fisher,
             cramer_rao_variance_k2=crv, posterior_variance_k2=var, efficiency=eff,
             content_hash=self._last_hash)
-
-    def _quantile(self, m: np.ndarray, q: float) -> float:
-        g = self._grid
-        cdf = np.cumsum(m)
-        i = int(np.searchsorted(cdf, q * cdf[-1]))
-        i = min(i, m.size - 1)
-        before = cdf[i] - m[i]
-        frac = (q * cdf[-1] - before) / m[i] if m[i] > 0.0 else 0.5
-        return float(g.left[i] + min(max(frac, 0.0), 1.0) * g.w[i])
-
-    def _mode(self) -> float:
-        g, lp = self._grid, self._log_p
-        i = int(np.argmax(lp))
-        for first, end, _, _, h in g.segments:
-            if first < i < end - 1:
-                a, b, c = lp[i - 1], lp[i], lp[i + 1]
-                curv = a - 2.0 * b + c
-                if curv < 0.0:
-                    return float(g.x[i] + 0.5 * h * (a - c) / curv)
-        return float(g.x[i])
-
-    def _modes(self, m: np.ndarray) -> Tuple[int, float]:
-        # Modes: connected components of the highest-density region of mass MODE_LEVEL;
-        # each mode owns the cells up to the least dense cell between it and the next.
-        g = self._grid
-        density = m / g.w
-        order = np.argsort(density)[::-1]
-        cum = np.cumsum(m[order])
-        inside = np.zeros(m.size, dtype=bool)
-        inside[order[:int(np.searchsorted(cum, MODE_LEVEL * cum[-1])) + 1]] = True
-        idx = np.flatnonzero(inside)
-        breaks = np.flatnonzero(np.diff(idx) > 1) + 1
-        runs = np.split(idx, breaks)
-        cuts = [0]
-        for left, right in zip(runs, runs[1:]):
-            between = np.arange(left[-1], right[0] + 1)
-            cuts.append(int(between[np.argmin(density[between])]))
-        cuts.append(m.size)
-        probs = [float(m[a:b].sum()) for a, b in zip(cuts, cuts[1:])]
-        return len(runs), max(probs)

@@ -1,0 +1,343 @@
+# Copyright 2026 The NV Thermometry Suite Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+r"""
+The decisions of the closed loop: track the estimate, localise the fringe.
+
+A pure state machine, with no ROS and no clock of its own: the node (or a simulation) passes
+every estimate of the temperature filter and the time ``now_s`` [s] at which it arrived
+(any monotonic clock: the node's wall clock, or lab time in a simulation), and publishes the
+program the controller returns. :class:`LoopController` holds the decision logic,
+:class:`~nv_core.closed_loop.config.LoopConfig` its parameters; W below is the width of a
+program's fringe window (:func:`~nv_core.closed_loop.fringe.fringe_window_k`).
+
+Retune rule (state ``tracking``)
+--------------------------------
+With the target program centred at T_0 and the estimate's posterior mean m:
+
+* **threshold**: retune when |m - T_0| > ``retune_fraction`` x W(T_0) (default 0.1 W);
+* **hysteresis**: the retune goes to m itself (not to the threshold), so the offset restarts
+  from 0 and the next retune needs a new move of more than the threshold from m, in either
+  direction (a return half-way back does not re-trigger);
+* **rate limit**: at most one new program per ``min_retune_interval_s`` (default 0.2 s) of
+  the passed-in time; a retune that is due but too early is made at the first estimate after
+  the interval (the reason says so).
+
+Lost lock
+---------
+Tracking hands over to localisation when the estimate says the posterior is no longer inside
+one fringe of the running program: its main mode holds less than ``lost_main_mode_probability``
+(0.9) of the probability while ``modes`` > 1; or its ``credible_level`` interval is wider
+than ``lost_width_fraction`` (1.25) x W (the filter widened back to its prior after a jump,
+or was restarted); or its mean lies outside the program's fringe window (a jump).
+
+Localisation (state ``localising``)
+-----------------------------------
+The controller climbs the ladder of :mod:`nv_core.closed_loop.config` (Ramsey stages
+tau_k = tau_0 rho^k, then tau_max, each centred at the current estimate). On each
+estimate, with w the width of its credible interval:
+
+1. **hand-over**: if the posterior is unimodal (``modes`` == 1 or main-mode probability >=
+   ``unimodal_probability``, 0.99) and w < ``handover_fraction`` (0.75) x W_target (W of the
+   target retuned at the estimate), switch to the target program retuned at the estimate
+   (state ``tracking``); this may happen from any stage;
+2. **advance**: else, if unimodal and w < ``advance_fraction`` (0.5) x W of a longer stage
+   (centred at the estimate), go to the longest such stage (stages may be skipped);
+3. **recentre**: else, if the estimate has left the stage's centre by more than
+   ``retune_fraction`` x W_stage, rebuild the stage centred at the estimate (the retune rule);
+4. otherwise keep the stage running.
+
+After a lost lock the ladder is re-entered at its longest stage whose window the estimate
+already fits into (step 2's rule, stage 0 if none). Every new program (stage changes and
+recentring included, the start-up program and the reaction to a lost lock excepted) respects
+the rate limit. The hand-over threshold lies below the lost-lock one (0.75 W < 1.25 W, and
+0.99 against 0.9 for the main mode), so the two states do not chatter.
+
+The estimate is any object (or mapping) with the fields of
+:class:`nv_core.inference.PosteriorSummary` that are used: ``mean_k``, ``credible_low_k``,
+``credible_high_k``, ``modes``, ``main_mode_probability`` (the node passes a
+``TemperatureEstimate`` message, or its dict). For a ramp of r K/s the filter needs a drift
+D = :func:`nv_core.inference.recommended_drift_k2_per_s` (r, I), I the information rate of the
+target; the sequencer, which knows the target, could set it. Under that drift the filter's
+steady posterior is (2 D / I)^(1/4) wide (std): 0.017 K for the d = 10 target at 0.05 K/s,
+which is why the hand-over fraction is 0.75 and not smaller.
+"""
+
+from typing import Any, Dict, Optional, Tuple
+
+from nv_core.analysis import optimize_readout_phase
+from nv_core.checks import option_error, real_number
+from nv_core.closed_loop.config import LoopConfig
+from nv_core.closed_loop.fringe import fringe_window_k, retune_program
+from nv_core.errors import OptionError
+from nv_core.programs import PulseProgram, ramsey
+
+#: States of :class:`LoopController`.
+STATES = ('idle', 'localising', 'tracking')
+#: Programs whose fringe windows are cached by a controller.
+_WINDOW_CACHE = 64
+
+
+def _number(name: str, value: Any) -> float:
+    return real_number(name, value, option_error)
+
+
+# --------------------------------------------------------------------------- the estimate
+_ESTIMATE_FIELDS = ('mean_k', 'credible_low_k', 'credible_high_k', 'modes',
+                    'main_mode_probability')
+
+
+def _estimate(obj: Any) -> Dict[str, float]:
+    out = {}
+    for name in _ESTIMATE_FIELDS:
+        if isinstance(obj, dict):
+            if name not in obj:
+                raise OptionError(f'estimate: missing field {name!r}')
+            value = obj[name]
+        else:
+            if not hasattr(obj, name):
+                raise OptionError(f'estimate: missing field {name!r}')
+            value = getattr(obj, name)
+        out[name] = _number(f'estimate.{name}', value)
+    return out
+
+
+# --------------------------------------------------------------------------- the controller
+class LoopController:
+    """
+    The sequencer's closed-loop decisions (see the module docstring).
+
+    Call :meth:`start` once, then :meth:`on_estimate` for every estimate; publish each
+    program they return. ``state`` is ``'idle'``, ``'localising'`` or ``'tracking'``,
+    ``stage`` the index of the running ladder stage (``None`` while tracking), ``program``
+    the program last returned, ``reason`` why the last decision was taken (for the log) and
+    ``retunes`` the number of programs returned after the first.
+    """
+
+    def __init__(self, config: LoopConfig) -> None:
+        if not isinstance(config, LoopConfig):
+            raise OptionError(f'config: expected a LoopConfig, got {type(config).__name__}')
+        self.config = config
+        self.taus = config.taus()
+        self.state = 'idle'
+        self.stage: Optional[int] = None
+        self.program: Optional[PulseProgram] = None
+        self.reason = 'not started'
+        self.retunes = 0
+        self._last_change_s: Optional[float] = None
+        self._windows: Dict[str, Tuple[float, float]] = {}
+
+    # ----------------------------------------------------------------- programs
+    def target_at(self, temperature_k: float) -> PulseProgram:
+        """Return the target program with its working point at ``temperature_k``."""
+        temp = self.config.clip(temperature_k)
+        if self.config.target_builder is not None:
+            program = self.config.target_builder(temp)
+            if not isinstance(program, PulseProgram):
+                raise OptionError(f'target_builder: expected a PulseProgram, got '
+                                  f'{type(program).__name__}')
+            return program
+        return retune_program(self.config.target, temp, self.config.params)
+
+    def stage_at(self, stage: int, temperature_k: float) -> PulseProgram:
+        """Return ladder stage ``stage`` (phase-optimised Ramsey) centred at ``temperature_k``."""
+        cfg = self.config
+        t = cfg.target
+        shots = t.shots if cfg.stage_shots is None else cfg.stage_shots
+        prog = ramsey(self.taus[stage], 0.0, t_p_s=t.t_p_s, t_init_s=t.t_init_s,
+                      t_read_s=t.t_read_s, t_dead_s=t.t_dead_s, t_dose_s=t.t_dose_s,
+                      shots=shots, operating_temperature_k=cfg.clip(temperature_k),
+                      params=cfg.params)
+        return optimize_readout_phase(prog, cfg.params).program
+
+    def window(self, program: PulseProgram) -> Tuple[float, float]:
+        """Return :func:`fringe_window_k` of ``program`` (cached by content hash)."""
+        key = program.content_hash()
+        win = self._windows.get(key)
+        if win is None:
+            win = fringe_window_k(program, self.config.params)
+            if len(self._windows) >= _WINDOW_CACHE:
+                self._windows.pop(next(iter(self._windows)))
+            self._windows[key] = win
+        return win
+
+    def width(self, program: PulseProgram) -> float:
+        """Return the fringe-window width W [K] of ``program``."""
+        low, high = self.window(program)
+        return high - low
+
+    # ----------------------------------------------------------------- decisions
+    def start(self, now_s: float, estimate: Any = None) -> PulseProgram:
+        """
+        Start (or restart) with fringe localisation; return the first program.
+
+        Without an ``estimate`` the ladder starts at stage 0 centred at the target's
+        operating temperature; with one, at the longest stage the estimate fits into,
+        centred at its mean.
+        """
+        now = _number('now_s', now_s)
+        self.retunes = 0
+        self._last_change_s = None
+        if estimate is None:
+            self.state, self.stage = 'localising', 0
+            self.program = self.stage_at(0, self.config.target.operating_temperature_k)
+            self.reason = (f'start: localising the fringe, stage 0 (Ramsey tau '
+                           f'{self.taus[0]:.3g} s) at '
+                           f'{self.program.operating_temperature_k:.4f} K')
+        else:
+            self._localise(_estimate(estimate), 'start')
+        self._last_change_s = now
+        return self.program
+
+    def start_tracking(self, now_s: float) -> PulseProgram:
+        """
+        Start on the target at its operating temperature, without localisation.
+
+        For a sensor known to sit within the target's fringe window (e.g. a restart at a
+        known temperature); a lost lock still sends the loop to the localisation.
+        """
+        now = _number('now_s', now_s)
+        self.retunes = 0
+        self.state, self.stage = 'tracking', None
+        self.program = self.target_at(self.config.target.operating_temperature_k)
+        self.reason = (f'start: on the target at {self.program.operating_temperature_k:.4f} K '
+                       '(no localisation)')
+        self._last_change_s = now
+        return self.program
+
+    def on_estimate(self, estimate: Any, now_s: float) -> Optional[PulseProgram]:
+        """
+        Take one estimate arrived at ``now_s`` [s]; return a new program to publish, or None.
+
+        ``estimate``: an object or mapping with the fields ``mean_k``, ``credible_low_k``,
+        ``credible_high_k``, ``modes``, ``main_mode_probability``. Raises
+        :class:`~nv_core.errors.OptionError` for a missing or non-finite field (the state
+        unchanged) and before :meth:`start`.
+        """
+        if self.state == 'idle':
+            raise OptionError('on_estimate: call start() first')
+        now = _number('now_s', now_s)
+        est = _estimate(estimate)
+        if self.state == 'tracking':
+            return self._track(est, now)
+        return self._climb(est, now)
+
+    def _rate_ok(self, now: float) -> bool:
+        last = self._last_change_s
+        return last is None or now < last or now - last >= self.config.min_retune_interval_s
+
+    def _publish(self, program: PulseProgram, now: float, reason: str) -> PulseProgram:
+        self.program = program
+        self.reason = reason
+        self.retunes += 1
+        self._last_change_s = now
+        return program
+
+    def _unimodal(self, est: Dict[str, float]) -> bool:
+        return est['modes'] <= 1 or (
+            est['main_mode_probability'] >= self.config.unimodal_probability)
+
+    def _track(self, est: Dict[str, float], now: float) -> Optional[PulseProgram]:
+        cfg = self.config
+        prog = self.program
+        low, high = self.window(prog)
+        width = high - low
+        credible = est['credible_high_k'] - est['credible_low_k']
+        mean = est['mean_k']
+        lost = None
+        if est['modes'] > 1 and est['main_mode_probability'] < cfg.lost_main_mode_probability:
+            lost = (f'{int(est["modes"])} modes, main mode '
+                    f'{est["main_mode_probability"]:.3f} < {cfg.lost_main_mode_probability}')
+        elif credible > cfg.lost_width_fraction * width:
+            lost = (f'credible width {credible:.4g} K > {cfg.lost_width_fraction} x fringe '
+                    f'window {width:.4g} K')
+        elif not low <= mean <= high:
+            lost = f'estimate {mean:.4f} K outside the fringe window [{low:.4f}, {high:.4f}] K'
+        if lost is not None:
+            self._localise(est, f'lost lock ({lost})')
+            self.retunes += 1
+            self._last_change_s = now
+            return self.program
+        offset = mean - prog.operating_temperature_k
+        threshold = cfg.retune_fraction * width
+        if abs(offset) <= threshold:
+            self.reason = (f'tracking: offset {offset:+.4g} K within {threshold:.4g} K')
+            return None
+        if not self._rate_ok(now):
+            wait = cfg.min_retune_interval_s - (now - self._last_change_s)
+            self.reason = (f'tracking: retune due (offset {offset:+.4g} K) but rate-limited '
+                           f'for {wait:.3g} s')
+            return None
+        new = self.target_at(mean)
+        return self._publish(new, now, f'retune: offset {offset:+.4g} K > {threshold:.4g} K '
+                             f'({cfg.retune_fraction} x window {width:.4g} K); working point '
+                             f'{prog.operating_temperature_k:.4f} -> '
+                             f'{new.operating_temperature_k:.4f} K')
+
+    def _fitting_stage(self, est: Dict[str, float],
+                       above: int) -> Optional[Tuple[int, PulseProgram]]:
+        # The longest stage > above whose window (centred at the estimate) the credible
+        # interval fits into (width < advance_fraction x W); windows shrink with the stage.
+        credible = est['credible_high_k'] - est['credible_low_k']
+        found = None
+        for k in range(above + 1, len(self.taus)):
+            prog = self.stage_at(k, est['mean_k'])
+            if credible < self.config.advance_fraction * self.width(prog):
+                found = (k, prog)
+            else:
+                break
+        return found
+
+    def _localise(self, est: Dict[str, float], why: str) -> None:
+        found = self._fitting_stage(est, -1) if self._unimodal(est) else None
+        stage, prog = found if found is not None else (0, self.stage_at(0, est['mean_k']))
+        self.state, self.stage, self.program = 'localising', stage, prog
+        self.reason = (f'{why}: localising the fringe, stage {stage} (Ramsey tau '
+                       f'{self.taus[stage]:.3g} s) at {prog.operating_temperature_k:.4f} K')
+
+    def _climb(self, est: Dict[str, float], now: float) -> Optional[PulseProgram]:
+        cfg = self.config
+        credible = est['credible_high_k'] - est['credible_low_k']
+        unimodal = self._unimodal(est)
+        if not self._rate_ok(now):
+            self.reason = f'localising: stage {self.stage}, rate-limited'
+            return None
+        if unimodal:
+            target = self.target_at(est['mean_k'])
+            w_target = self.width(target)
+            if credible < cfg.handover_fraction * w_target:
+                self.state, self.stage = 'tracking', None
+                return self._publish(
+                    target, now, f'fringe localised: credible width {credible:.4g} K < '
+                    f'{cfg.handover_fraction} x target window {w_target:.4g} K; tracking at '
+                    f'{target.operating_temperature_k:.4f} K')
+            found = self._fitting_stage(est, self.stage)
+            if found is not None:
+                k, prog = found
+                self.stage = k
+                return self._publish(
+                    prog, now, f'localising: credible width {credible:.4g} K fits stage {k} '
+                    f'(Ramsey tau {self.taus[k]:.3g} s, window {self.width(prog):.4g} K) at '
+                    f'{prog.operating_temperature_k:.4f} K')
+        width = self.width(self.program)
+        offset = est['mean_k'] - self.program.operating_temperature_k
+        if abs(offset) > cfg.retune_fraction * width:
+            prog = self.stage_at(self.stage, est['mean_k'])
+            if prog.content_hash() != self.program.content_hash():
+                return self._publish(
+                    prog, now, f'localising: stage {self.stage} recentred at '
+                    f'{prog.operating_temperature_k:.4f} K (offset {offset:+.4g} K)')
+        self.reason = (f'localising: stage {self.stage}, credible width {credible:.4g} K, '
+                       f'{int(est["modes"])} mode(s)')
+        return None
