@@ -12,20 +12,23 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Shared helpers of the benchmarks: single-threaded BLAS, import path, timing, JSON output."""
+"""
+Shared helpers of the benchmarks: import paths, single-threaded BLAS, timing, JSON output.
 
+Importing this module puts the nv_core source tree first on ``sys.path`` (``NV_BENCH_SRC``
+selects another), the pure-Python ``nv_pulse_streamer`` source last (bench (n); a built
+workspace's copy wins), and limits BLAS to one thread with threadpoolctl (many tiny problems:
+a multi-threaded BLAS only oversubscribes the cores, see README.md "BLAS threads"); an
+explicit ``OPENBLAS_NUM_THREADS`` or similar in the environment wins.
+"""
+
+import datetime
+import json
 import os
-
-# Many tiny problems: multi-threaded BLAS only oversubscribes the cores (see README.md).
-for _var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
-    os.environ.setdefault(_var, '1')
-
-import datetime  # noqa: E402, I100, I202
-import json  # noqa: E402
-import platform  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
+import platform
+import subprocess
+import sys
+import time
 
 _HERE = os.path.dirname(os.path.abspath(__file__))
 _ROOT = os.path.dirname(_HERE)
@@ -33,6 +36,40 @@ _ROOT = os.path.dirname(_HERE)
 _SRC = os.environ.get('NV_BENCH_SRC', os.path.join(_ROOT, 'ros_ws', 'src', 'nv_core'))
 if _SRC not in sys.path:
     sys.path.insert(0, _SRC)
+_PULSE_STREAMER_SRC = os.path.join(_ROOT, 'ros_ws', 'src', 'nv_pulse_streamer')
+if _PULSE_STREAMER_SRC not in sys.path:
+    sys.path.append(_PULSE_STREAMER_SRC)
+
+
+def limit_blas_threads():
+    """
+    Limit BLAS to one thread (threadpoolctl) unless the environment sets the threads.
+
+    :func:`nv_core.threads.limit_blas_threads` of the benchmarked tree; a tree older than
+    that module (``NV_BENCH_SRC``) gets the same call here. Returns whether the limit is set.
+    """
+    try:
+        from nv_core.threads import limit_blas_threads as limit
+    except ImportError:             # an nv_core without nv_core.threads
+        return _limit_blas_threads_here()
+    return limit()
+
+
+_LIMITER = []
+
+
+def _limit_blas_threads_here():
+    if any(os.environ.get(var, '').strip() for var in
+           ('OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS', 'BLIS_NUM_THREADS', 'OMP_NUM_THREADS')):
+        return False
+    import numpy  # noqa: F401
+    import scipy.linalg  # noqa: F401
+    import threadpoolctl
+    _LIMITER.append(threadpoolctl.threadpool_limits(limits=1, user_api='blas'))
+    return True
+
+
+limit_blas_threads()
 
 
 #: Runs of every timing (after one warm-up run): the statistic is their median.
@@ -107,7 +144,9 @@ def machine_info():
     info['python'] = platform.python_version()
     info['numpy'] = numpy.__version__
     info['scipy'] = scipy.__version__
-    info['blas_threads'] = os.environ.get('OPENBLAS_NUM_THREADS')
+    import threadpoolctl
+    info['blas_threads'] = sorted({lib['num_threads'] for lib in threadpoolctl.threadpool_info()
+                                   if lib['user_api'] == 'blas'})
     return info
 
 

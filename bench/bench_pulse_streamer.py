@@ -28,19 +28,14 @@ shot; and the compile time next to the batch it serves (10^4 shots of the progra
 Results go to ``bench/results/bench_pulse_streamer.json``.
 """
 
-import os
-import sys
+import _common  # noqa: F401  (import paths, nv_pulse_streamer's too; single-threaded BLAS)
 
-import _common  # noqa: F401  (single-threaded BLAS, import path)
-
-sys.path.insert(0, os.path.join(_common._ROOT, 'ros_ws', 'src', 'nv_pulse_streamer'))
-
-import numpy as np  # noqa: E402, I100, I202
-from nv_core.library import build_program  # noqa: E402
-from nv_core.programs import qsp, ramsey, spin_echo  # noqa: E402
-from nv_pulse_streamer.compiler import compile_program  # noqa: E402
-from nv_pulse_streamer.config import ANALOG_ROLES, DIGITAL_ROLES, HardwareConfig  # noqa: E402
-from pulsestreamer import Sequence  # noqa: E402
+import numpy as np  # noqa: I100, I202
+from nv_core.library import build_program
+from nv_core.programs import qsp, ramsey, spin_echo
+from nv_pulse_streamer.compiler import compile_program
+from nv_pulse_streamer.config import ANALOG_ROLES, DIGITAL_ROLES, HardwareConfig
+from pulsestreamer import Sequence
 
 CONFIG = HardwareConfig(laser_delay_s=300e-9, mw_switch_delay_s=20e-9, iq_delay_s=10e-9,
                         rabi_frequency_hz=20e6, amplitude_limit_v=1.0, rabi_amplitude_v=1.0)

@@ -17,8 +17,9 @@ Settings of the nv_core tests: the ``slow`` marker, single-threaded BLAS, a clea
 
 scipy's L-BFGS-B calls a multi-threaded OpenBLAS on tiny problems; on a loaded 2-core machine
 the threads only oversubscribe the cores and an optimisation runs up to ~8x slower (see
-bench/README.md). The limit takes effect only before numpy/scipy are first imported, which is
-why it is set here, at collection; an explicit setting in the environment wins.
+bench/README.md). Every pytest process (each xdist worker) limits BLAS to one thread here, at
+collection, with :func:`nv_core.threads.limit_blas_threads` (threadpoolctl); an explicit
+setting in the environment (``OPENBLAS_NUM_THREADS`` ...) wins.
 
 Tests do not write into the source tree: the session fixture :func:`source_tree_stays_clean`
 lists the files under ``ros_ws/src`` (bytecode caches aside) before the first nv_core test of a
@@ -31,10 +32,10 @@ xdist distributes the tests. Run the tests in a tree that nobody edits meanwhile
 import os
 from pathlib import Path
 
+from nv_core.threads import limit_blas_threads
 import pytest
 
-for _var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
-    os.environ.setdefault(_var, '1')
+limit_blas_threads()
 
 SOURCE_TREE = Path(__file__).resolve().parents[2] / 'ros_ws' / 'src'
 

@@ -23,11 +23,13 @@ t is checked against the rate its program actually reaches. The command prints t
 choice as JSON; a bad input gives one line on stderr and exit code 2.
 """
 
+import ast
 import json
 import math
 import os
 import subprocess
 import sys
+import textwrap
 
 import numpy as np
 import nv_core
@@ -232,7 +234,7 @@ class TestCommand:
     """python -m nv_core.control auto: one JSON object, the library's choice."""
 
     def test_prints_the_choice(self, choices):
-        # without BLAS variables: exercises the re-start with single-threaded BLAS
+        # without BLAS variables: main() limits BLAS itself (threadpoolctl), no re-start
         proc = run_cli('auto', '--t-ovh-s', '2.3e-6', '--t-p-s', '5e-8', drop_blas=True)
         assert proc.returncode == 0, proc.stderr
         assert proc.stderr == ''
@@ -244,6 +246,63 @@ class TestCommand:
         assert set(out['program']) == set(PROGRAM_FIELDS)
         assert PulseProgram.from_dict(out['program']) == choices[2.3e-6].program
         assert out['program']['t_init_s'] == 2e-6
+
+    @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason='BLAS has one thread on 1 CPU')
+    @pytest.mark.parametrize('user, expected', [(None, {1}), ('2', {2})],
+                             ids=['limited', 'user-setting-wins'])
+    def test_blas_threads_of_the_command(self, user, expected):
+        # python -m nv_core.control as runpy runs it, the BLAS threads reported at exit.
+        code = textwrap.dedent("""
+            import atexit, json, runpy, sys
+            import numpy, scipy.linalg, threadpoolctl
+            def threads():
+                return sorted(lib['num_threads'] for lib in threadpoolctl.threadpool_info()
+                              if lib['user_api'] == 'blas')
+            before = threads()
+            atexit.register(lambda: print(json.dumps([before, threads()]), file=sys.stderr))
+            sys.argv = ['nv_core.control', 'auto', '--t-ovh-s', '0', '--t-p-s', '5e-8',
+                        '--depths', '2', '--t-search', 'paper_grid']
+            runpy.run_module('nv_core.control', run_name='__main__', alter_sys=True)
+        """)
+        env = {k: v for k, v in os.environ.items() if not k.endswith('_NUM_THREADS')}
+        env['PYTHONPATH'] = os.pathsep.join(
+            [SOURCE_ROOT] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p])
+        if user is not None:
+            env['OPENBLAS_NUM_THREADS'] = user
+        proc = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
+                              text=True, timeout=300, check=False)
+        assert proc.returncode == 0, proc.stderr
+        assert json.loads(proc.stdout)['depth'] == 1
+        before, after = json.loads(proc.stderr.splitlines()[-1])
+        assert max(before) > 1                  # the default is threaded: this can fail
+        assert set(after) == expected
+
+    def test_the_library_does_not_import_its_command_line(self):
+        # No circle control -> control_cli -> library / angle_table -> control: the nv_core
+        # modules the command imports (transitively) reach control but not control_cli.
+        def imports(name):
+            path = os.path.join(SOURCE_ROOT, *name.split('.')) + '.py'
+            with open(path, encoding='utf-8') as fh:
+                tree = ast.parse(fh.read())
+            for node in ast.walk(tree):
+                if isinstance(node, ast.Import):
+                    yield from (a.name for a in node.names)
+                elif isinstance(node, ast.ImportFrom) and node.module:
+                    yield node.module
+                    yield from (f'{node.module}.{a.name}' for a in node.names)
+
+        def is_module(name):
+            return name.startswith('nv_core.') and os.path.isfile(
+                os.path.join(SOURCE_ROOT, *name.split('.')) + '.py')
+
+        seen, todo = set(), ['nv_core.control_cli']
+        while todo:
+            for dep in filter(is_module, imports(todo.pop())):
+                if dep not in seen:
+                    seen.add(dep)
+                    todo.append(dep)
+        assert {'nv_core.library', 'nv_core.angle_table', 'nv_core.control'} <= seen
+        assert 'nv_core.control_cli' not in seen
 
     def test_options(self):
         proc = run_cli('auto', '--t-ovh-s', '0', '--t-p-s', '5e-8', '--t-dose-s', '0',

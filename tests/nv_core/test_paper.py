@@ -25,7 +25,8 @@ used instead and why; nothing is loosened anywhere else. Our own regression pins
 
 Besides the numbers: the CLI contracts (verbs, JSON keys, ``evaluate`` output, one-line errors
 with exit code 2), the ``all`` command failing when a step fails, tqdm progress on stderr only,
-the BLAS thread limit set before numpy is imported, and the lazy package import.
+the BLAS thread limit (threadpoolctl: in main() and in every pool worker, an explicit setting
+wins), and the lazy package import.
 """
 
 import io
@@ -60,10 +61,11 @@ def run_cli(*args, stdin=None):
                           capture_output=True, text=True, env=env, timeout=600)
 
 
-def run_python(code):
-    """Run Python ``code`` in a fresh interpreter (this path, no BLAS variables set)."""
+def run_python(code, path=(), **env_update):
+    """Run Python ``code`` in a fresh interpreter (``path`` + this path, no BLAS variables)."""
     env = {k: v for k, v in os.environ.items() if not k.endswith('_NUM_THREADS')}
-    env['PYTHONPATH'] = os.pathsep.join(p for p in sys.path if p)
+    env['PYTHONPATH'] = os.pathsep.join([str(p) for p in path] + [p for p in sys.path if p])
+    env.update(env_update)
     return subprocess.run([sys.executable, '-c', textwrap.dedent(code)], capture_output=True,
                           text=True, env=env, timeout=120)
 
@@ -200,7 +202,7 @@ def robustness(tmp_path_factory):
     return rows
 
 
-#: Columns of Table robustness that depend on the particular optimal angle set (DESIGN.md:
+#: Columns of Table robustness that depend on the particular optimal angle set (docs/physics.md:
 #: many sets are equally optimal; the paper's sets are not published): for QSP rows these are
 #: checked against the paper's claims, not its digits (see TestRobustness).
 SET_DEPENDENT = ('amplitude_1pct', 'amplitude_5pct', 'bandwidth_mhz')
@@ -428,7 +430,7 @@ class TestAll:
 
 
 class TestStartup:
-    """Thread limits before numpy; the package imports without numpy."""
+    """The package imports without numpy; the console script is the CLI's main."""
 
     def test_package_import_loads_no_numpy(self):
         proc = run_python("""
@@ -440,39 +442,79 @@ class TestStartup:
         assert proc.returncode == 0, proc.stderr
         assert proc.stdout.strip() == 'False'
 
-    def test_main_limits_blas_threads_before_numpy_is_imported(self):
-        # A finder that records OPENBLAS_NUM_THREADS when numpy is first imported.
-        proc = run_python("""
-            import os, sys
-            seen = []
-
-            class Spy:
-                @staticmethod
-                def find_spec(name, path=None, target=None):
-                    if name == 'numpy' and not seen:
-                        seen.append(os.environ.get('OPENBLAS_NUM_THREADS'))
-                    return None
-
-            sys.meta_path.insert(0, Spy)
-            from nv_core.paper.cli import main
-            code = main(['evaluate', '--program', '-', '--temperatures', 'x'])
-            print(code, seen, os.environ['OMP_NUM_THREADS'], os.environ['MKL_NUM_THREADS'])
-        """)
-        assert proc.returncode == 0, proc.stderr
-        assert proc.stdout.split() == ['2', "['1']", '1', '1']
-
-    def test_an_explicit_setting_wins(self):
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p),
-                   OPENBLAS_NUM_THREADS='3')
-        code = ('import os; from nv_core.paper.cli import limit_blas_threads; '
-                'print(limit_blas_threads(), os.environ["OPENBLAS_NUM_THREADS"])')
-        proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                              env=env, timeout=60)
-        assert proc.stdout.split() == ['True', '3']
-
     def test_console_script_entry_point_is_the_cli_main(self):
         from nv_core.paper import cli
         assert paper.main is cli.main
+
+
+#: A module for the subprocesses of TestBlasThreads: the BLAS threads of the calling process.
+BLAS_PROBE = """
+import threadpoolctl
+
+
+def blas_threads(_task=None):
+    import numpy  # noqa: F401  (numpy's and scipy's OpenBLAS loaded)
+    import scipy.linalg  # noqa: F401
+    return sorted(lib['num_threads'] for lib in threadpoolctl.threadpool_info()
+                  if lib['user_api'] == 'blas')
+"""
+
+#: main() with the numerical work replaced by the probe: the threads while a command runs.
+MAIN_WITH_PROBE = """
+    import json
+    import blas_probe
+    from nv_core.paper import cli, commands
+    before = blas_probe.blas_threads()
+    seen = []
+    commands.run = lambda argv: seen.append(blas_probe.blas_threads()) or 0
+    code = cli.main(['summary'])
+    print(json.dumps({'code': code, 'before': before, 'during': seen[0]}))
+"""
+
+
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason='BLAS has one thread anyway on 1 CPU')
+class TestBlasThreads:
+    """One BLAS thread (threadpoolctl) in main() and in the pool workers; the user's wins."""
+
+    @pytest.fixture
+    def probe(self, tmp_path):
+        (tmp_path / 'blas_probe.py').write_text(BLAS_PROBE, encoding='utf-8')
+        return tmp_path
+
+    def _json(self, proc):
+        assert proc.returncode == 0, proc.stderr
+        return json.loads(proc.stdout.splitlines()[-1])
+
+    def test_main_limits_blas_to_one_thread(self, probe):
+        out = self._json(run_python(MAIN_WITH_PROBE, path=[probe]))
+        assert out['code'] == 0
+        assert max(out['before']) > 1           # the default: threaded, so this can fail
+        assert out['during'] and set(out['during']) == {1}, out
+
+    def test_an_explicit_setting_wins(self, probe):
+        out = self._json(run_python(MAIN_WITH_PROBE, path=[probe], OPENBLAS_NUM_THREADS='2'))
+        assert set(out['before']) == set(out['during']) == {2}, out
+        proc = run_python("""
+            from nv_core.threads import limit_blas_threads
+            print(limit_blas_threads())
+        """, OPENBLAS_NUM_THREADS='2')
+        assert proc.stdout.split() == ['False'], proc.stderr
+
+    @pytest.mark.parametrize('method', ['fork', 'spawn'])
+    def test_pool_workers_are_limited(self, probe, method):
+        # The parent is not limited: the workers' initializer is what limits them.
+        out = self._json(run_python(f"""
+            import json, multiprocessing
+            multiprocessing.set_start_method({method!r})
+            import blas_probe
+            from nv_core.paper.runner import run_tasks
+            parent = blas_probe.blas_threads()
+            workers = run_tasks(blas_probe.blas_threads, range(4), jobs=2)
+            print(json.dumps({{'parent': parent, 'workers': workers}}))
+        """, path=[probe]))
+        assert max(out['parent']) > 1, out
+        assert len(out['workers']) == 4
+        assert all(w and set(w) == {1} for w in out['workers']), out
 
 
 class TestWorkers:
@@ -597,7 +639,8 @@ class TestMechanism:
         assert mechanism_rows[quantity]['value'] == reference.MECHANISM[quantity].value
 
     def test_closed_form_with_t2_of_t_matches_the_optimum(self, mechanism_rows):
-        # DESIGN.md: with T2(305 K) in Eq. d2-closed the gap to the numerical optimum is ~4e-5.
+        # docs/physics.md: with T2(305 K) in Eq. d2-closed the gap to the numerical optimum
+        # is ~4e-5.
         _, bound = reference.REGRESSION_PINS['d2_closed_form_t2_of_t_gap']
         closed = mechanism_rows['d=2 t=1.5T2*: closed form chi (T2(305 K))']['value']
         numeric = mechanism_rows['d=2 t=1.5T2*: numerical optimum chi']['value']

@@ -29,7 +29,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
     ],
     python_requires='>=3.10',
-    install_requires=['numpy', 'scipy', 'tqdm'],
+    install_requires=['numpy', 'scipy', 'threadpoolctl', 'tqdm'],
     extras_require={'plot': ['matplotlib'], 'test': ['pytest', 'qutip']},
     zip_safe=True,
     maintainer='NV thermometry suite maintainers',

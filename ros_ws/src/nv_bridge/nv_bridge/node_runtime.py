@@ -44,6 +44,7 @@ from typing import Any, Callable, Dict, List, Mapping, NamedTuple, Optional, Tup
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nv_core.errors import FieldError
+from nv_core.threads import limit_blas_threads
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
@@ -247,9 +248,15 @@ def run_node(node_factory: Callable[[], Node], *, program: str, description: str
     as fatal, in one line, and gives exit code :data:`EXIT_INVALID_PARAMETER`, as an invalid
     parameter does. Either way the node's reliable subscribers are given
     :data:`FLUSH_TIMEOUT_S` to acknowledge what it published before it is destroyed.
+    In a node whose modules have loaded numpy (those on nv_core's numerics: sequencer,
+    backends, estimator) BLAS is limited to one thread first
+    (:func:`nv_core.threads.limit_blas_threads`: their linear algebra is tiny; an explicit
+    ``OPENBLAS_NUM_THREADS`` or similar wins); the others (recorder, player) do not load it.
     """
     argv = sys.argv if args is None else args
     parse_help(program, description, parameters, remove_ros_args(argv)[1:])
+    if 'numpy' in sys.modules:
+        limit_blas_threads()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     _STOP.clear()
     signal.signal(signal.SIGINT, _request_stop)

@@ -51,7 +51,6 @@ import argparse
 import datetime
 import json
 import math
-import os
 from pathlib import Path
 import subprocess
 import sys
@@ -61,13 +60,13 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from ament_index_python.packages import get_package_prefix
 import numpy as np
+from nv_bringup import suite
+from nv_bringup.status import StatusNode, StatusPrinter
+from nv_bringup.supervisor import default_echo, suite_commands, Supervisor
 from nv_core import comparison
 from nv_core.inference import recommended_drift_k2_per_s
 from nv_core.library import build_program, choose_protocol
 from nv_core.parameters import DEFAULT_OVERHEAD_S, DEFAULT_T_P_S, T_TARGET_K
-from nv_bringup import suite
-from nv_bringup.status import StatusNode, StatusPrinter
-from nv_bringup.supervisor import default_echo, suite_commands, Supervisor
 import yaml
 
 #: The scenario's and the comparison's parameter files (refs in the share directory).
@@ -249,8 +248,8 @@ def scenario_settings(params_file: Path, lab_scale: float, time_scale: Optional[
     Return the scenario of ``params_file``: waypoints, durations, drift, overrides.
 
     The true temperature is the simulated backend's section of the file; with
-    ``backend_role`` ``'pulse_streamer'`` it goes to the driver's doubles instead
-    (``double_trajectory_waypoints``, ``double_time_scale``), and the driver's file
+    ``backend_role`` ``'pulse_streamer'`` it goes to the driver's simulated device instead
+    (``simulated_trajectory_waypoints``, ``simulated_time_scale``), and the driver's file
     (:data:`BACKEND_PARAMS`) sets the sequencer's pulse length and target.
     """
     backend = read_section(params_file, 'nv_sim_backend')
@@ -269,7 +268,8 @@ def scenario_settings(params_file: Path, lab_scale: float, time_scale: Optional[
     flat = [v for p in points for v in p]
     backend_overrides = ({'trajectory_waypoints': flat, 'time_scale': scale}
                          if backend_role == suite.SIM_BACKEND.role else
-                         {'double_trajectory_waypoints': flat, 'double_time_scale': scale})
+                         {'simulated_trajectory_waypoints': flat,
+                          'simulated_time_scale': scale})
     duration = (float(own['lab_duration_s']) * lab_scale if lab_duration_s is None
                 else lab_duration_s)
     return {'points': points, 'lab_duration_s': duration,
@@ -283,7 +283,7 @@ def scenario_settings(params_file: Path, lab_scale: float, time_scale: Optional[
 
 def check_scenario(node: StatusNode, settings: Dict[str, Any]) -> Dict[str, Any]:
     """Return the end-to-end figures of a scenario run (measured next to predicted)."""
-    from nv_bridge.records import program_from_msg
+    from nv_bridge.from_msg import program_from_msg
 
     estimates = list(node.estimates)
     truths = list(node.truths)
@@ -563,7 +563,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument('--backend', choices=sorted(suite.BACKENDS),
                         default=suite.SIM_BACKEND.role,
                         help='scenario: the backend, sim_backend (default) or pulse_streamer '
-                        '(the Pulse Streamer driver with its doubles: config/'
+                        '(the Pulse Streamer driver on its simulated device: config/'
                         'demo_pulse_streamer.yaml after the scenario file)')
     parser.add_argument('--lab-scale', type=float, default=1.0,
                         help="scenario: multiply the trajectory's times and the lab duration")
@@ -593,7 +593,6 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.lab_scale <= 0.0 or (args.time_scale is not None and args.time_scale < 0.0):
         print('nv-demo: --lab-scale must be > 0 and --time-scale >= 0', file=sys.stderr)
         return EXIT_USAGE
-    os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
     return run_compare(args) if args.compare else run_demo(args)
 
 

@@ -25,8 +25,8 @@ of optimal angles, the shipped table), :mod:`~nv_core.analysis` (robustness and 
 physics checks), :mod:`~nv_core.paper` (package: reproduction of the paper's tables, the
 ``nv-core-paper`` command).
 
-Importing :mod:`nv_core` loads no numpy (the submodules do), so that the command line can limit
-the BLAS threads first.
+Importing :mod:`nv_core` loads no numpy (the submodules do). :mod:`~nv_core.threads` limits
+BLAS to one thread per process (threadpoolctl); every entry point calls it once.
 """
 
 __version__ = '0.1.0'

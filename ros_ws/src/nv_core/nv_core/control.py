@@ -357,7 +357,8 @@ def optimize_ramsey(interrogation_time_s, *, temperature_k: Optional[float] = No
 
 
 # ------------------------------------------------------------------ grids and rates
-#: The paper's interrogation-time grid, t / T2* (see DESIGN.md notes).
+#: The paper's interrogation-time grid, t / T2* (docs/physics.md, "Notes for reproducing the
+#: paper").
 PAPER_GRID_T_OVER_T2STAR = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0)
 
 
@@ -471,5 +472,7 @@ def global_rate_optimum(depth: Optional[int], *, overhead_s: float = DEFAULT_OVE
 
 
 if __name__ == '__main__':      # python -m nv_core.control: the ROS-free commands
-    from nv_core.control_cli import main_as_module
-    main_as_module()
+    # Named, not imported: the command line imports the library (nv_core.library), which
+    # imports this module; the library itself has no import of its command line.
+    import runpy
+    runpy.run_module('nv_core.control_cli', run_name='__main__', alter_sys=True)

@@ -28,21 +28,24 @@ program's JSON form...}, "gain_rate_over_ramsey_paper_grid", "t_search", "candid
 :func:`nv_core.library.split_overhead` (the program carries the split). A bad input prints
 one line ``error: ...`` on stderr and exits with code 2.
 
-:func:`main` sets the BLAS thread variables to 1 (unless set) before it imports numpy.
-``python -m nv_core.control`` runs :mod:`nv_core.control`, which imports numpy before any of
-this code runs, so :func:`main_as_module` (its ``__main__`` hook) starts the command again in
-a fresh interpreter with the variables set when none of them is set (``auto`` spends its time
-in L-BFGS-B on tiny problems, where threaded BLAS is ~4x slower on 2 cores, bench/README.md).
+:func:`main` limits BLAS to one thread first (:func:`nv_core.threads.limit_blas_threads`,
+threadpoolctl; an explicit ``OPENBLAS_NUM_THREADS`` or similar wins): ``auto`` spends its time
+in L-BFGS-B on tiny problems, where threaded BLAS is ~4x slower on 2 cores (bench/README.md).
+
+``python -m nv_core.control`` runs this module's :func:`main` through the ``__main__`` hook
+of :mod:`nv_core.control`, which names it (``runpy``) rather than importing it: the library
+(:mod:`nv_core.control` <- :mod:`nv_core.angle_table` <- :mod:`nv_core.library` <- this
+module) has no import back to its command line.
 """
 
 import argparse
 import json
-import os
 import sys
-from typing import NoReturn, Optional, Sequence
+from typing import Optional, Sequence
 
 from nv_core.command_line import OneLineParser, report_error
 from nv_core.errors import NVCoreError, OptionError
+from nv_core.threads import limit_blas_threads
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -99,14 +102,9 @@ def _auto(args) -> dict:
                                    **kwargs).to_dict()
 
 
-#: The BLAS thread variables :func:`main` sets to 1 unless set.
-BLAS_THREAD_VARIABLES = ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS')
-
-
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run the command; return the exit code (0, or 2 after a one-line error on stderr)."""
-    for var in BLAS_THREAD_VARIABLES:
-        os.environ.setdefault(var, '1')
+    limit_blas_threads()
     try:
         result = _auto(build_parser().parse_args(argv))
     except NVCoreError as exc:
@@ -116,16 +114,5 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     return 0
 
 
-def main_as_module() -> NoReturn:
-    """
-    Entry of ``python -m nv_core.control``: exit with :func:`main`'s code.
-
-    numpy is already imported there (by :mod:`nv_core.control`), so if no BLAS thread
-    variable is set, the command is started again (``os.execv``, same process id, same
-    arguments) with them set to 1, to take effect when the new interpreter imports numpy.
-    """
-    if not any(var in os.environ for var in BLAS_THREAD_VARIABLES):
-        for var in BLAS_THREAD_VARIABLES:
-            os.environ[var] = '1'
-        os.execv(sys.executable, [sys.executable, '-m', 'nv_core.control'] + sys.argv[1:])
+if __name__ == '__main__':      # python -m nv_core.control (by runpy) or nv_core.control_cli
     sys.exit(main())

@@ -47,34 +47,27 @@ unchanged) and is published as a new program; a change of the target restarts th
 the last estimate.
 """
 
-import os
+from collections import OrderedDict
 import sys
+import time
+from typing import Any, Dict, List, Optional, Tuple
 
-# Tiny linear algebra: a threaded BLAS only oversubscribes 2 cores (up to 8x slower). Set
-# before numpy is first imported (the entry point imports this module first).
-for _var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
-    os.environ.setdefault(_var, '1')
-
-from collections import OrderedDict  # noqa: E402, I100, I202
-import time  # noqa: E402
-from typing import Any, Dict, List, Optional, Tuple  # noqa: E402
-
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
-from nv_bridge.conversions import program_to_msg  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nv_bridge.node_runtime import declare_parameters, health, parameter_values, \
-    ParameterSpec, run_node  # noqa: E402
-from nv_bridge.qos import DEFAULT_QOS, PROGRAM_QOS, RESULTS_QOS, STATUS_QOS  # noqa: E402
-from nv_core.closed_loop import LoopConfig, LoopController  # noqa: E402
-from nv_core.errors import FieldError, NVCoreError, OptionError  # noqa: E402
-from nv_core.library import build_program, choose_protocol, PROTOCOLS  # noqa: E402
-from nv_core.programs import MAX_DEPTH, PulseProgram  # noqa: E402
-from nv_core.simulation import apply_limits, BackendLimits  # noqa: E402
-from nv_msgs_py.msg import ProgramStatus, TemperatureEstimate  # noqa: E402
-from nv_msgs_py.msg import PulseProgram as PulseProgramMsg  # noqa: E402
-from rclpy.node import Node  # noqa: E402
+    ParameterSpec, run_node
+from nv_bridge.qos import DEFAULT_QOS, PROGRAM_QOS, RESULTS_QOS, STATUS_QOS
+from nv_bridge.to_msg import program_to_msg
+from nv_core.closed_loop import LoopConfig, LoopController
+from nv_core.errors import FieldError, NVCoreError, OptionError
+from nv_core.library import build_program, choose_protocol, PROTOCOLS
+from nv_core.programs import MAX_DEPTH, PulseProgram
+from nv_core.simulation import apply_limits, BackendLimits
+from nv_msgs_py.msg import ProgramStatus, TemperatureEstimate
+from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
+from rclpy.node import Node
 
 #: Name of the executable (console script).
-PROGRAM = 'sequencer'
+PROGRAM = 'nv-sequencer'
 #: What the executable does (its ``--help``).
 DESCRIPTION = ('NV thermometry sequencer node: publishes pulse programs on <ns>/program and '
                'keeps the working point on <ns>/estimate.')
@@ -406,7 +399,7 @@ class SequencerNode(Node):
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    """Entry point of ``ros2 run nv_sequencer sequencer``."""
+    """Entry point of ``ros2 run nv_sequencer nv-sequencer``."""
     return run_node(SequencerNode, program=PROGRAM, description=DESCRIPTION,
                     parameters=PARAMETERS, args=args)
 

@@ -45,6 +45,7 @@ from typing import Dict, List, Optional, Sequence
 
 from nv_core.command_line import OneLineParser, report_error
 from nv_core.errors import NVCoreError, OptionError
+from nv_core.threads import limit_blas_threads
 
 #: Keys of every output line, in order.
 OUTPUT_KEYS = ('run', 'mean_k', 'std_k', 'mode_k', 'credible_low_k', 'credible_high_k',
@@ -149,6 +150,7 @@ def _estimate(args) -> int:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run the command; return the exit code (0, or 2 after a one-line error on stderr)."""
+    limit_blas_threads()
     try:
         return _estimate(build_parser().parse_args(argv))
     except NVCoreError as exc:

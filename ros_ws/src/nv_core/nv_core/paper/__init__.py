@@ -34,8 +34,8 @@ echo/CPMG, t_eff, precision bounds), ``reliability``, ``figure``, ``evaluate`` (
 of a JSON program), ``angles`` (an angle table), ``all`` (everything, into one directory).
 
 The names below are importable from ``nv_core.paper`` directly. They are resolved on first
-use (PEP 562), so that importing the package, as ``python -m nv_core.paper`` does, loads no
-numpy before :func:`~nv_core.paper.cli.main` has limited the BLAS threads.
+use (PEP 562), so that importing the package, as ``python -m nv_core.paper`` does, stays
+light (no numpy until a name is used).
 """
 
 import importlib

@@ -18,7 +18,10 @@ The study runner: seeded, pure optimisation tasks, a process pool, the study's c
 Grid points are independent tasks (depth, t) run in a process pool (``jobs``); each is seeded
 from (seed, depth, t) alone (:func:`point_rng`), so results do not depend on the number of
 jobs. A :class:`Study` holds the settings of one run and computes every grid point once,
-whichever table asks for it first. Progress goes to stderr through :mod:`tqdm`.
+whichever table asks for it first. Progress goes to stderr through :mod:`tqdm`. Every worker
+of the pool limits BLAS to one thread when it starts (initializer
+:func:`nv_core.threads.limit_blas_threads`; the processes are the parallelism), whether the
+pool forks (Linux' default) or spawns its workers.
 """
 
 from concurrent.futures import as_completed, ProcessPoolExecutor
@@ -33,6 +36,7 @@ import numpy as np
 from nv_core import control
 from nv_core.errors import OptionError
 from nv_core.parameters import DEFAULT_PARAMETERS, DEFAULT_T_P_S, NVParameters
+from nv_core.threads import limit_blas_threads
 from tqdm import tqdm
 
 _LOG = logging.getLogger(__name__)
@@ -112,7 +116,12 @@ def default_jobs() -> int:
 
 def run_tasks(func: Callable[[Any], Any], tasks: Sequence[Any], *, jobs: int = 1,
               progress: Optional[tqdm] = None) -> List[Any]:
-    """Map ``func`` over ``tasks`` in order, in a process pool of ``jobs`` workers if > 1."""
+    """
+    Map ``func`` over ``tasks`` in order, in a process pool of ``jobs`` workers if > 1.
+
+    Each worker limits its BLAS to one thread first (:func:`nv_core.threads.limit_blas_threads`,
+    an explicit ``OPENBLAS_NUM_THREADS`` or similar in the environment wins).
+    """
     tasks = list(tasks)
     if jobs <= 1 or len(tasks) <= 1:
         out = []
@@ -122,7 +131,7 @@ def run_tasks(func: Callable[[Any], Any], tasks: Sequence[Any], *, jobs: int = 1
                 progress.update()
         return out
     results: List[Any] = [None] * len(tasks)
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
+    with ProcessPoolExecutor(max_workers=jobs, initializer=limit_blas_threads) as pool:
         futures = {pool.submit(func, task): i for i, task in enumerate(tasks)}
         for fut in as_completed(futures):
             results[futures[fut]] = fut.result()

@@ -37,6 +37,7 @@ from typing import Optional, Sequence
 
 from nv_core.command_line import OneLineParser, report_error
 from nv_core.errors import NVCoreError
+from nv_core.threads import limit_blas_threads
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -93,6 +94,7 @@ def _sample(args) -> dict:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run the command; return the exit code (0, or 2 after a one-line error on stderr)."""
+    limit_blas_threads()
     try:
         result = _sample(build_parser().parse_args(argv))
     except NVCoreError as exc:
