@@ -83,6 +83,17 @@ def test_copyright_test_is_the_same_everywhere(package):
         f'copy ros_ws/src/nv_core/test/test_copyright.py to {package}/test/')
 
 
+@pytest.mark.parametrize('package', PYTHON_PACKAGES)
+def test_copyright_test_calls_the_one_check(package):
+    # One implementation (nv_copyright); each package's file only calls it.
+    text = (SRC / package / 'test' / 'test_copyright.py').read_text(encoding='utf-8')
+    assert 'check_package(__file__)' in text
+    assert 'HEADER =' not in text and 'def files_without_header' not in text
+    if package != 'nv_copyright':
+        xml = (SRC / package / 'package.xml').read_text(encoding='utf-8')
+        assert '<test_depend>nv_copyright</test_depend>' in xml
+
+
 def test_importorskip_finder_sees_calls(tmp_path):
     sample = tmp_path / 'sample.py'
     sample.write_text("import pytest\nq = pytest.importorskip('qutip')\n"

@@ -32,6 +32,7 @@
   <exec_depend>launch_ros</exec_depend>
 
   <test_depend>ament_copyright</test_depend>
+  <test_depend>nv_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>

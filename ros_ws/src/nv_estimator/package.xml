@@ -19,6 +19,7 @@
   <exec_depend>sensor_msgs</exec_depend>
 
   <test_depend>ament_copyright</test_depend>
+  <test_depend>nv_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>

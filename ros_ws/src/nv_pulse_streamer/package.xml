@@ -6,8 +6,8 @@
   <description>
     Hardware backend of the NV thermometry suite for a Swabian Pulse Streamer 8/2: compiles
     pulse programs into pulsestreamer sequences (ROS-free), validates them for the device and
-    drives it behind the backend topics (the pulse_streamer node), with transport and counter
-    doubles for offline runs. The vendor client is the pip package pulsestreamer.
+    drives it behind the backend topics (the pulse_streamer node), with a simulated
+    device and counter for offline runs. The vendor client is the pip package pulsestreamer.
   </description>
   <maintainer email="maintainers@nv-suite.invalid">NV thermometry suite maintainers</maintainer>
   <license>Apache-2.0</license>
@@ -23,6 +23,7 @@
   <exec_depend>sensor_msgs</exec_depend>
 
   <test_depend>ament_copyright</test_depend>
+  <test_depend>nv_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
