@@ -39,8 +39,8 @@ import statistics
 import sys
 import time
 
-from nv_bridge.conversions import program_to_msg
 from nv_bridge.qos import COUNTS_QOS, PROGRAM_QOS
+from nv_bridge.to_msg import program_to_msg
 from nv_core.angle_table import load_default_angle_table
 from nv_msgs_py.msg import PhotonCounts
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
@@ -72,7 +72,7 @@ def main():
     _common.header('(g) backend node end to end: batches/s, d = 10, 10^4 shots, time_scale 0')
     os.environ['ROS_DOMAIN_ID'] = DOMAIN_ID
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    executable = executable_path('nv_sim_backend', 'sim_backend')
+    executable = executable_path('nv_sim_backend', 'nv-sim-backend')
     program = load_default_angle_table().lookup(10, 3.0).program().replace(shots=SHOTS)
     rclpy.init()
     node = rclpy.create_node('nv_bench_backend_node')

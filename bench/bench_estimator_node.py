@@ -65,8 +65,8 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
-from nv_bridge.conversions import photon_counts_to_msg, program_to_msg
 from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, PROGRAM_QOS
+from nv_bridge.to_msg import photon_counts_to_msg, program_to_msg
 from nv_core.analysis import optimize_readout_phase
 from nv_core.photons import sample_histogram
 from nv_core.programs import ramsey
@@ -280,7 +280,7 @@ def sanity(entry):
 def part_a(bench, log):
     """Run (a), backend at time_scale 0 -> estimator; return one record per configuration."""
     _common.header('(a) sim_backend (time_scale 0) -> estimator: batches/s used, lost, CPU')
-    backend = bench.start('backend', [executable_path('nv_sim_backend', 'sim_backend'),
+    backend = bench.start('backend', [executable_path('nv_sim_backend', 'nv-sim-backend'),
                                       '--ros-args', *BACKEND_ARGS], log)
     publisher = bench.node.create_publisher(PulseProgramMsg, '/nv/program', PROGRAM_QOS)
     bench.spin_until(lambda: publisher.get_subscription_count() >= 1, 60.0, 'the backend')
@@ -466,7 +466,7 @@ def main():
     log = tempfile.NamedTemporaryFile('w+', prefix='bench_estimator_node_', suffix='.log',
                                       delete=False)
     try:
-        bench.start('estimator', [executable_path('nv_estimator', 'estimator'), '--ros-args',
+        bench.start('estimator', [executable_path('nv_estimator', 'nv-estimator'), '--ros-args',
                                   *ESTIMATOR_ARGS], log)
         bench.wait_diagnostics(1, timeout=60.0)
         records_a = part_a(bench, log)

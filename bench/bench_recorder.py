@@ -58,14 +58,14 @@ import time
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
-from nv_bridge.conversions import estimate_to_msg, photon_counts_to_msg
 from nv_bridge.qos import COUNTS_QOS, RESULTS_QOS
+from nv_bridge.to_msg import estimate_to_msg, photon_counts_to_msg
 from nv_core.angle_table import load_default_angle_table
 from nv_core.inference import TemperatureFilter
 from nv_core.simulation import SimulatedSensor
 from nv_core.simulation.trajectories import ConstantTrajectory
-from nv_recording import bag
 from nv_msgs_py.msg import PhotonCounts, TemperatureEstimate
+from nv_recording import bag
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import serialize_message
@@ -151,7 +151,7 @@ class Bench:
 
 def start_recorder(output, log):
     """Start a ``recorder`` process writing ``output``."""
-    return subprocess.Popen([executable_path('nv_recording', 'recorder'), '--ros-args', '-p',
+    return subprocess.Popen([executable_path('nv_recording', 'nv-recorder'), '--ros-args', '-p',
                              f'output:={output}'], stdin=subprocess.DEVNULL, stdout=log,
                             stderr=subprocess.STDOUT, env=dict(os.environ),
                             start_new_session=True)

@@ -39,7 +39,7 @@ To split that time, the same estimates (the same walk, same seed) are passed in 
 to the node's decision path: a ``LoopController`` with the node's config
 (``nv_sequencer.sequencer_node.build_target`` of the same parameter values, started with
 ``start_tracking``), timing ``on_estimate``, ``nv_core.simulation.apply_limits`` (the node's
-check before every publication) and ``nv_bridge.conversions.program_to_msg`` per estimate;
+check before every publication) and ``nv_bridge.to_msg.program_to_msg`` per estimate;
 and, on its own, the part of ``on_estimate`` that dominates it: ``fringe_window_k`` of the
 running program (new at every retune, so never cached; computed at the next estimate). The
 cost of ``auto`` (``nv_core.library.choose_protocol``) is benchmark (k), ``bench_auto.py``;
@@ -58,8 +58,8 @@ import tempfile
 import time
 
 import numpy as np
-from nv_bridge.conversions import program_to_msg
 from nv_bridge.qos import PROGRAM_SUBSCRIPTION_QOS, RESULTS_QOS
+from nv_bridge.to_msg import program_to_msg
 from nv_core.closed_loop import fringe_window_k, LoopConfig, LoopController
 from nv_core.simulation import apply_limits
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
@@ -188,7 +188,7 @@ def end_to_end(means, log):
     _common.header('(l) end to end: estimate published -> retuned program received')
     probe = Probe()
     try:
-        sequencer = probe.start([executable_path('nv_sequencer', 'sequencer'), '--ros-args',
+        sequencer = probe.start([executable_path('nv_sequencer', 'nv-sequencer'), '--ros-args',
                                  *SEQUENCER_ARGS], log)
         if not probe.spin_until(lambda: probe.programs and probe.pub.get_subscription_count()
                                 >= 1, 60.0):

@@ -16,7 +16,8 @@
 # Environment of the pip-only ROS 2 set-up. Source it from bash:  source scripts/env.sh
 # It activates .venv (ROS 2 Jazzy from PyPI wheels), puts the venv on AMENT_PREFIX_PATH (the
 # wheels' ament index lives there; CMake needs it to find rosidl) and, once the workspace is
-# built, sources ros_ws/install/setup.bash.
+# built, sources ros_ws/install/setup.bash and puts the suite's executables on PATH (nv-demo,
+# nv-suite, nv-replay, nv-sequencer, ...: ros2 run finds them in install/<pkg>/lib/<pkg>).
 
 NV_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 export NV_ROOT
@@ -38,4 +39,14 @@ if [ -f "$NV_ROOT/ros_ws/install/setup.bash" ]; then
   source "$NV_ROOT/ros_ws/install/setup.bash"
   [ "$_nv_nounset" = 1 ] && set -u
   unset _nv_nounset
+  for _nv_lib in "$NV_ROOT"/ros_ws/install/nv_*/lib/nv_*; do
+    if [ -d "$_nv_lib" ]; then
+      case ":$PATH:" in
+        *":$_nv_lib:"*) ;;
+        *) PATH="$_nv_lib:$PATH" ;;
+      esac
+    fi
+  done
+  export PATH
+  unset _nv_lib
 fi

@@ -292,7 +292,7 @@ class TestPlayedProgram:
         assert decoded.cycle_time_s == pytest.approx(compiled.program.cycle_time_s,
                                                      abs=1e-18)
 
-    def test_the_ramsey_fringe_of_the_double_is_the_model_fringe(self):
+    def test_the_ramsey_fringe_of_the_simulated_device_is_the_model_fringe(self):
         # A resonant Ramsey with readout phase pi/2 sits on the fringe's steepest point z ~ 0
         # at the operating temperature, decoded or not.
         program = ramsey(1e-6, math.pi / 2, t_dead_s=100e-9, mw_frequency_hz=F_SOURCE_HZ)

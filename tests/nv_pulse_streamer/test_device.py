@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-The device side without a device: the backend over the doubles, and the thin transport.
+The device side without a device: the backend on the simulated device, the thin transport.
 
 ``PulseStreamerBackend`` keeps the backend contract of ``nv_core.simulation.Backend`` (arm,
 batches with contiguous lab time, typed errors, a rejected program leaves the armed one), adds
@@ -30,8 +30,9 @@ from nv_core.programs import qsp, ramsey
 from nv_core.simulation import BackendLimits, make_trajectory
 from nv_pulse_streamer.config import HardwareConfig
 from nv_pulse_streamer.device import Counter, PulseStreamerBackend, PulseStreamerTransport
-from nv_pulse_streamer.doubles import FakePulseStreamer, make_sample, SimulatedCounter
 from nv_pulse_streamer.errors import DeviceError
+from nv_pulse_streamer.simulated_device import (make_sample, SimulatedCounter,
+                                                SimulatedPulseStreamer)
 import pulsestreamer
 import pytest
 
@@ -40,7 +41,7 @@ F_MW = CONFIG.mw_source_frequency_hz
 
 
 def backend(config=CONFIG, *, limits=None, lab_clock=None, seed=1, temperature_k=305.0):
-    transport = FakePulseStreamer()
+    transport = SimulatedPulseStreamer()
     sample = make_sample(make_trajectory('constant', temperature_k=temperature_k),
                          np.random.default_rng(seed))
     return PulseStreamerBackend(config, transport, SimulatedCounter(transport, sample, config),
@@ -179,7 +180,7 @@ class TestBatchErrors:
             def counts(self):
                 return values
 
-        device = PulseStreamerBackend(CONFIG, FakePulseStreamer(), Broken())
+        device = PulseStreamerBackend(CONFIG, SimulatedPulseStreamer(), Broken())
         device.arm(program(shots=10))
         with pytest.raises(DeviceError, match='the counter returned'):
             device.run()

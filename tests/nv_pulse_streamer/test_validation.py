@@ -15,7 +15,7 @@
 """
 Tests of the device rules of nv_pulse_streamer: each rule rejects with the field named.
 
-One class per rule of issue 12 (point 2): a violating program (or, for a rule the compiler
+One class per device rule: a violating program (or, for a rule the compiler
 meets by construction, a hand-made ``pulsestreamer.Sequence`` given to ``validate_sequence``
 or parts given to ``assemble``) raises ``CompileError`` with its ``field`` and reason, and a
 program or sequence at the boundary passes, so that every check can fail. Then the interlock
@@ -33,8 +33,9 @@ from nv_pulse_streamer.compiler import assemble, compile_program, validate_seque
 from nv_pulse_streamer.config import (ANALOG_ROLES, DIGITAL_ROLES, HardwareConfig,
                                       load_config, load_parameters)
 from nv_pulse_streamer.device import PulseStreamerBackend
-from nv_pulse_streamer.doubles import FakePulseStreamer, make_sample, SimulatedCounter
 from nv_pulse_streamer.errors import CompileError, ConfigError
+from nv_pulse_streamer.simulated_device import (make_sample, SimulatedCounter,
+                                                SimulatedPulseStreamer)
 from pulsestreamer import Sequence
 import pytest
 
@@ -714,7 +715,7 @@ class TestDriveFrequencyErrors:
 
 # ------------------------------------------------------------------ 11. the interlock
 def _backend(**limits):
-    transport = FakePulseStreamer()
+    transport = SimulatedPulseStreamer()
     sample = make_sample(ConstantTrajectory(305.0), np.random.default_rng(0))
     counter = SimulatedCounter(transport, sample, CONFIG)
     return PulseStreamerBackend(CONFIG, transport, counter, limits=BackendLimits(**limits))
@@ -784,7 +785,7 @@ class TestHardwareConfig:
         assert HardwareConfig.from_dict(config.to_dict()) == config
 
     def test_extra_allowed(self):
-        config = HardwareConfig.from_dict({'transport': 'double', 'laser_channel': 4},
+        config = HardwareConfig.from_dict({'transport': 'simulated', 'laser_channel': 4},
                                           allow_extra=True)
         assert config.laser_channel == 4
 

@@ -26,7 +26,8 @@ import sys
 
 from nv_core.errors import FieldError
 from nv_core.inference import TemperatureFilter
-from nv_recording import replay, streams
+from nv_estimator import streams
+from nv_recording import replay
 import pytest
 
 

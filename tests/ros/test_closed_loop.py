@@ -85,11 +85,11 @@ def test_the_loop_localises_the_fringe_then_follows_a_ramp(ros_processes, ros_pr
     truth = ros_probe.subscribe(Temperature, '/nv/sim/true_temperature', COUNTS_QOS)
     programs = ros_probe.subscribe(PulseProgramMsg, '/nv/program', PROGRAM_QOS)
     setter = ros_probe.publisher(Temperature, '/nv/sim/set_temperature', COUNTS_QOS)
-    backend = ros_processes.start('nv_sim_backend', 'sim_backend', '-p', 'time_scale:=1.0',
+    backend = ros_processes.start('nv_sim_backend', 'nv-sim-backend', '-p', 'time_scale:=1.0',
                                   '-p', f'true_temperature_k:={START_K}', '-p', 'seed:=9')
-    estimator = ros_processes.start('nv_estimator', 'estimator', '-p',
+    estimator = ros_processes.start('nv_estimator', 'nv-estimator', '-p',
                                     f'drift_k2_per_s:={drift!r}')
-    sequencer = ros_processes.start('nv_sequencer', 'sequencer', '-p', 'protocol:=qsp',
+    sequencer = ros_processes.start('nv_sequencer', 'nv-sequencer', '-p', 'protocol:=qsp',
                                     '-p', 'depth:=10', '-p', 'shots:=10000')
     sequencer.wait_for_log('fringe localised', timeout=40.0)
     localised = len(estimates)
@@ -148,7 +148,7 @@ def _set(ros_probe, name, value):
 
 def test_parameters_are_set_like_ros2_param_set(ros_processes, ros_probe):
     programs = ros_probe.subscribe(PulseProgramMsg, '/nv/program', PROGRAM_QOS)
-    sequencer = ros_processes.start('nv_sequencer', 'sequencer', '-p', 'protocol:=ramsey',
+    sequencer = ros_processes.start('nv_sequencer', 'nv-sequencer', '-p', 'protocol:=ramsey',
                                     '-p', 'closed_loop:=false')
     sequencer.wait_for_log('published target/0')
     ros_probe.wait_for_messages(programs, 1)
@@ -172,7 +172,7 @@ def test_parameters_are_set_like_ros2_param_set(ros_processes, ros_probe):
 def test_a_silent_estimator_is_reported_and_the_program_kept(ros_processes, ros_probe):
     diagnostics = ros_probe.subscribe(DiagnosticArray, '/diagnostics')
     programs = ros_probe.subscribe(PulseProgramMsg, '/nv/program', PROGRAM_QOS)
-    ros_processes.start('nv_sequencer', 'sequencer', '-p', 'protocol:=ramsey',
+    ros_processes.start('nv_sequencer', 'nv-sequencer', '-p', 'protocol:=ramsey',
                         '-p', 'silence_timeout_s:=0.5', '-p', 'period_s:=0.2')
 
     def silent():
@@ -191,7 +191,7 @@ def test_a_silent_estimator_is_reported_and_the_program_kept(ros_processes, ros_
 @pytest.mark.parametrize('protocol, depth', [('spin_echo', 2), ('cpmg', 4)])
 def test_comparison_protocols_are_published(protocol, depth, ros_processes, ros_probe):
     programs = ros_probe.subscribe(PulseProgramMsg, '/nv/program', PROGRAM_QOS)
-    ros_processes.start('nv_sequencer', 'sequencer', '-p', f'protocol:={protocol}',
+    ros_processes.start('nv_sequencer', 'nv-sequencer', '-p', f'protocol:={protocol}',
                         '-p', f'depth:={depth}', '-p', 'closed_loop:=false')
     ros_probe.wait_for_messages(programs, 1)
     assert (programs.messages[0].protocol, programs.messages[0].depth) == (protocol, depth)

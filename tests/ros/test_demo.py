@@ -21,7 +21,8 @@ written, the status line appears, the estimate tracks the truth, and eta_T measu
 posterior in the hold agrees with the model's. The comparison test runs the d = 3 / 2.3 us
 and d = 10 / 100 us settings with few segments and checks the measured gain against the
 paper's G_rate within its statistical error, and eta_T within 10 %. The scenario also runs on
-the Pulse Streamer driver with its doubles (``--backend pulse_streamer``), with the same checks.
+the Pulse Streamer driver on its simulated device (``--backend pulse_streamer``), with the same
+checks.
 """
 
 import json
@@ -107,9 +108,10 @@ def test_scenario_writes_bag_and_report_and_tracks(ros_domain, tmp_path):
     assert check['coverage'] > 0.5, check
 
 
-def test_scenario_on_the_pulse_streamer_driver_and_its_doubles(ros_domain, tmp_path):
-    # The same scenario with the hardware backend in place of the simulated one (its doubles:
-    # every program compiled, streamed, decoded and simulated): the same end-to-end figures.
+def test_scenario_on_the_pulse_streamer_driver_and_its_simulated_device(ros_domain, tmp_path):
+    # The same scenario with the hardware backend in place of the simulated one (on its
+    # simulated device: every program compiled, streamed, decoded and simulated): the same
+    # end-to-end figures.
     out = tmp_path / 'run'
     stdout = run_demo(ros_domain, tmp_path, '--backend', 'pulse_streamer', '--out', str(out),
                       '--lab-duration', '60', '--time-scale', '6', '--status-period', '2')

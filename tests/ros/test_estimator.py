@@ -25,8 +25,8 @@ import signal
 
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
-from nv_bridge.conversions import photon_counts_to_msg, program_to_msg
 from nv_bridge.qos import COUNTS_QOS, PROGRAM_QOS, RESULTS_QOS
+from nv_bridge.to_msg import photon_counts_to_msg, program_to_msg
 from nv_core.analysis import optimize_readout_phase
 from nv_core.photons import sample_histogram
 from nv_core.programs import ramsey
@@ -95,14 +95,14 @@ class Outputs:
 
 
 def _start_estimator(ros_processes, outputs, *args, name=ESTIMATOR):
-    process = ros_processes.start('nv_estimator', 'estimator', *PRIOR, *args, name=name)
+    process = ros_processes.start('nv_estimator', 'nv-estimator', *PRIOR, *args, name=name)
     process.wait_for_log('estimator started')
     outputs.probe.spin_until(outputs.matched, what='the estimator matched with the probe')
     return process
 
 
 def _start_backend(ros_processes, ros_probe, name='backend'):
-    backend = ros_processes.start('nv_sim_backend', 'sim_backend', '-p', 'time_scale:=1.0',
+    backend = ros_processes.start('nv_sim_backend', 'nv-sim-backend', '-p', 'time_scale:=1.0',
                                   '-p', f'true_temperature_k:={TRUE_K}', name=name)
     backend.wait_for_log('sim_backend started')
     return backend

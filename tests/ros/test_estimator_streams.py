@@ -22,7 +22,8 @@ the node's stream tracker must treat a stream of batches as the shared one does.
 """
 
 from nv_core.errors import FieldError
-from nv_estimator import estimator_node, replay, streams
+from nv_estimator import estimator_node, streams
+from nv_recording import replay
 import pytest
 
 

@@ -44,10 +44,10 @@ import signal
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from mcap_read import read_finished_mcap, stream_read_mcap
 from nv_bridge.qos import COUNTS_QOS, PROGRAM_QOS, RESULTS_QOS
-from nv_recording import bag
 from nv_msgs_py.msg import PhotonCounts
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 from nv_msgs_py.msg import TemperatureEstimate
+from nv_recording import bag
 import pytest
 
 #: Heavy multi-process runs: alone, after the parallel part (scripts/run_tests.sh).
@@ -85,7 +85,7 @@ class Suite:
         self.programs = ros_probe.subscribe(PulseProgramMsg, '/nv/program', PROGRAM_QOS)
         self.diagnostics = ros_probe.subscribe(DiagnosticArray, '/diagnostics', 100)
         self.started = collections.Counter()
-        self.recorder = self._start('nv_recording', 'recorder', 'recorder',
+        self.recorder = self._start('nv_recording', 'nv-recorder', 'recorder',
                                     '-p', f'output:={bag_dir}', '-p', 'discovery_period_s:=0.1',
                                     '-p', 'flush_period_s:=0.2')
         self.backend = self.start_backend(wait=False)
@@ -113,7 +113,7 @@ class Suite:
         assert process.returncode is None, f'{process.name} exited:\n{process.log()}'
 
     def start_backend(self, wait=True):
-        backend = self._start('nv_sim_backend', 'sim_backend', 'backend',
+        backend = self._start('nv_sim_backend', 'nv-sim-backend', 'backend',
                               '-p', f'time_scale:={TIME_SCALE}', '-p', 'seed:=5',
                               '-p', f'true_temperature_k:={TRUE_K}')
         if wait:
@@ -121,14 +121,14 @@ class Suite:
         return backend
 
     def start_estimator(self, wait=True):
-        estimator = self._start('nv_estimator', 'estimator', 'estimator',
+        estimator = self._start('nv_estimator', 'nv-estimator', 'estimator',
                                 '-p', f'silence_timeout_s:={SILENCE_S}')
         if wait:
             self.wait_for_log(estimator, 'estimator started')
         return estimator
 
     def start_sequencer(self):
-        return self._start('nv_sequencer', 'sequencer', 'sequencer', '-p', f'shots:={SHOTS}',
+        return self._start('nv_sequencer', 'nv-sequencer', 'sequencer', '-p', f'shots:={SHOTS}',
                            '-p', f'silence_timeout_s:={SILENCE_S}', '-p', 'period_s:=0.2')
 
     # ---------------------------------------------------------------- queries

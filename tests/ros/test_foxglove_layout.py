@@ -15,10 +15,10 @@
 """
 The Foxglove layout shipped with nv_recording names only topics and fields that exist.
 
-Every topic of the layout must be in the README's Topics table (which gives its type), and
-every message path (``/topic.field.subfield``) must resolve through the ``.msg`` files: the
-suite's own from the source tree, the standard ones from the installed packages. Plotted
-fields must be numbers; the layout's panel tree must use every configured panel once.
+Every topic of the layout must be in the Topics table of docs/topics.md (which gives its
+type), and every message path (``/topic.field.subfield``) must resolve through the ``.msg``
+files: the suite's own from the source tree, the standard ones from the installed packages.
+Plotted fields must be numbers; the layout's panel tree must use every configured panel once.
 """
 
 import json
@@ -40,9 +40,9 @@ _ROW = re.compile(r'^\|\s*`(/[^`]+)`\s*\|\s*`([a-z_]+)/msg/([A-Za-z0-9]+)`')
 
 
 def readme_topics():
-    """Return ``{topic: 'pkg/Type'}`` from the README's Topics table."""
+    """Return ``{topic: 'pkg/Type'}`` from the Topics table of docs/topics.md."""
     topics = {}
-    for line in (ROOT / 'README.md').read_text(encoding='utf-8').splitlines():
+    for line in (ROOT / 'docs' / 'topics.md').read_text(encoding='utf-8').splitlines():
         match = _ROW.match(line)
         if match:
             topics[match.group(1)] = f'{match.group(2)}/{match.group(3)}'
@@ -80,7 +80,7 @@ def msg_fields(type_name):
 def resolve(path, topics):
     """Return the type of message path ``/topic.a.b`` (the topic's type for a bare topic)."""
     names = sorted((t for t in topics if path == t or path.startswith(t + '.')), key=len)
-    assert names, f'{path}: topic not in the README Topics table'
+    assert names, f'{path}: topic not in the Topics table of docs/topics.md'
     topic = names[-1]
     current = topics[topic]
     for field in filter(None, path[len(topic):].split('.')):

@@ -57,7 +57,7 @@ def test_sigint_then_sigkill_after_the_grace_period(ros_processes, tmp_path):
 
 
 def test_shared_memory_of_a_killed_node_is_cleaned(ros_processes, ros_clean_shared_memory):
-    node = ros_processes.start('nv_sequencer', 'sequencer', '-p', 'period_s:=0.1')
+    node = ros_processes.start('nv_sequencer', 'nv-sequencer', '-p', 'period_s:=0.1')
     node.wait_for_log('published ')
     assert node.stop(signal.SIGKILL) == -signal.SIGKILL
     ros_processes.stop_all()
@@ -69,7 +69,7 @@ def test_shared_memory_of_a_killed_node_is_cleaned(ros_processes, ros_clean_shar
 
 FAILING_TEST = """
 def test_fails_with_a_running_node(ros_processes):
-    node = ros_processes.start('nv_sequencer', 'sequencer', '-p', 'period_s:=0.1')
+    node = ros_processes.start('nv_sequencer', 'nv-sequencer', '-p', 'period_s:=0.1')
     node.wait_for_log('published ')
     assert False, 'deliberate failure'
 """
@@ -81,6 +81,6 @@ def test_logs_of_the_nodes_are_attached_to_a_failure(pytester):
     result = pytester.runpytest_subprocess('-p', 'no:cacheprovider', '-p', 'no:xdist')
     result.assert_outcomes(failed=1)
     output = result.stdout.str()
-    assert 'log of nv_sequencer/sequencer' in output
+    assert 'log of nv_sequencer/nv-sequencer' in output
     assert 'sequencer started' in output
     assert 'deliberate failure' in output

@@ -23,7 +23,7 @@ from pathlib import Path
 import re
 
 from ament_index_python.packages import get_package_share_directory
-from nv_bridge.conversions import program_to_msg
+from nv_bridge.to_msg import program_to_msg
 from nv_core.programs import qsp, ramsey
 from nv_msgs_py.msg import (FisherDiagnostics, PhotonCounts, ProgramStatus, PulseProgram,
                             TemperatureEstimate)

@@ -39,9 +39,9 @@ def test_two_domains_do_not_see_each_other(ros_processes, ros_domain_factory,
               (('a', domain_a), ('b', domain_b), ('c', domain_c))}
     inboxes = {name: probe.subscribe(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)
                for name, probe in probes.items()}
-    ros_processes.start('nv_sequencer', 'sequencer', *RAMSEY, '-p', 'tau_s:=1e-6',
+    ros_processes.start('nv_sequencer', 'nv-sequencer', *RAMSEY, '-p', 'tau_s:=1e-6',
                         domain=domain_a, name='sequencer-a')
-    ros_processes.start('nv_sequencer', 'sequencer', *RAMSEY, '-p', 'tau_s:=2e-6',
+    ros_processes.start('nv_sequencer', 'nv-sequencer', *RAMSEY, '-p', 'tau_s:=2e-6',
                         domain=domain_b, name='sequencer-b')
     for name in ('a', 'b'):
         probes[name].wait_for_messages(inboxes[name], 1, what=f'the program in domain {name}')
@@ -58,7 +58,7 @@ def test_parallel_tests_on_the_same_topic(worker_task, ros_processes, ros_probe)
     """Run in parallel with -n 2: each instance must see only its own programs."""
     tau_s = (worker_task + 1) * 1e-7 + os.getpid() % 1000 * 1e-10
     inbox = ros_probe.subscribe(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)
-    ros_processes.start('nv_sequencer', 'sequencer', *RAMSEY, '-p', f'tau_s:={tau_s!r}')
+    ros_processes.start('nv_sequencer', 'nv-sequencer', *RAMSEY, '-p', f'tau_s:={tau_s!r}')
     ros_probe.wait_for_messages(inbox, 1, what='the program')
     ros_probe.spin_for(0.3)
     assert {m.tau_s for m in inbox.messages} == {tau_s}

@@ -172,7 +172,7 @@ def test_launch_file_starts_what_the_supervisor_starts(fake_launch, arguments, n
 
 def test_the_default_recording_directory_is_the_supervisors(fake_launch):
     nodes = launched_nodes(load_launch_file(LAUNCH_FILE))
-    recorder, = [n for n in nodes if n.kwargs['executable'] == 'recorder']
+    recorder, = [n for n in nodes if n.kwargs['executable'] == 'nv-recorder']
     output = recorder.kwargs['parameters'][-1]['output']
     assert re.fullmatch(r'recordings/\d{8}T\d{6}Z/nv', output), output
 
@@ -190,8 +190,8 @@ def test_the_pulse_streamer_backend_is_started_as_the_supervisor_starts_it(fake_
                            output='/data/run1')
     assert_same_processes(nodes, suite_commands(['nv'], Path('/data/run1'),
                                                 backend='pulse_streamer'))
-    assert 'pulse_streamer' in [n.kwargs['executable'] for n in nodes]
-    assert 'sim_backend' not in [n.kwargs['executable'] for n in nodes]
+    assert 'nv-pulse-streamer' in [n.kwargs['executable'] for n in nodes]
+    assert 'nv-sim-backend' not in [n.kwargs['executable'] for n in nodes]
 
 
 def test_a_bad_record_flag_is_refused(fake_launch):

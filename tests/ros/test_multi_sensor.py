@@ -28,9 +28,9 @@ from pathlib import Path
 
 from mcap_read import topic_counts
 from nv_bridge.qos import RESULTS_QOS
-from nv_msgs_py.msg import TemperatureEstimate
 from nv_bringup import suite
 from nv_bringup.supervisor import suite_commands, Supervisor
+from nv_msgs_py.msg import TemperatureEstimate
 import pytest
 import yaml
 

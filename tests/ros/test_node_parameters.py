@@ -33,9 +33,9 @@ from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter
 
 NODES = {
-    ('nv_sequencer', 'sequencer'): SEQUENCER_PARAMETERS,
-    ('nv_sim_backend', 'sim_backend'): BACKEND_PARAMETERS,
-    ('nv_estimator', 'estimator'): ESTIMATOR_PARAMETERS,
+    ('nv_sequencer', 'nv-sequencer'): SEQUENCER_PARAMETERS,
+    ('nv_sim_backend', 'nv-sim-backend'): BACKEND_PARAMETERS,
+    ('nv_estimator', 'nv-estimator'): ESTIMATOR_PARAMETERS,
 }
 #: A value of the wrong type for each parameter type, as typed on the command line.
 WRONG_TYPE = {int: '1.5', float: 'abc', str: '1.5', bool: 'abc', list: 'abc'}
@@ -54,8 +54,8 @@ def _node_classes():
     from nv_estimator.estimator_node import EstimatorNode
     from nv_sequencer.sequencer_node import SequencerNode
     from nv_sim_backend.sim_backend_node import SimBackendNode
-    return {'sequencer': SequencerNode, 'sim_backend': SimBackendNode,
-            'estimator': EstimatorNode}
+    return {'nv-sequencer': SequencerNode, 'nv-sim-backend': SimBackendNode,
+            'nv-estimator': EstimatorNode}
 
 
 WRONG_TYPES = [
@@ -88,8 +88,8 @@ def test_out_of_range_is_an_invalid_parameter(executable, name, value, ros_conte
 
 
 @pytest.mark.parametrize('package, executable, argument, name', [
-    pytest.param('nv_sequencer', 'sequencer', 'shots:=1.5', 'shots', id='double-for-integer'),
-    pytest.param('nv_estimator', 'estimator', 'prior_low_k:=320', 'prior_low_k',
+    pytest.param('nv_sequencer', 'nv-sequencer', 'shots:=1.5', 'shots', id='double-for-integer'),
+    pytest.param('nv_estimator', 'nv-estimator', 'prior_low_k:=320', 'prior_low_k',
                  id='integer-for-double'),
 ])
 def test_wrong_type_on_the_command_line_is_one_line_and_exit_2(package, executable, argument,
@@ -104,7 +104,7 @@ def test_wrong_type_on_the_command_line_is_one_line_and_exit_2(package, executab
 ])
 def test_estimator_checks_its_start_up_prior(arguments, ros_processes):
     argv = [a for argument in arguments for a in ('-p', argument)]
-    node = ros_processes.start('nv_estimator', 'estimator', *argv)
+    node = ros_processes.start('nv_estimator', 'nv-estimator', *argv)
     assert 'prior_low_k < prior_high_k' in _refused(node, 'prior_low_k')
 
 
@@ -135,7 +135,7 @@ def _set(probe, node_name, name, value):
 
 
 def test_set_parameters_uses_the_same_check(ros_processes, ros_probe):
-    node = ros_processes.start('nv_estimator', 'estimator', '-p', 'prior_low_k:=300.0',
+    node = ros_processes.start('nv_estimator', 'nv-estimator', '-p', 'prior_low_k:=300.0',
                                '-p', 'prior_high_k:=310.0')
     ros_probe.wait_for_node('/nv/nv_estimator')
     refused = _set(ros_probe, '/nv/nv_estimator', 'prior_high_k', 299.0)
@@ -149,7 +149,7 @@ def test_set_parameters_uses_the_same_check(ros_processes, ros_probe):
 
 
 def test_start_up_only_parameters_are_read_only(ros_processes, ros_probe):
-    ros_processes.start('nv_sequencer', 'sequencer', '-p', 'period_s:=0.5')
+    ros_processes.start('nv_sequencer', 'nv-sequencer', '-p', 'period_s:=0.5')
     ros_probe.wait_for_node('/nv/nv_sequencer')
     result = _set(ros_probe, '/nv/nv_sequencer', 'period_s', 2.0)
     assert not result.successful

@@ -23,8 +23,9 @@ import signal
 import subprocess
 
 from diagnostic_msgs.msg import DiagnosticArray
-from nv_bridge.conversions import program_msg_to_dict, program_to_msg
+from nv_bridge.from_msg import program_msg_to_dict
 from nv_bridge.qos import PROGRAM_QOS, STATUS_QOS
+from nv_bridge.to_msg import program_to_msg
 from nv_core.programs import PulseProgram, ramsey
 from nv_msgs_py.msg import PhotonCounts, ProgramStatus
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
@@ -32,13 +33,13 @@ import pytest
 from rcl_interfaces.srv import GetParameters, ListParameters
 
 NODES = [
-    pytest.param('nv_sequencer', 'sequencer', '/nv/nv_sequencer',
+    pytest.param('nv_sequencer', 'nv-sequencer', '/nv/nv_sequencer',
                  {'period_s', 'protocol', 'tau_s', 'closed_loop', 'operating_temperature_k',
                   'shots'},
                  id='sequencer'),
-    pytest.param('nv_sim_backend', 'sim_backend', '/nv/nv_sim_backend',
+    pytest.param('nv_sim_backend', 'nv-sim-backend', '/nv/nv_sim_backend',
                  {'true_temperature_k', 'seed'}, id='sim_backend'),
-    pytest.param('nv_estimator', 'estimator', '/nv/nv_estimator',
+    pytest.param('nv_estimator', 'nv-estimator', '/nv/nv_estimator',
                  {'prior_low_k', 'prior_high_k', 'credible_level'}, id='estimator'),
 ]
 
@@ -58,7 +59,7 @@ def test_help(package, executable, node_name, parameters, ros_executable):
 def test_starts_declares_parameters_and_stops(package, executable, node_name, parameters,
                                               signum, ros_processes, ros_probe):
     node = ros_processes.start(package, executable)
-    node.wait_for_log(f'{executable} started')
+    node.wait_for_log(f'{node_name.rsplit("/nv_", 1)[1]} started')   # e.g. 'sequencer started'
     ros_probe.wait_for_node(node_name)
     listed = ros_probe.call(ListParameters, f'{node_name}/list_parameters',
                             ListParameters.Request())
@@ -69,7 +70,7 @@ def test_starts_declares_parameters_and_stops(package, executable, node_name, pa
 
 
 def test_parameters_from_the_command_line(ros_processes, ros_probe):
-    ros_processes.start('nv_sequencer', 'sequencer', '-p', 'tau_s:=2.5e-6', '-p', 'shots:=77')
+    ros_processes.start('nv_sequencer', 'nv-sequencer', '-p', 'tau_s:=2.5e-6', '-p', 'shots:=77')
     ros_probe.wait_for_node('/nv/nv_sequencer')
     got = ros_probe.call(GetParameters, '/nv/nv_sequencer/get_parameters',
                          GetParameters.Request(names=['tau_s', 'shots']))
@@ -77,7 +78,7 @@ def test_parameters_from_the_command_line(ros_processes, ros_probe):
 
 
 def test_out_of_range_parameter_is_refused(ros_processes):
-    node = ros_processes.start('nv_sequencer', 'sequencer', '-p', 'period_s:=-1.0')
+    node = ros_processes.start('nv_sequencer', 'nv-sequencer', '-p', 'period_s:=-1.0')
     assert node.popen.wait(timeout=60) == 2
     assert 'invalid parameter' in node.log()
     assert 'period_s' in node.log()
@@ -93,10 +94,10 @@ def test_sequencer_programs_are_accepted_by_the_backend(ros_processes, ros_probe
     statuses = []
     status_sub = ros_probe.node.create_subscription(ProgramStatus, '/nv/program_status',
                                                     statuses.append, STATUS_QOS)
-    ros_processes.start('nv_sim_backend', 'sim_backend')
+    ros_processes.start('nv_sim_backend', 'nv-sim-backend')
     ros_probe.spin_until(lambda: status_sub.get_publisher_count() >= 1,
                          what='the backend matched with the probe')
-    ros_processes.start('nv_sequencer', 'sequencer')
+    ros_processes.start('nv_sequencer', 'nv-sequencer')
     ros_probe.spin_until(lambda: len(statuses) >= 1 and len(programs) >= 1,
                          what='a program and its verdict')
     assert programs.messages[0].program_id == 'stage0/0'
@@ -112,7 +113,7 @@ def test_sequencer_programs_are_accepted_by_the_backend(ros_processes, ros_probe
 def test_backend_rejects_a_bad_program_with_the_field(ros_processes, ros_probe):
     statuses = ros_probe.subscribe(ProgramStatus, '/nv/program_status')
     publisher = ros_probe.publisher(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)
-    backend = ros_processes.start('nv_sim_backend', 'sim_backend')
+    backend = ros_processes.start('nv_sim_backend', 'nv-sim-backend')
     ros_probe.wait_for_subscribers(publisher)
     bad = program_to_msg(ramsey(1e-6), program_id='bad/1')
     bad.tau_s = -1e-6
@@ -127,7 +128,7 @@ def test_backend_rejects_a_bad_program_with_the_field(ros_processes, ros_probe):
 def test_estimator_takes_a_batch(ros_processes, ros_probe):
     diagnostics = ros_probe.subscribe(DiagnosticArray, '/diagnostics')
     publisher = ros_probe.publisher(PhotonCounts, '/nv/counts')
-    ros_processes.start('nv_estimator', 'estimator')
+    ros_processes.start('nv_estimator', 'nv-estimator')
     ros_probe.wait_for_subscribers(publisher)
     counts = PhotonCounts(batch_seq=0, shots=3, count_histogram=[2, 1], total_photons=1)
     program_to_msg(ramsey(1e-6), msg=counts.program)
@@ -138,7 +139,7 @@ def test_estimator_takes_a_batch(ros_processes, ros_probe):
 
 def test_namespace_remap(ros_processes, ros_probe):
     programs = ros_probe.subscribe(PulseProgramMsg, '/sensor2/program', qos=PROGRAM_QOS)
-    ros_processes.start('nv_sequencer', 'sequencer', '-r', '__ns:=/sensor2')
+    ros_processes.start('nv_sequencer', 'nv-sequencer', '-r', '__ns:=/sensor2')
     ros_probe.wait_for_messages(programs, what='a program on /sensor2/program')
     assert programs.messages[0].header.frame_id == 'sensor2'
     ros_probe.wait_for_node('/sensor2/nv_sequencer')
@@ -152,7 +153,7 @@ def test_namespace_remap(ros_processes, ros_probe):
 def test_backend_names_the_field_the_sender_got_wrong(change, field, ros_processes, ros_probe):
     statuses = ros_probe.subscribe(ProgramStatus, '/nv/program_status')
     publisher = ros_probe.publisher(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)
-    ros_processes.start('nv_sim_backend', 'sim_backend')
+    ros_processes.start('nv_sim_backend', 'nv-sim-backend')
     ros_probe.wait_for_subscribers(publisher)
     msg = PulseProgramMsg() if 'protocol' in change else program_to_msg(ramsey(1e-6))
     for name, value in change.items():
@@ -166,10 +167,10 @@ def test_a_late_backend_receives_the_latched_program(ros_processes, ros_probe):
     # The sequencer publishes its program once at start-up (a program is sent when it
     # changes); the backend starts afterwards and must still judge that program: `program`
     # is transient-local (latched).
-    sequencer = ros_processes.start('nv_sequencer', 'sequencer', '-p', 'protocol:=ramsey',
+    sequencer = ros_processes.start('nv_sequencer', 'nv-sequencer', '-p', 'protocol:=ramsey',
                                     '-p', 'closed_loop:=false')
     sequencer.wait_for_log('published target/0')
-    backend = ros_processes.start('nv_sim_backend', 'sim_backend')
+    backend = ros_processes.start('nv_sim_backend', 'nv-sim-backend')
     backend.wait_for_log("accepted program 'target/0'")
     # A late subscriber that asks for transient-local durability gets it too.
     inbox = ros_probe.subscribe(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)

@@ -32,17 +32,18 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer as McapWriter
 from mcap_ros2.writer import Writer as Ros2Writer
 import numpy as np
-from nv_bridge.conversions import photon_counts_from_msg, photon_counts_to_msg, program_to_msg
+from nv_bridge.from_msg import photon_counts_from_msg
 from nv_bridge.qos import COUNTS_QOS, PROGRAM_QOS, RESULTS_QOS
+from nv_bridge.to_msg import photon_counts_to_msg, program_to_msg
 from nv_core.analysis import optimize_readout_phase
 from nv_core.programs import ramsey
 from nv_core.simulation import SimulatedSensor
 from nv_core.simulation.trajectories import ConstantTrajectory
-from nv_recording import bag
 from nv_estimator.estimator_node import build_filter, PARAMETERS, ZERO_CELSIUS_K
-from nv_recording.play import parse_topics, playback_qos
 from nv_msgs_py.msg import PhotonCounts, TemperatureEstimate
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
+from nv_recording import bag
+from nv_recording.play import parse_topics, playback_qos
 import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 from sensor_msgs.msg import Temperature
@@ -167,7 +168,7 @@ def recording(tmp_path):
 
 
 def _start_play(ros_processes, recording, *args):
-    return ros_processes.start('nv_recording', 'play', '-p', f'bag:={recording.bag_dir}',
+    return ros_processes.start('nv_recording', 'nv-bag-play', '-p', f'bag:={recording.bag_dir}',
                                *args, name='play')
 
 
@@ -227,7 +228,7 @@ def test_parse_topics_accepts_commas_and_spaces():
 def test_a_played_recording_feeds_a_live_estimator(ros_processes, ros_probe, recording):
     estimates = ros_probe.subscribe(TemperatureEstimate, '/nv/estimate', RESULTS_QOS)
     programs = ros_probe.subscribe(PulseProgramMsg, PROGRAM, PROGRAM_QOS)
-    estimator = ros_processes.start('nv_estimator', 'estimator',
+    estimator = ros_processes.start('nv_estimator', 'nv-estimator',
                                     '-p', f'prior_low_k:={PRIOR_K[0]}',
                                     '-p', f'prior_high_k:={PRIOR_K[1]}', name='estimator')
     estimator.wait_for_log('estimator started')
@@ -328,7 +329,7 @@ def test_loop_plays_the_recording_again_until_a_signal(ros_processes, ros_probe,
 
 
 def test_a_missing_bag_exits_with_code_2(ros_processes, tmp_path):
-    play = ros_processes.start('nv_recording', 'play', '-p', f'bag:={tmp_path / "none"}',
+    play = ros_processes.start('nv_recording', 'nv-bag-play', '-p', f'bag:={tmp_path / "none"}',
                                name='play')
     assert _wait_exit(play) == 2
     assert 'no such file or directory' in play.log()

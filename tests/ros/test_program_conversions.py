@@ -21,8 +21,8 @@ compared (padding bytes are undefined); the deserialised messages and dicts are.
 
 import math
 
-from nv_bridge.conversions import (ConversionError, program_dict_to_msg, program_from_msg,
-                                   program_msg_to_dict, program_to_msg)
+from nv_bridge.from_msg import ConversionError, program_from_msg, program_msg_to_dict
+from nv_bridge.to_msg import program_dict_to_msg, program_to_msg
 from nv_core.errors import ProgramError
 from nv_core.programs import PROGRAM_FIELDS, PulseProgram, qsp, ramsey
 from nv_msgs_py.msg import PhotonCounts

@@ -28,9 +28,9 @@ import itertools
 import math
 import time
 
-from nv_bridge import conversions
-from nv_bridge.conversions import (judge_program, program_from_msg, program_status_to_msg,
-                                   program_to_msg, ProgramConversionError, UNSET_IF_ZERO)
+from nv_bridge import to_msg
+from nv_bridge.from_msg import program_from_msg, ProgramConversionError, UNSET_IF_ZERO
+from nv_bridge.to_msg import judge_program, program_status_to_msg, program_to_msg
 from nv_core.errors import ProgramError
 from nv_core.programs import PROGRAM_FIELDS, qsp, ramsey, resonant_frequency_hz
 from nv_msgs_py.msg import PhotonCounts, ProgramStatus
@@ -159,7 +159,7 @@ class TestVerdicts:
         def rejecting(msg, **options):
             raise ProgramError('shots', 'not parsed from the text: t_p_s: here')
 
-        monkeypatch.setattr(conversions, 'program_from_msg', rejecting)
+        monkeypatch.setattr(to_msg, 'program_from_msg', rejecting)
         status = program_status_to_msg(msg, judge_program(msg))
         assert (status.accepted, status.field) == (False, 'shots')
         assert status.reason == 'shots: not parsed from the text: t_p_s: here'
@@ -174,7 +174,7 @@ class TestVerdicts:
         def broken(msg, **options):
             raise bug
 
-        monkeypatch.setattr(conversions, 'program_from_msg', broken)
+        monkeypatch.setattr(to_msg, 'program_from_msg', broken)
         with pytest.raises(type(bug)):
             judge_program(_good())
 
@@ -220,7 +220,7 @@ class TestNodesDoNotReportBugsAsRejections:
             def value_bug(msg, **options):
                 raise ValueError('a plain ValueError from numpy is a bug')
 
-            monkeypatch.setattr(conversions, 'program_from_msg', value_bug)
+            monkeypatch.setattr(to_msg, 'program_from_msg', value_bug)
             with pytest.raises(ValueError, match='is a bug'):
                 node._on_program(_good())
             assert len(published) == 1 and isinstance(published[0], ProgramStatus)

@@ -13,24 +13,24 @@
 # limitations under the License.
 
 """
-The Pulse Streamer driver node with its doubles, in real processes.
+The Pulse Streamer driver node on its simulated device, in real processes.
 
 The closed loop of the demo with the driver in place of the simulated backend (sequencer +
-``pulse_streamer`` with ``transport:=double`` + estimator): the fake device plays the compiled
-sequences, the counter double returns the counts of a simulated sample for what was played
-(decoded from the sequence), and the estimate converges on the true temperature as it does
-with the simulated backend (the same loop is run on it too). Also: a program the device
-cannot play is rejected with the field on ``program_status`` and the node keeps running; a
-device error stops the batches until a new program; a device transport without a counter is
-refused at start.
+``pulse_streamer`` with ``transport:=simulated`` + estimator): the simulated Pulse Streamer
+plays the compiled sequences, the simulated counter returns the counts of a simulated sample
+for what was played (decoded from the sequence), and the estimate converges on the true
+temperature as it does with the simulated backend (the same loop is run on it too). Also: a
+program the device cannot play is rejected with the field on ``program_status`` and the node
+keeps running; a device error stops the batches until a new program; a device transport
+without a counter is refused at start.
 """
 
 from pathlib import Path
 import subprocess
 
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
-from nv_bridge.conversions import program_to_msg
 from nv_bridge.qos import COUNTS_QOS, PROGRAM_QOS, RESULTS_QOS, STATUS_QOS
+from nv_bridge.to_msg import program_to_msg
 from nv_core.programs import ramsey, resonant_frequency_hz
 from nv_msgs_py.msg import PhotonCounts, ProgramStatus
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
@@ -50,10 +50,10 @@ ZERO_C = 273.15
 #: The shipped configuration, with a drive fast enough for the localisation's first stages
 #: (pulse centres >= 16 ns apart: 10 ns pulses at 50 MHz, a 2 ns I/Q settle and hold) and a
 #: source that reaches the search range [300, 310] K by phase advance.
-DOUBLE = ('--params-file', str(CONFIG), '-p', 'transport:=double', '-p',
-          f'double_true_temperature_k:={TRUE_K}', '-p', 'double_seed:=5', '-p',
-          'rabi_frequency_hz:=50.0e6', '-p', 'iq_settle_s:=2.0e-9', '-p', 'iq_hold_s:=2.0e-9',
-          '-p', 'max_detuning_hz:=15.0e6')
+SIMULATED = ('--params-file', str(CONFIG), '-p', 'transport:=simulated', '-p',
+             f'simulated_true_temperature_k:={TRUE_K}', '-p', 'simulated_seed:=5', '-p',
+             'rabi_frequency_hz:=50.0e6', '-p', 'iq_settle_s:=2.0e-9', '-p',
+             'iq_hold_s:=2.0e-9', '-p', 'max_detuning_hz:=15.0e6')
 SEQUENCER = ('-p', 'protocol:=qsp', '-p', 'depth:=3', '-p', 't_p_s:=10.0e-9', '-p',
              'shots:=20000', '-p', 'search_low_k:=300.0', '-p', 'search_high_k:=310.0')
 
@@ -66,15 +66,15 @@ def _run_loop(ros_processes, ros_probe, backend):
                'truth': (Temperature, '/nv/sim/true_temperature', COUNTS_QOS)}
     got = {name: ros_probe.subscribe(*spec) for name, spec in inboxes.items()}
     if backend == 'pulse_streamer':
-        started = ros_processes.start('nv_pulse_streamer', 'pulse_streamer', *DOUBLE)
+        started = ros_processes.start('nv_pulse_streamer', 'nv-pulse-streamer', *SIMULATED)
     else:
-        started = ros_processes.start('nv_sim_backend', 'sim_backend', '-p',
+        started = ros_processes.start('nv_sim_backend', 'nv-sim-backend', '-p',
                                       f'true_temperature_k:={TRUE_K}', '-p', 'seed:=5')
     for topic in ('/nv/program_status', '/nv/counts', '/nv/sim/true_temperature'):
         ros_probe.wait_for_publishers(topic)
-    estimator = ros_processes.start('nv_estimator', 'estimator', '-p', 'prior_low_k:=300.0',
+    estimator = ros_processes.start('nv_estimator', 'nv-estimator', '-p', 'prior_low_k:=300.0',
                                     '-p', 'prior_high_k:=310.0')
-    sequencer = ros_processes.start('nv_sequencer', 'sequencer', *SEQUENCER)
+    sequencer = ros_processes.start('nv_sequencer', 'nv-sequencer', *SEQUENCER)
     sequencer.wait_for_log('fringe localised', timeout=60.0)
     estimates = got['estimates'].messages
     ros_probe.spin_until(lambda: estimates and estimates[-1].std_k < CONVERGED_K,
@@ -85,7 +85,7 @@ def _run_loop(ros_processes, ros_probe, backend):
     return {name: inbox.messages for name, inbox in got.items()}
 
 
-def test_the_loop_converges_with_the_driver_and_its_doubles(ros_processes, ros_probe):
+def test_the_loop_converges_with_the_driver_on_its_simulated_device(ros_processes, ros_probe):
     run = _run_loop(ros_processes, ros_probe, 'pulse_streamer')
     # Every program the loop sent was playable: accepted, none rejected.
     assert run['statuses'] and all(s.accepted for s in run['statuses']), \
@@ -99,7 +99,7 @@ def test_the_loop_converges_with_the_driver_and_its_doubles(ros_processes, ros_p
     assert {round(t.temperature + ZERO_C, 9) for t in run['truth']} == {TRUE_K}
     # Converged: one mode, within 4 standard deviations of the truth (the statistics of
     # many seeded runs, unbiased and honest, are in tests/nv_pulse_streamer/
-    # test_closed_loop_doubles.py; here one run of real processes, whose timing no seed
+    # test_closed_loop_simulated.py; here one run of real processes, whose timing no seed
     # fixes: the last 20 estimates are strongly correlated, so no coverage count).
     last = run['estimates'][-1]
     assert last.modes == 1 and last.main_mode_probability > 0.99
@@ -118,9 +118,9 @@ def test_a_program_the_device_cannot_play_is_rejected_with_its_field(ros_process
     statuses = ros_probe.subscribe(ProgramStatus, '/nv/program_status', STATUS_QOS)
     counts = ros_probe.subscribe(PhotonCounts, '/nv/counts', COUNTS_QOS)
     publisher = ros_probe.publisher(PulseProgramMsg, '/nv/program', PROGRAM_QOS)
-    driver = ros_processes.start('nv_pulse_streamer', 'pulse_streamer', '--params-file',
-                                 str(CONFIG), '-p', 'transport:=double', '-p',
-                                 'double_time_scale:=0.0')
+    driver = ros_processes.start('nv_pulse_streamer', 'nv-pulse-streamer', '--params-file',
+                                 str(CONFIG), '-p', 'transport:=simulated', '-p',
+                                 'simulated_time_scale:=0.0')
     driver.wait_for_log('pulse_streamer started')
     ros_probe.wait_for_subscribers(publisher)
     f_mw = resonant_frequency_hz(305.0)
@@ -143,7 +143,7 @@ def test_a_program_the_device_cannot_play_is_rejected_with_its_field(ros_process
 
 def test_a_device_transport_needs_a_counter(ros_domain):
     path = Path(get_package_prefix('nv_pulse_streamer')) / 'lib' / 'nv_pulse_streamer' / \
-        'pulse_streamer'
+        'nv-pulse-streamer'
     done = subprocess.run([str(path), '--ros-args', '-p', 'address:=192.0.2.1'],
                           capture_output=True, text=True, timeout=60, env=ros_domain.env)
     assert done.returncode == 2, done.stderr
@@ -157,8 +157,8 @@ def test_a_device_error_stops_the_batches_until_a_new_program(ros_context, monke
     from nv_pulse_streamer.pulse_streamer_node import PulseStreamerNode
     from rclpy.parameter import Parameter
 
-    overrides = [Parameter('transport', value='double'),
-                 Parameter('double_time_scale', value=0.0)]
+    overrides = [Parameter('transport', value='simulated'),
+                 Parameter('simulated_time_scale', value=0.0)]
     node = PulseStreamerNode(context=ros_context, parameter_overrides=overrides,
                              start_parameter_services=False)
     published = {'counts': [], 'status': [], 'diagnostics': []}
@@ -179,7 +179,7 @@ def test_a_device_error_stops_the_batches_until_a_new_program(ros_context, monke
         node._publish_diagnostics()
         status = published['diagnostics'][-1].status[0]
         assert status.level == DiagnosticStatus.ERROR
-        assert 'stopped: fake Pulse Streamer: stream failed' in status.message
+        assert 'stopped: simulated Pulse Streamer: stream failed' in status.message
         node._backend.transport.fail = ''
         node._on_program(program_to_msg(ramsey(1e-6, 0.0, mw_frequency_hz=f_mw, shots=1000),
                                         program_id='b'))
@@ -194,31 +194,31 @@ def test_a_device_error_stops_the_batches_until_a_new_program(ros_context, monke
     assert node._backend.transport.closed            # outputs to 0 on the way out
 
 
-class TestDoubleTrajectory:
+class TestSimulatedTrajectory:
 
-    VALUES = {'double_trajectory_waypoints': [0.0], 'double_ramp_k_per_s': 0.0,
-              'double_true_temperature_k': 305.0}
+    VALUES = {'simulated_trajectory_waypoints': [0.0], 'simulated_ramp_k_per_s': 0.0,
+              'simulated_true_temperature_k': 305.0}
 
     def test_waypoints_ramp_and_constant(self):
-        from nv_pulse_streamer.pulse_streamer_node import double_trajectory
+        from nv_pulse_streamer.pulse_streamer_node import simulated_trajectory
 
-        steps = double_trajectory({**self.VALUES,
-                                   'double_trajectory_waypoints': [0.0, 304.5, 10.0, 305.5]})
+        steps = simulated_trajectory({**self.VALUES, 'simulated_trajectory_waypoints':
+                                      [0.0, 304.5, 10.0, 305.5]})
         assert (steps.temperature_k(5.0), steps.temperature_k(20.0)) == (305.0, 305.5)
-        ramp = double_trajectory({**self.VALUES, 'double_ramp_k_per_s': 0.1})
+        ramp = simulated_trajectory({**self.VALUES, 'simulated_ramp_k_per_s': 0.1})
         assert ramp.temperature_k(10.0) == pytest.approx(306.0)
-        assert double_trajectory(self.VALUES).temperature_k(99.0) == 305.0
+        assert simulated_trajectory(self.VALUES).temperature_k(99.0) == 305.0
 
     @pytest.mark.parametrize('changes, field', [
-        pytest.param({'double_trajectory_waypoints': [0.0, 304.5, 1.0]},
-                     'double_trajectory_waypoints', id='odd-length'),
-        pytest.param({'double_trajectory_waypoints': [0.0, 304.5], 'double_ramp_k_per_s': 0.1},
-                     'double_ramp_k_per_s', id='both'),
+        pytest.param({'simulated_trajectory_waypoints': [0.0, 304.5, 1.0]},
+                     'simulated_trajectory_waypoints', id='odd-length'),
+        pytest.param({'simulated_trajectory_waypoints': [0.0, 304.5],
+                      'simulated_ramp_k_per_s': 0.1}, 'simulated_ramp_k_per_s', id='both'),
     ])
     def test_refused(self, changes, field):
         from nv_core.errors import FieldError
-        from nv_pulse_streamer.pulse_streamer_node import double_trajectory
+        from nv_pulse_streamer.pulse_streamer_node import simulated_trajectory
 
         with pytest.raises(FieldError) as excinfo:
-            double_trajectory({**self.VALUES, **changes})
+            simulated_trajectory({**self.VALUES, **changes})
         assert excinfo.value.field == field

@@ -38,14 +38,14 @@ from diagnostic_msgs.msg import DiagnosticArray
 from mcap.reader import make_reader
 from mcap_read import read_finished_mcap, stream_read_mcap
 import numpy as np
-from nv_bridge.conversions import photon_counts_to_msg
 from nv_bridge.qos import COUNTS_QOS, PROGRAM_QOS, RESULTS_QOS, STATUS_QOS
+from nv_bridge.to_msg import photon_counts_to_msg
 from nv_core import library
-from nv_recording import bag
-from nv_recording.recorder import message_class
 from nv_msgs_py.msg import FisherDiagnostics, PhotonCounts, ProgramStatus
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 from nv_msgs_py.msg import TemperatureEstimate
+from nv_recording import bag
+from nv_recording.recorder import message_class
 import pytest
 from rclpy.serialization import deserialize_message
 from rosbags.highlevel import AnyReader
@@ -83,12 +83,12 @@ def _start_loop(ros_processes, ros_probe, bag_dir, *recorder_args):
     """Start recorder, backend, estimator, then the sequencer; return (processes, inboxes)."""
     inboxes = {name: ros_probe.subscribe(t, name, qos) for name, (t, qos) in WATCHED.items()}
     diagnostics = ros_probe.subscribe(DiagnosticArray, '/diagnostics')
-    recorder = ros_processes.start('nv_recording', 'recorder', '-p', f'output:={bag_dir}',
+    recorder = ros_processes.start('nv_recording', 'nv-recorder', '-p', f'output:={bag_dir}',
                                    '-p', 'discovery_period_s:=0.1', *recorder_args)
     recorder.wait_for_log('recording /diagnostics')
-    backend = ros_processes.start('nv_sim_backend', 'sim_backend', '-p', 'time_scale:=1.0',
+    backend = ros_processes.start('nv_sim_backend', 'nv-sim-backend', '-p', 'time_scale:=1.0',
                                   '-p', 'seed:=11')
-    estimator = ros_processes.start('nv_estimator', 'estimator')
+    estimator = ros_processes.start('nv_estimator', 'nv-estimator')
     # The recorder's subscriptions are matched with the backend's and the estimator's
     # publishers (its log), and the estimator listens: every batch from the first is recorded.
     for topic in ('/nv/counts', '/nv/sim/true_temperature', '/nv/program_status',
@@ -98,7 +98,7 @@ def _start_loop(ros_processes, ros_probe, bag_dir, *recorder_args):
     ros_probe.spin_until(lambda: ros_probe.node.count_subscribers('/nv/counts') >= 3,
                          what='three subscribers of /nv/counts')
     # 10^4 shots a batch: about 30 batches/s at real time, which the estimator keeps up with.
-    sequencer = ros_processes.start('nv_sequencer', 'sequencer', '-p', 'shots:=10000')
+    sequencer = ros_processes.start('nv_sequencer', 'nv-sequencer', '-p', 'shots:=10000')
     recorder.wait_for_log('recording /nv/program ')
     ros_probe.spin_until(lambda: len(inboxes['/nv/counts']) >= BATCHES, timeout=40.0,
                          what=f'{BATCHES} batches')
@@ -373,7 +373,7 @@ def test_other_compressions_are_read_by_the_three_readers(ros_processes, ros_pro
     bag_dir = tmp_path / compression
     diagnostics = ros_probe.subscribe(DiagnosticArray, '/diagnostics')
     publisher = ros_probe.publisher(PhotonCounts, '/nv/counts', COUNTS_QOS)
-    recorder = ros_processes.start('nv_recording', 'recorder', '-p', f'output:={bag_dir}',
+    recorder = ros_processes.start('nv_recording', 'nv-recorder', '-p', f'output:={bag_dir}',
                                    '-p', 'discovery_period_s:=0.1', '-p',
                                    f'compression:={compression}', '-p', 'chunk_size_bytes:=4096')
     recorder.wait_for_log('matched /nv/counts ')

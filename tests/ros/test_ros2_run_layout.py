@@ -35,10 +35,10 @@ NODE_PACKAGES = ('nv_sequencer', 'nv_sim_backend', 'nv_estimator', 'nv_recording
                  'nv_pulse_streamer', 'nv_bringup')
 DOCUMENTED = sorted(set(re.findall(r'^ros2 run (\w+) ([\w-]+)', README, re.MULTILINE)))
 #: Executables that are tools, not nodes of the running suite (the demo does not start them).
-TOOLS = {('nv_recording', 'play'), ('nv_recording', 'nv-replay'), ('nv_bringup', 'nv-suite'),
-         ('nv_bringup', 'nv-demo')}
+TOOLS = {('nv_recording', 'nv-bag-play'), ('nv_recording', 'nv-replay'),
+         ('nv_bringup', 'nv-suite'), ('nv_bringup', 'nv-demo')}
 #: The hardware backend: it replaces the simulated one on a rig (the demo does not start it).
-HARDWARE = {('nv_pulse_streamer', 'pulse_streamer')}
+HARDWARE = {('nv_pulse_streamer', 'nv-pulse-streamer')}
 
 
 def _console_scripts(package):
@@ -87,3 +87,21 @@ def test_the_suite_description_starts_the_documented_nodes():
     assert (share / 'config' / 'nv_suite.yaml').is_file()
     assert sorted((n.package, n.executable) for n in suite.SUITE) == sorted(
         set(DOCUMENTED) - TOOLS - HARDWARE)
+
+
+@pytest.mark.parametrize('package, executable', DOCUMENTED)
+def test_env_sh_puts_every_executable_on_path(package, executable):
+    # A fresh bash with an empty PATH but for the system's: env.sh alone must find it.
+    script = f'source scripts/env.sh && command -v {executable}'
+    done = subprocess.run(['bash', '--noprofile', '--norc', '-c', script], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60,
+                          env={'PATH': '/usr/bin:/bin', 'HOME': str(ROOT)})
+    assert done.returncode == 0, done.stderr
+    found = Path(done.stdout.strip())
+    assert found == Path(get_package_prefix(package)) / 'lib' / package / executable
+
+
+def test_executables_follow_one_style():
+    # nv-<words>: the contracts nv-replay, nv-suite and nv-demo set the style for every other.
+    assert DOCUMENTED
+    assert [exe for _, exe in DOCUMENTED if not re.fullmatch(r'nv(-[a-z]+)+', exe)] == []

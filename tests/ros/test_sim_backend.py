@@ -23,10 +23,10 @@ import math
 import re
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from nv_bridge.conversions import program_to_msg
+from nv_bridge.from_msg import program_from_msg
 from nv_bridge.node_runtime import InvalidParameterError
 from nv_bridge.qos import COUNTS_QOS, PROGRAM_QOS
-from nv_bridge.records import program_from_msg
+from nv_bridge.to_msg import program_to_msg
 from nv_core.angle_table import load_default_angle_table
 from nv_core.programs import ramsey
 from nv_core.simulation import apply_limits, BackendLimits
@@ -55,7 +55,7 @@ def _start_backend(ros_processes, ros_probe, *args, time_scale='0.0'):
     # writers, so that batch 0 is not lost to discovery (the backend idles until a program).
     counts, counts_sub = _subscribe(ros_probe, PhotonCounts, '/nv/counts')
     truth, truth_sub = _subscribe(ros_probe, Temperature, '/nv/sim/true_temperature')
-    backend = ros_processes.start('nv_sim_backend', 'sim_backend',
+    backend = ros_processes.start('nv_sim_backend', 'nv-sim-backend',
                                   '-p', f'time_scale:={time_scale}', *args)
     ros_probe.spin_until(lambda: counts_sub.get_publisher_count() >= 1
                          and truth_sub.get_publisher_count() >= 1,
@@ -70,7 +70,7 @@ def _start_backend(ros_processes, ros_probe, *args, time_scale='0.0'):
 def test_batches_of_the_latched_program_are_consecutive_and_contiguous(
         time_scale, strict, ros_processes, ros_probe):
     backend, counts, _ = _start_backend(ros_processes, ros_probe, time_scale=time_scale)
-    sequencer = ros_processes.start('nv_sequencer', 'sequencer', *RAMSEY_TARGET)
+    sequencer = ros_processes.start('nv_sequencer', 'nv-sequencer', *RAMSEY_TARGET)
     ros_probe.spin_until(lambda: len(counts) >= 60, what='60 PhotonCounts')
     batches = counts[:60]
     seqs = [b.batch_seq for b in batches]
@@ -107,7 +107,7 @@ def test_a_new_program_replaces_the_running_one(ros_processes, ros_probe):
     statuses = ros_probe.subscribe(ProgramStatus, '/nv/program_status')
     publisher = ros_probe.publisher(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)
     _, counts, _ = _start_backend(ros_processes, ros_probe, time_scale='1.0')
-    ros_processes.start('nv_sequencer', 'sequencer', *RAMSEY_TARGET)
+    ros_processes.start('nv_sequencer', 'nv-sequencer', *RAMSEY_TARGET)
     ros_probe.spin_until(lambda: len(counts) >= 1, what='a first batch')
     first = counts[0]
     new = ramsey(2e-6, shots=500)
@@ -138,7 +138,7 @@ def test_true_temperature_is_published_in_celsius_at_lab_time(ros_processes, ros
     # Real time: the probe keeps up, so batch 0 and its true temperature are not lost.
     _, counts, truth = _start_backend(ros_processes, ros_probe,
                                       '-p', 'true_temperature_k:=310.5', time_scale='1.0')
-    ros_processes.start('nv_sequencer', 'sequencer', *RAMSEY_TARGET)
+    ros_processes.start('nv_sequencer', 'nv-sequencer', *RAMSEY_TARGET)
     ros_probe.spin_until(lambda: len(truth) >= 5 and len(counts) >= 1,
                          what='true temperatures and a batch')
     for msg in truth:
@@ -159,7 +159,7 @@ def test_a_step_of_the_true_temperature_at_its_lab_time(ros_processes, ros_probe
     _, counts, truth = _start_backend(ros_processes, ros_probe, '-p', 'true_temperature_k:=305.0',
                                       '-p', 'step_to_k:=310.0', '-p', 'step_at_s:=0.05',
                                       time_scale='1.0')
-    ros_processes.start('nv_sequencer', 'sequencer', *RAMSEY_TARGET)
+    ros_processes.start('nv_sequencer', 'nv-sequencer', *RAMSEY_TARGET)
     ros_probe.spin_until(lambda: any(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec > 0.06
                                      for m in truth), what='true temperatures past the step')
     for msg in truth:
@@ -173,12 +173,12 @@ def test_a_step_of_the_true_temperature_at_its_lab_time(ros_processes, ros_probe
 def test_diagnostics_say_idle_until_a_first_program(ros_processes, ros_probe):
     diagnostics = ros_probe.subscribe(DiagnosticArray, '/diagnostics')
     counts = ros_probe.subscribe(PhotonCounts, '/nv/counts', qos=COUNTS_QOS)
-    backend = ros_processes.start('nv_sim_backend', 'sim_backend', *FAST)
+    backend = ros_processes.start('nv_sim_backend', 'nv-sim-backend', *FAST)
     status = ros_probe.wait_for_messages(diagnostics, 1, what='diagnostics')[0].status[0]
     assert status.name == '/nv/nv_sim_backend'
     assert 'no program yet' in status.message
     assert len(counts) == 0
-    ros_processes.start('nv_sequencer', 'sequencer', *RAMSEY_TARGET)
+    ros_processes.start('nv_sequencer', 'nv-sequencer', *RAMSEY_TARGET)
     ros_probe.spin_until(
         lambda: any("running program 'target/0'" in d.status[0].message
                     for d in diagnostics.messages), what='diagnostics of the running program')
@@ -252,7 +252,7 @@ def test_background_counts_raise_the_mean_count_per_shot(ros_processes, ros_prob
     inboxes = {}
     for namespace, background in (('/nv', '0.0'), ('/bg', '2.0')):
         inbox, sub = _subscribe(ros_probe, PhotonCounts, f'{namespace}/counts')
-        ros_processes.start('nv_sim_backend', 'sim_backend', '-p', 'time_scale:=1.0',
+        ros_processes.start('nv_sim_backend', 'nv-sim-backend', '-p', 'time_scale:=1.0',
                             '-p', 'seed:=7', '-p', f'background_photons:={background}',
                             '-r', f'__ns:={namespace}', name=f'backend{namespace}')
         ros_probe.spin_until(lambda: sub.get_publisher_count() >= 1, what='the backend')

@@ -28,8 +28,8 @@ import signal
 import time
 from typing import Dict, List
 
-from nv_bridge.conversions import program_to_msg
 from nv_bridge.qos import COUNTS_QOS, PROGRAM_QOS, STATUS_QOS
+from nv_bridge.to_msg import program_to_msg
 from nv_core.programs import MAX_SHOTS, qsp, ramsey
 from nv_msgs_py.msg import PhotonCounts, ProgramStatus
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
@@ -196,7 +196,7 @@ def test_fuzzed_programs_are_answered_and_the_backend_survives(ros_processes, ro
                                                   durability=STATUS_QOS.durability))
     counts = ros_probe.subscribe(PhotonCounts, '/nv/counts', qos=COUNTS_QOS)
     publisher = ros_probe.publisher(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)
-    backend = ros_processes.start('nv_sim_backend', 'sim_backend', '-p', 'time_scale:=0.0')
+    backend = ros_processes.start('nv_sim_backend', 'nv-sim-backend', '-p', 'time_scale:=0.0')
     ros_probe.wait_for_subscribers(publisher)
 
     fuzz = fuzz_programs(rng, FUZZ_COUNT, 'fuzz')
@@ -266,11 +266,11 @@ def test_fuzzed_programs_are_answered_and_the_backend_survives(ros_processes, ro
 def test_a_restarted_backend_picks_up_the_latched_program(ros_processes, ros_probe):
     programs = ros_probe.subscribe(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)
     counts = ros_probe.subscribe(PhotonCounts, '/nv/counts', qos=COUNTS_QOS)
-    sequencer = ros_processes.start('nv_sequencer', 'sequencer', '-p', 'protocol:=ramsey',
+    sequencer = ros_processes.start('nv_sequencer', 'nv-sequencer', '-p', 'protocol:=ramsey',
                                     '-p', 'closed_loop:=false')
     sequencer.wait_for_log('published target/0')
     latched = ros_probe.wait_for_messages(programs, what='the latched program')[0]
-    first = ros_processes.start('nv_sim_backend', 'sim_backend', '-p', 'time_scale:=0.0',
+    first = ros_processes.start('nv_sim_backend', 'nv-sim-backend', '-p', 'time_scale:=0.0',
                                 name='backend-A')
     ros_probe.wait_for_messages(counts, 3, what='counts of backend A')
     batch_a = counts.messages[0]
@@ -285,7 +285,7 @@ def test_a_restarted_backend_picks_up_the_latched_program(ros_processes, ros_pro
     # of the sequencer by B happen at about the same time).
     batch_lab_s = batch_a.lab_time_end_s - batch_a.lab_time_start_s
     assert batch_lab_s > 0.0
-    second = ros_processes.start('nv_sim_backend', 'sim_backend',
+    second = ros_processes.start('nv_sim_backend', 'nv-sim-backend',
                                  '-p', f'time_scale:={batch_lab_s / BATCH_WALL_S:.6g}',
                                  name='backend-B')
     ros_probe.spin_until(

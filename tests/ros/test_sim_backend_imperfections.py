@@ -24,8 +24,8 @@ photon count per shot of 2 x 10^7 shots.
 
 import math
 
-from nv_bridge.conversions import program_to_msg
 from nv_bridge.qos import COUNTS_QOS, PROGRAM_QOS, reliable, STATUS_QOS
+from nv_bridge.to_msg import program_to_msg
 from nv_core.analysis import scale_amplitude
 from nv_core.angle_table import load_default_angle_table
 from nv_core.parameters import DEFAULT_PARAMETERS
@@ -51,7 +51,7 @@ def _start_backend(ros_processes, ros_probe, *args):
     counts = []
     counts_sub = ros_probe.node.create_subscription(PhotonCounts, '/nv/counts', counts.append,
                                                     COUNTS_QOS)
-    backend = ros_processes.start('nv_sim_backend', 'sim_backend', '-p', 'time_scale:=0.0',
+    backend = ros_processes.start('nv_sim_backend', 'nv-sim-backend', '-p', 'time_scale:=0.0',
                                   *args)
     ros_probe.spin_until(lambda: counts_sub.get_publisher_count() >= 1,
                          what='the backend matched with the probe')

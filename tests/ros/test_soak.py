@@ -55,8 +55,8 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
 from nv_bridge.qos import RESULTS_QOS
-from nv_recording import bag
 from nv_msgs_py.msg import TemperatureEstimate
+from nv_recording import bag
 import pytest
 
 #: Heavy multi-process runs: alone, after the parallel part (scripts/run_tests.sh).
@@ -136,12 +136,12 @@ def test_an_hour_of_lab_time_drops_no_batch_and_keeps_memory_flat(ros_processes,
     diagnostics = ros_probe.subscribe(DiagnosticArray, '/diagnostics', 100)
     bag_dir = tmp_path / 'soak'
     nodes = {
-        'recorder': ros_processes.start('nv_recording', 'recorder', '-p', f'output:={bag_dir}',
+        'recorder': ros_processes.start('nv_recording', 'nv-recorder', '-p', f'output:={bag_dir}',
                                         '-p', 'discovery_period_s:=0.1'),
-        'backend': ros_processes.start('nv_sim_backend', 'sim_backend',
+        'backend': ros_processes.start('nv_sim_backend', 'nv-sim-backend',
                                        '-p', f'time_scale:={TIME_SCALE}', '-p', 'seed:=21',
                                        '-p', f'true_temperature_k:={TRUE_K}'),
-        'estimator': ros_processes.start('nv_estimator', 'estimator',
+        'estimator': ros_processes.start('nv_estimator', 'nv-estimator',
                                          '-p', f'prior_low_k:={PRIOR_K[0]}',
                                          '-p', f'prior_high_k:={PRIOR_K[1]}'),
     }
@@ -151,7 +151,7 @@ def test_an_hour_of_lab_time_drops_no_batch_and_keeps_memory_flat(ros_processes,
                              what=f'the recorder matching {topic}')
     ros_probe.spin_until(lambda: ros_probe.node.count_subscribers('/nv/counts') >= 2,
                          what='the estimator and the recorder on /nv/counts')
-    nodes['sequencer'] = ros_processes.start('nv_sequencer', 'sequencer',
+    nodes['sequencer'] = ros_processes.start('nv_sequencer', 'nv-sequencer',
                                              '-p', f'shots:={SHOTS}', '-p', 'localise:=false')
     sampler = MemorySampler(nodes, estimates, SAMPLE_PERIOD_S)
     wall_start = time.monotonic()

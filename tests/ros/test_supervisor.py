@@ -33,9 +33,9 @@ import time
 from ament_index_python.packages import get_package_prefix
 from mcap_read import topic_counts
 from nv_bridge.qos import RESULTS_QOS
-from nv_msgs_py.msg import TemperatureEstimate
 from nv_bringup import suite
 from nv_bringup.supervisor import parse_param, suite_commands, Supervisor
+from nv_msgs_py.msg import TemperatureEstimate
 import pytest
 import yaml
 
@@ -279,7 +279,7 @@ class TestCommandLine:
         assert 'recorder' not in ' '.join(suite_commands(['nv'], None))
 
     def test_commands_on_the_pulse_streamer_backend(self):
-        commands = suite_commands(['nv'], None, (), {'pulse_streamer': {'transport': 'double'}},
+        commands = suite_commands(['nv'], None, (), {'pulse_streamer': {'transport': 'simulated'}},
                                   backend='pulse_streamer')
         assert list(commands) == ['nv/sequencer', 'nv/pulse_streamer', 'nv/estimator']
         rig = str(suite.params_file_path('nv_pulse_streamer/config/pulse_streamer.yaml'))
@@ -287,7 +287,7 @@ class TestCommandLine:
         assert commands['nv/pulse_streamer'] == [
             str(suite.executable_path(suite.PULSE_STREAMER)), '--ros-args',
             '-r', '__node:=nv_pulse_streamer', '-r', '__ns:=/nv', '--params-file', rig,
-            '--params-file', share, '-p', 'transport:=double']
+            '--params-file', share, '-p', 'transport:=simulated']
         with pytest.raises(suite.SuiteError, match='not started'):
             suite_commands(['nv'], None, (), {'sim_backend': {'seed': 1}},
                            backend='pulse_streamer')

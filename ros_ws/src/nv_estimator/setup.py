@@ -35,7 +35,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'estimator = nv_estimator.estimator_node:main',
+            'nv-estimator = nv_estimator.estimator_node:main',
         ],
     },
 )

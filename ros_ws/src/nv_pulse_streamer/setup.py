@@ -36,7 +36,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'pulse_streamer = nv_pulse_streamer.pulse_streamer_node:main',
+            'nv-pulse-streamer = nv_pulse_streamer.pulse_streamer_node:main',
         ],
     },
 )

@@ -37,8 +37,8 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'recorder = nv_recording.recorder:main',
-            'play = nv_recording.play:main',
+            'nv-recorder = nv_recording.recorder:main',
+            'nv-bag-play = nv_recording.play:main',
             'nv-replay = nv_recording.replay:main',
         ],
     },

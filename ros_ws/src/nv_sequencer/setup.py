@@ -35,7 +35,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'sequencer = nv_sequencer.sequencer_node:main',
+            'nv-sequencer = nv_sequencer.sequencer_node:main',
         ],
     },
 )

@@ -35,7 +35,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'sim_backend = nv_sim_backend.sim_backend_node:main',
+            'nv-sim-backend = nv_sim_backend.sim_backend_node:main',
         ],
     },
 )

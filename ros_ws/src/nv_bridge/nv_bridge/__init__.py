@@ -15,10 +15,9 @@
 """
 The ROS side shared by every node of the NV thermometry suite.
 
-- :mod:`nv_bridge.records`: messages -> plain dicts (duck-typed, ROS-free, so an MCAP replay
+- :mod:`nv_bridge.from_msg`: messages -> plain dicts (duck-typed, ROS-free, so an MCAP replay
   without rclpy uses the same code) and the validation of a received program or count batch;
-- :mod:`nv_bridge.conversions`: dicts and nv_core values -> the five ``nv_msgs_py`` messages
-  (and everything of ``records``);
+- :mod:`nv_bridge.to_msg`: dicts and nv_core values -> the five ``nv_msgs_py`` messages;
 - :mod:`nv_bridge.node_runtime`: parameters, ``--help``, health on ``/diagnostics``, the main
   loop.
 

@@ -24,8 +24,8 @@ with the lab time of the batch midpoint): :func:`counts_msg`, :func:`true_temper
 
 from typing import Any, Callable, Dict
 
-from nv_bridge.conversions import (judge_program, lab_time_msg, photon_counts_to_msg,
-                                   program_status_to_msg, ProgramVerdict)
+from nv_bridge.to_msg import (judge_program, lab_time_msg, photon_counts_to_msg,
+                              program_status_to_msg, ProgramVerdict)
 from nv_core.errors import NVCoreError
 from nv_core.parameters import ZERO_CELSIUS_K
 from nv_core.programs import PulseProgram

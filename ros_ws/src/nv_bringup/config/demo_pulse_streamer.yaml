@@ -13,20 +13,21 @@
 # limitations under the License.
 
 # nv-demo --backend pulse_streamer: the demo's scenario (demo.yaml, passed before this file) on
-# the Pulse Streamer driver with its doubles (transport double: the compiled sequences are
-# played by a fake device, the counts come from a simulated sample for what was played). nv-demo
-# gives the driver the scenario's true temperature (double_trajectory_waypoints) and time scale.
+# the Pulse Streamer driver on its simulated device (transport simulated: a simulated Pulse
+# Streamer plays the compiled sequences, the counts come from a simulated sample for what was
+# played). nv-demo gives the driver the scenario's true temperature
+# (simulated_trajectory_waypoints) and time scale.
 #
 # What a device needs that the paper's timing lacks: the localisation's first Ramsey stages put
 # pulse centres 16-33 ns apart (search range [300, 310] K), so the pulses are 10 ns (a 50 MHz
 # Rabi drive, a fast I/Q settle and hold), and the source (fixed at the resonance at 305 K)
 # reaches the search range by phase advance (max_detuning_hz 15 MHz: 0.3 of the Rabi frequency;
-# pulses at that offset from the carrier lose fidelity on a real rig, which the doubles do not
-# model: docs/pulse_streamer.md, section 4d).
+# pulses at that offset from the carrier lose fidelity on a real rig, which the simulated
+# device does not model: docs/pulse_streamer.md, section 4d).
 /**/nv_pulse_streamer:
   ros__parameters:
-    transport: "double"
-    double_seed: 11
+    transport: "simulated"
+    simulated_seed: 11
     rabi_frequency_hz: 50.0e+6
     iq_settle_s: 2.0e-9
     iq_hold_s: 2.0e-9

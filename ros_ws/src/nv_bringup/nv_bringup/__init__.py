@@ -12,4 +12,4 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""What starts the NV thermometry suite: its description, launch and parameter files, nv-suite, nv-demo."""
+"""Starting the NV thermometry suite: launch and parameter files, nv-suite, nv-demo."""

@@ -21,20 +21,25 @@ supervisor (``nv-suite``, :mod:`nv_bringup.supervisor`) both build their process
 
 One sensor stack, under one namespace (default ``/nv``):
 
-============ ============== ================ ======================================
-role         package        node name        does
-============ ============== ================ ======================================
-sequencer    nv_sequencer   nv_sequencer     chooses the pulse program, closes the loop
-sim_backend  nv_sim_backend nv_sim_backend   runs programs, publishes photon counts
-estimator    nv_estimator   nv_estimator     counts -> temperature + Fisher diagnostics
-recorder     nv_recording   nv_recorder      the namespace's topics -> rosbag2-layout bag
-============ ============== ================ ======================================
+============ ============== ================ ================ ==============================
+role         package        executable       node name        does
+============ ============== ================ ================ ==============================
+sequencer    nv_sequencer   nv-sequencer     nv_sequencer     chooses the pulse program,
+                                                              closes the loop
+sim_backend  nv_sim_backend nv-sim-backend   nv_sim_backend   runs programs, publishes
+                                                              photon counts
+estimator    nv_estimator   nv-estimator     nv_estimator     counts -> temperature +
+                                                              Fisher diagnostics
+recorder     nv_recording   nv-recorder      nv_recorder      the namespace's topics ->
+                                                              rosbag2-layout bag
+============ ============== ================ ================ ==============================
 
 :func:`stack` ``('pulse_streamer')`` puts the hardware backend (``nv_pulse_streamer``, a
-Swabian Pulse Streamer 8/2, or its doubles) in place of ``sim_backend``; it reads its rig's
-file ``nv_pulse_streamer/config/pulse_streamer.yaml`` before the suite's.
+Swabian Pulse Streamer 8/2, or its simulated device) in place of ``sim_backend``; it reads
+its rig's file ``nv_pulse_streamer/config/pulse_streamer.yaml`` before the suite's.
 
-The role is the executable's name (``ros2 run <package> <role>``). Every node reads the suite's
+``ros2 run <package> <executable>`` starts a node by hand; the role names it in the stack
+(the supervisor's process names, ``-P role:name=value``). Every node reads the suite's
 parameter file ``nv_bringup/config/nv_suite.yaml``, whose sections are keyed
 ``/**/<node name>`` so that one file serves every namespace; an extra file can target one
 sensor with a key ``/nv2/nv_sim_backend``. The recorder's ``namespace_filter`` is left at its
@@ -68,8 +73,11 @@ class NodeSpec:
 
     Attributes
     ----------
+    role
+        The node's role in the stack (``sequencer``, ``sim_backend``, ...): the name of its
+        process in the supervisor and of its overrides.
     package, executable
-        Where ``ros2 run <package> <executable>`` finds it; the executable is the node's role.
+        Where ``ros2 run <package> <executable>`` finds it.
     name
         The node's name: the key of its section in the parameter files.
     params_files
@@ -77,26 +85,26 @@ class NodeSpec:
 
     """
 
+    role: str
     package: str
     executable: str
     name: str
     params_files: Tuple[str, ...]
 
-    @property
-    def role(self) -> str:
-        """Return the node's role in the stack (its executable's name)."""
-        return self.executable
 
-
-SEQUENCER = NodeSpec('nv_sequencer', 'sequencer', 'nv_sequencer', (SUITE_PARAMS,))
-SIM_BACKEND = NodeSpec('nv_sim_backend', 'sim_backend', 'nv_sim_backend', (SUITE_PARAMS,))
-ESTIMATOR = NodeSpec('nv_estimator', 'estimator', 'nv_estimator', (SUITE_PARAMS,))
-RECORDER = NodeSpec('nv_recording', 'recorder', 'nv_recorder', (SUITE_PARAMS,))
+SEQUENCER = NodeSpec('sequencer', 'nv_sequencer', 'nv-sequencer', 'nv_sequencer',
+                     (SUITE_PARAMS,))
+SIM_BACKEND = NodeSpec('sim_backend', 'nv_sim_backend', 'nv-sim-backend', 'nv_sim_backend',
+                       (SUITE_PARAMS,))
+ESTIMATOR = NodeSpec('estimator', 'nv_estimator', 'nv-estimator', 'nv_estimator',
+                     (SUITE_PARAMS,))
+RECORDER = NodeSpec('recorder', 'nv_recording', 'nv-recorder', 'nv_recorder', (SUITE_PARAMS,))
 #: The nodes of one sensor stack.
 SUITE: Tuple[NodeSpec, ...] = (SEQUENCER, SIM_BACKEND, ESTIMATOR, RECORDER)
 #: The hardware backend (a Pulse Streamer 8/2), in place of the simulated one: its rig's
-#: configuration, then the suite's file (its ``transport`` chooses the device or the doubles).
-PULSE_STREAMER = NodeSpec('nv_pulse_streamer', 'pulse_streamer', 'nv_pulse_streamer',
+#: configuration, then the suite's file (its ``transport`` chooses the device or a simulated one).
+PULSE_STREAMER = NodeSpec('pulse_streamer', 'nv_pulse_streamer', 'nv-pulse-streamer',
+                          'nv_pulse_streamer',
                           ('nv_pulse_streamer/config/pulse_streamer.yaml', SUITE_PARAMS))
 #: The backends a stack can run on, by role.
 BACKENDS = {SIM_BACKEND.role: SIM_BACKEND, PULSE_STREAMER.role: PULSE_STREAMER}
@@ -110,7 +118,7 @@ def stack(backend: str = SIM_BACKEND.role) -> Tuple[NodeSpec, ...]:
 
 
 def spec(role: str) -> NodeSpec:
-    """Return the node of the suite (or the backend) whose role (executable) is ``role``."""
+    """Return the node of the suite (or the backend) whose role is ``role``."""
     for node in SUITE + (PULSE_STREAMER,):
         if node.role == role:
             return node

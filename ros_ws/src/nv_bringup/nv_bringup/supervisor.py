@@ -490,7 +490,8 @@ def _parser() -> argparse.ArgumentParser:
                         help='the backend of every stack: sim_backend (default) or '
                         'pulse_streamer (the Pulse Streamer driver: its config/'
                         'pulse_streamer.yaml, then the suite file; --param '
-                        'pulse_streamer:transport=double runs its doubles)')
+                        'pulse_streamer:transport=simulated runs it on a simulated '
+                        'device)')
     parser.add_argument('--params-file', type=Path, action='append', default=[],
                         help=f'extra parameter file for every node, after {suite.SUITE_PARAMS}'
                         ' (a key /nv2/nv_sim_backend targets one sensor); repeatable')

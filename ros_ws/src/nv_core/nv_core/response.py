@@ -17,8 +17,8 @@ Response of the NV qubit to temperature: z(T) = <sigma_z> and the analytic dz/dT
 
 One propagation engine, :func:`propagate`, evaluates every program of the suite: the Bloch
 vector r = (x, y, z) starts at the bright pole (0, 0, 1) and is propagated exactly through
-U_0, then d times through a free-evolution block followed by U_k (DESIGN.md, "Physics
-conventions"). The temperature derivative s = dr/dT is propagated alongside in forward mode,
+U_0, then d times through a free-evolution block followed by U_k (docs/physics.md,
+"Conventions"). The temperature derivative s = dr/dT is propagated alongside in forward mode,
 so dz/dT is exact (no finite differences). The engine broadcasts over temperatures,
 detunings of the drive and (optionally) sets of Euler angles. Everything else calls it:
 :func:`response` (one program, many temperatures), :func:`bloch_trajectory`, the forward pass

@@ -17,7 +17,7 @@ The estimator node: photon counts in, temperature estimates and Fisher diagnosti
 
 A thin node over the ROS-free :class:`nv_core.inference.TemperatureFilter` (posterior on an
 adaptive grid, drift, jumps) and :func:`nv_core.inference.diagnostics.fisher_diagnostics`.
-Every ``PhotonCounts`` batch is validated (:func:`nv_bridge.conversions.photon_counts_from_msg`:
+Every ``PhotonCounts`` batch is validated (:func:`nv_bridge.from_msg.photon_counts_from_msg`:
 the embedded program, the histogram against ``shots`` and ``total_photons``) and its
 histogram enters the filter under the embedded program, at the batch's lab time.
 
@@ -89,10 +89,11 @@ import time
 from typing import Any, Dict, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from nv_bridge.conversions import estimate_to_msg, lab_time_msg, photon_counts_from_msg
+from nv_bridge.from_msg import photon_counts_from_msg
 from nv_bridge.node_runtime import declare_parameters, health, parameter_values, \
     ParameterSpec, run_node
 from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, RESULTS_QOS
+from nv_bridge.to_msg import estimate_to_msg, lab_time_msg
 from nv_core.errors import NVCoreError
 from nv_core.inference.diagnostics import fisher_diagnostics, fisher_record
 from nv_core.parameters import ZERO_CELSIUS_K
@@ -105,7 +106,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Temperature
 
 #: Name of the executable (console script).
-PROGRAM = 'estimator'
+PROGRAM = 'nv-estimator'
 #: What the executable does (its ``--help``).
 DESCRIPTION = 'NV thermometry estimator node: <ns>/counts in, <ns>/estimate out.'
 #: Period of the ``/diagnostics`` messages [s] (wall clock).
@@ -302,7 +303,7 @@ class EstimatorNode(Node):
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    """Entry point of ``ros2 run nv_estimator estimator``."""
+    """Entry point of ``ros2 run nv_estimator nv-estimator``."""
     return run_node(EstimatorNode, program=PROGRAM, description=DESCRIPTION,
                     parameters=PARAMETERS, args=args)
 

@@ -13,17 +13,18 @@
 # limitations under the License.
 
 # Hardware configuration of a Pulse Streamer 8/2 NV set-up: a ROS 2 parameter file for
-#   ros2 run nv_pulse_streamer pulse_streamer --ros-args --params-file <this file>
+#   ros2 run nv_pulse_streamer nv-pulse-streamer --ros-args --params-file <this file>
 # read by the ROS-free compiler too (nv_pulse_streamer.config.load_config). Wiring,
 # calibration and what each value means: docs/pulse_streamer.md. Times in seconds, whole ns.
 /**:
   ros__parameters:
-    # The device (transport "device") or the doubles (transport "double": a dry run).
+    # The device (transport "device") or a simulated device and sample (transport "simulated":
+    # a dry run without hardware).
     address: "192.168.1.100"
     transport: "device"
     # The photon counter ("module:Class" of a nv_pulse_streamer.device.Counter, built as
     # Class(config)): your time tagger or DAQ adapter (docs/pulse_streamer.md, "The counter").
-    # Needed with transport "device"; unused by "double".
+    # Needed with transport "device"; unused by "simulated".
     counter_class: ""
     # Digital outputs 0..7 and analog outputs 0, 1 (the source's I and Q inputs).
     laser_channel: 0

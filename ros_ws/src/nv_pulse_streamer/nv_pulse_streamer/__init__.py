@@ -23,6 +23,7 @@ Hardware backend of the NV thermometry suite for a Swabian Pulse Streamer 8/2.
 - :mod:`~nv_pulse_streamer.device`: the transport (``PulseStreamer(ip)``), the counter
   interface and :class:`~nv_pulse_streamer.device.PulseStreamerBackend` (the backend
   interface of :mod:`nv_core.simulation`).
-- :mod:`~nv_pulse_streamer.doubles`: a transport and a counter that run without a device.
+- :mod:`~nv_pulse_streamer.simulated_device`: a simulated Pulse Streamer and counter (no
+  hardware).
 - :mod:`~nv_pulse_streamer.pulse_streamer_node`: the ``pulse_streamer`` node.
 """

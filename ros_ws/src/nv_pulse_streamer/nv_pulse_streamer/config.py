@@ -102,7 +102,7 @@ class HardwareConfig:
         Largest |f_mw - f_source| of a program realised by phase advance [Hz]. The pulses are
         played at the carrier, so they are detuned by up to this from a resonant drive: keep
         it well below ``rabi_frequency_hz`` (default 2 MHz, 0.2 f_Rabi: a pi pulse then
-        inverts ~96 %; the model and the doubles do not include this error).
+        inverts ~96 %; neither the model nor the simulated device includes this error).
     laser_mw_guard_s
         Least time between the laser and the microwaves at the sample [s] (the AOM's fall
         time; 0 allows back to back): the program's ``t_dead_s`` must cover it before the

@@ -28,8 +28,8 @@ The device is behind :class:`Transport` (:class:`PulseStreamerTransport`: ``Puls
 ``stream``, ``startNow``, ``hasFinished``, nothing else) and the photon counter behind
 :class:`Counter` (a time tagger or a DAQ counting clicks while the gate is high, one value per
 gate; the vendors' time-tagger software is not on PyPI, so a lab writes the few lines of its
-own, see the lab guide). :mod:`~nv_pulse_streamer.doubles` has one of each that need no
-device.
+own, see the lab guide). :mod:`~nv_pulse_streamer.simulated_device` simulates both (no
+device needed).
 """
 
 import abc

@@ -18,8 +18,8 @@ Read a compiled ``pulsestreamer.Sequence`` back: levels, windows and pulses as p
 The inverse of :mod:`~nv_pulse_streamer.compiler`, from nothing but ``getData()`` and the
 :class:`~nv_pulse_streamer.config.HardwareConfig`: the device rules of
 :func:`~nv_pulse_streamer.compiler.validate_sequence` are checked on it, the golden tests
-compare its edges with hand-computed ones, and the counter double
-(:mod:`~nv_pulse_streamer.doubles`) simulates the sample on :func:`played_program`, so a
+compare its edges with hand-computed ones, and the simulated counter
+(:mod:`~nv_pulse_streamer.simulated_device`) simulates the sample on :func:`played_program`, so a
 wrong compiler shows as wrong counts.
 
 Times are integer nanoseconds from the start of the sequence. *Programmed* times are where

@@ -28,15 +28,15 @@ the simulated backend (a sequencer and an estimator cannot tell them apart):
 - publishes ``counts`` (``nv_msgs_py/msg/PhotonCounts``), one per batch, carrying the program
   as played, the lab-time span (shots x the device's period; on the device a batch starts at
   the node's monotonic clock, so the time between batches counts as lab time, as it does for
-  the sample; with the doubles batches are contiguous, as in the simulated backend),
+  the sample; on the simulated device batches are contiguous, as in the simulated backend),
   ``batch_seq`` and ``backend_instance_id``
-- publishes ``/diagnostics`` once per second; with ``transport:=double`` also
+- publishes ``/diagnostics`` once per second; with ``transport:=simulated`` also
   ``sim/true_temperature`` (evaluation only, as the simulated backend)
 
 Batches: an accepted program replaces the armed one at the next batch boundary; each batch
 streams the compiled shot with ``n_runs`` = ``shots_per_batch`` (0: the program's shots), starts
 it, and is collected when the device reports it finished (the timer polls; the executor keeps
-serving programs meanwhile). A device or counter error (or a sequence the counter double cannot
+serving programs meanwhile). A device or counter error (or a sequence the simulated counter cannot
 simulate) stops the batches, is logged once and reported at ERROR on ``/diagnostics`` until a
 new program is accepted (which retries). On exit
 the device's outputs are set to 0 (laser and microwaves off).
@@ -47,11 +47,12 @@ the backend limits and interlock of the simulated backend (``max_depth``, ...,
 ``stretch_on_duty_violation``), ``shots_per_batch``, and:
 
 - ``transport``: ``'device'`` (the Pulse Streamer at ``address``, counts from the counter named
-  by ``counter_class``) or ``'double'`` (:mod:`nv_pulse_streamer.doubles`: a fake device and a
-  simulated sample at ``double_true_temperature_k`` + ``double_ramp_k_per_s`` t, or along
-  ``double_trajectory_waypoints`` (as the simulated backend's ``trajectory_waypoints``), seed
-  ``double_seed``, playing at ``double_time_scale`` lab seconds per wall second; a dry run of a
-  configuration and of the loop without hardware)
+  by ``counter_class``) or ``'simulated'`` (:mod:`nv_pulse_streamer.simulated_device`: a
+  simulated Pulse Streamer and a simulated sample at ``simulated_true_temperature_k`` +
+  ``simulated_ramp_k_per_s`` t, or along ``simulated_trajectory_waypoints`` (as the simulated
+  backend's ``trajectory_waypoints``), seed ``simulated_seed``, playing at
+  ``simulated_time_scale`` lab seconds per wall second; a dry run of a configuration and of the
+  loop without hardware)
 - ``counter_class``: ``'module:Class'`` of a :class:`nv_pulse_streamer.device.Counter`
   implementation, constructed as ``Class(config)`` (the lab's time tagger or DAQ adapter; the
   vendors' software is not on PyPI, see docs/pulse_streamer.md)
@@ -79,13 +80,14 @@ from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 from nv_pulse_streamer.config import HardwareConfig
 from nv_pulse_streamer.device import (Counter, played_text, PulseStreamerBackend,
                                       PulseStreamerTransport)
-from nv_pulse_streamer.doubles import FakePulseStreamer, make_sample, SimulatedCounter
 from nv_pulse_streamer.errors import DeviceError
+from nv_pulse_streamer.simulated_device import (make_sample, SimulatedCounter,
+                                                SimulatedPulseStreamer)
 from rclpy.node import Node
 from sensor_msgs.msg import Temperature
 
 #: Name of the executable (console script).
-PROGRAM = 'pulse_streamer'
+PROGRAM = 'nv-pulse-streamer'
 #: What the executable does (its ``--help``).
 DESCRIPTION = ('NV thermometry hardware backend for a Swabian Pulse Streamer 8/2: '
                '<ns>/program in, compiled and streamed, <ns>/counts out.')
@@ -93,7 +95,7 @@ DESCRIPTION = ('NV thermometry hardware backend for a Swabian Pulse Streamer 8/2
 TICK_S = 0.002
 #: Period of the ``/diagnostics`` messages [s].
 DIAGNOSTICS_PERIOD_S = 1.0
-TRANSPORTS = ('device', 'double')
+TRANSPORTS = ('device', 'simulated')
 
 #: One line per hardware configuration value (the ROS parameter descriptions).
 CONFIG_TEXT = {
@@ -133,26 +135,27 @@ PARAMETERS: Dict[str, ParameterSpec] = {
     for f in fields(HardwareConfig)}
 PARAMETERS.update({
     'transport': ParameterSpec('device', "'device' (the Pulse Streamer at address) or "
-                               "'double' (fake device and simulated sample: a dry run).",
+                               "'simulated' (simulated device and sample: a dry run).",
                                read_only=True),
     'counter_class': ParameterSpec('', "'module:Class' of the photon counter (a "
                                    'nv_pulse_streamer.device.Counter, built as Class(config)); '
                                    'needed with transport device.', read_only=True),
     **LIMIT_PARAMETERS,
     'shots_per_batch': SHOTS_PER_BATCH,
-    'double_true_temperature_k': ParameterSpec(
-        305.0, 'transport double: true temperature of the simulated sample at lab time 0 [K].',
+    'simulated_true_temperature_k': ParameterSpec(
+        305.0, 'transport simulated: true temperature of the simulated sample at lab time 0 [K].',
         (200.0, 400.0), read_only=True),
-    'double_ramp_k_per_s': ParameterSpec(
-        0.0, 'transport double: linear ramp of the true temperature [K/s].', (-100.0, 100.0),
+    'simulated_ramp_k_per_s': ParameterSpec(
+        0.0, 'transport simulated: linear ramp of the true temperature [K/s].',
+        (-100.0, 100.0), read_only=True),
+    'simulated_trajectory_waypoints': ParameterSpec(
+        [0.0], 'transport simulated: piecewise-linear true temperature t0, T0, t1, T1, ... '
+        "[s, K] (as the simulated backend's trajectory_waypoints; [0.0]: off).",
         read_only=True),
-    'double_trajectory_waypoints': ParameterSpec(
-        [0.0], 'transport double: piecewise-linear true temperature t0, T0, t1, T1, ... [s, '
-        "K] (as the simulated backend's trajectory_waypoints; [0.0]: off).", read_only=True),
-    'double_seed': ParameterSpec(0, 'transport double: seed of the simulated counts.',
-                                 (0, 2 ** 31 - 1), read_only=True),
-    'double_time_scale': ParameterSpec(
-        1.0, 'transport double: lab seconds per wall second (0: as fast as possible).',
+    'simulated_seed': ParameterSpec(0, 'transport simulated: seed of the simulated counts.',
+                                    (0, 2 ** 31 - 1), read_only=True),
+    'simulated_time_scale': ParameterSpec(
+        1.0, 'transport simulated: lab seconds per wall second (0: as fast as possible).',
         (0.0, 1e6), read_only=True),
 })
 
@@ -178,28 +181,28 @@ def load_counter(path: str, config: HardwareConfig) -> Counter:
     return counter
 
 
-def double_trajectory(values: Dict[str, Any]) -> TemperatureTrajectory:
-    """Return the true temperature of the doubles' sample (``transport:=double``)."""
-    waypoints = tuple(values['double_trajectory_waypoints'])
-    ramp = values['double_ramp_k_per_s']
+def simulated_trajectory(values: Dict[str, Any]) -> TemperatureTrajectory:
+    """Return the true temperature of the simulated sample (``transport:=simulated``)."""
+    waypoints = tuple(values['simulated_trajectory_waypoints'])
+    ramp = values['simulated_ramp_k_per_s']
     if waypoints != (0.0,):
         if ramp:
-            raise FieldError('double_ramp_k_per_s', 'expected 0 with '
-                             'double_trajectory_waypoints')
+            raise FieldError('simulated_ramp_k_per_s', 'expected 0 with '
+                             'simulated_trajectory_waypoints')
         try:
             return PiecewiseTrajectory.from_flat(waypoints)
         except FieldError as error:
-            raise FieldError('double_trajectory_waypoints', error.reason) from None
+            raise FieldError('simulated_trajectory_waypoints', error.reason) from None
     if ramp:
-        return make_trajectory('ramp', temperature_k=values['double_true_temperature_k'],
+        return make_trajectory('ramp', temperature_k=values['simulated_true_temperature_k'],
                                rate_k_per_s=ramp)
-    return make_trajectory('constant', temperature_k=values['double_true_temperature_k'])
+    return make_trajectory('constant', temperature_k=values['simulated_true_temperature_k'])
 
 
 def check_parameters(values: Dict[str, Any]) -> None:
     """Check the node's parameter values together (the ``declare_parameters`` check)."""
     build_config(values)
-    double_trajectory(values)
+    simulated_trajectory(values)
     build_limits(values)
     check_shots_per_batch(values)
     if values['transport'] not in TRANSPORTS:
@@ -221,11 +224,11 @@ class PulseStreamerNode(Node):
         super().__init__('nv_pulse_streamer', namespace='nv', **node_options)
         values = declare_parameters(self, PARAMETERS, check=check_parameters)
         config = build_config(values)
-        self._double = values['transport'] == 'double'
-        if self._double:
-            transport = FakePulseStreamer(time_scale=values['double_time_scale'])
-            sample = make_sample(double_trajectory(values),
-                                 np.random.default_rng(values['double_seed']))
+        self._simulated = values['transport'] == 'simulated'
+        if self._simulated:
+            transport = SimulatedPulseStreamer(time_scale=values['simulated_time_scale'])
+            sample = make_sample(simulated_trajectory(values),
+                                 np.random.default_rng(values['simulated_seed']))
             counter: Counter = SimulatedCounter(transport, sample, config)
         else:
             try:
@@ -236,7 +239,7 @@ class PulseStreamerNode(Node):
             transport = PulseStreamerTransport(config.address)
         self._backend = PulseStreamerBackend(
             config, transport, counter, limits=build_limits(values),
-            lab_clock=None if self._double else time.monotonic)
+            lab_clock=None if self._simulated else time.monotonic)
         self._shots_per_batch = values['shots_per_batch']
         self.instance_id = uuid.uuid4().hex
         self._frame_id = self.get_namespace().strip('/')
@@ -249,7 +252,7 @@ class PulseStreamerNode(Node):
         self._status_pub = self.create_publisher(ProgramStatus, 'program_status', STATUS_QOS)
         self._counts_pub = self.create_publisher(PhotonCounts, 'counts', COUNTS_QOS)
         self._true_pub = (self.create_publisher(Temperature, 'sim/true_temperature',
-                                                COUNTS_QOS) if self._double else None)
+                                                COUNTS_QOS) if self._simulated else None)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                       DEFAULT_QOS)
         self._program_sub = self.create_subscription(PulseProgramMsg, 'program',
@@ -260,7 +263,7 @@ class PulseStreamerNode(Node):
                                                     self._publish_diagnostics)
         self.get_logger().info(
             f'pulse_streamer started: instance {self.instance_id}, transport '
-            f'{values["transport"]}' + ('' if self._double else f' at {config.address}')
+            f'{values["transport"]}' + ('' if self._simulated else f' at {config.address}')
             + f', listening on {self._program_sub.topic_name}')
 
     def _on_program(self, msg: PulseProgramMsg) -> None:
@@ -286,7 +289,7 @@ class PulseStreamerNode(Node):
             if backend.armed is not None:
                 backend.start(self._shots_per_batch or None)
                 self._running_id = self._program_id
-        except NVCoreError as error:         # the device, the counter, a double's model
+        except NVCoreError as error:         # the device, the counter, the simulated sample
             backend.abandon()
             self._fault = str(error)
             self.get_logger().error(f'stopped: {error} (a new program retries)')
@@ -319,8 +322,8 @@ class PulseStreamerNode(Node):
             level = DiagnosticStatus.ERROR
             text = f'stopped: {self._fault}; {text}'
         text += f'; {self._desk.tally()}'
-        if self._double:
-            text += '; transport double (no hardware)'
+        if self._simulated:
+            text += '; transport simulated (no hardware)'
         self._diagnostics_pub.publish(health(self, level, text, 'nv_pulse_streamer'))
 
     def destroy_node(self) -> None:
@@ -335,7 +338,7 @@ class PulseStreamerNode(Node):
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    """Entry point of ``ros2 run nv_pulse_streamer pulse_streamer``."""
+    """Entry point of ``ros2 run nv_pulse_streamer nv-pulse-streamer``."""
     return run_node(PulseStreamerNode, program=PROGRAM, description=DESCRIPTION,
                     parameters=PARAMETERS, args=args, fatal_errors=(DeviceError,))
 

@@ -12,4 +12,4 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Recording and replay of the NV thermometry suite: recorder node, bag helpers, play, nv-replay."""
+"""Recording and replay of the NV thermometry suite: recorder, bag helpers, play, nv-replay."""

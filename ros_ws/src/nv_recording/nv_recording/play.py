@@ -15,7 +15,7 @@
 """
 The ``play`` executable: republish a recording on its topics, at the recorded pace or faster.
 
-``ros2 run nv_recording play --ros-args -p bag:=<dir>`` reads a bag in the rosbag2 layout (a
+``ros2 run nv_recording nv-bag-play --ros-args -p bag:=<dir>`` reads a bag in the rosbag2 layout (a
 directory with ``metadata.yaml`` and its ``.mcap`` files, or one bare ``.mcap`` file) with the
 ``mcap`` reader and publishes every message on its recorded topic, as the recorded CDR bytes
 (``Publisher.publish`` of the serialized data: nothing is decoded or encoded again), so that a
@@ -65,7 +65,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 import yaml
 
 #: Name of the executable (console script).
-PROGRAM = 'play'
+PROGRAM = 'nv-bag-play'
 #: What the executable does (its ``--help``).
 DESCRIPTION = ('Republish a recording (rosbag2 layout, MCAP) on its topics at the recorded '
                'pace x rate, as the recorded serialized bytes.')
@@ -457,7 +457,7 @@ def _play(node: PlayNode, executor: SingleThreadedExecutor, stop: threading.Even
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    """Entry point of ``ros2 run nv_recording play``: play the bag, then exit."""
+    """Entry point of ``ros2 run nv_recording nv-bag-play``: play the bag, then exit."""
     return run_node(PlayNode, program=PROGRAM, description=DESCRIPTION, parameters=PARAMETERS,
                     args=args, body=_play, fatal_errors=(PlayError, OSError))
 

@@ -74,7 +74,7 @@ from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 #: Name of the executable (console script).
-PROGRAM = 'recorder'
+PROGRAM = 'nv-recorder'
 #: What the executable does (its ``--help``).
 DESCRIPTION = ('NV thermometry recorder: every topic of the namespace and /diagnostics into a '
                'rosbag2-layout MCAP bag.')
@@ -567,7 +567,7 @@ def _hash_text(publishers: List[Any]) -> str:
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    """Entry point of ``ros2 run nv_recording recorder``."""
+    """Entry point of ``ros2 run nv_recording nv-recorder``."""
     return run_node(RecorderNode, program=PROGRAM, description=DESCRIPTION,
                     parameters=PARAMETERS, args=args)
 

@@ -98,7 +98,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Temperature
 
 #: Name of the executable (console script).
-PROGRAM = 'sim_backend'
+PROGRAM = 'nv-sim-backend'
 #: What the executable does (its ``--help``).
 DESCRIPTION = 'NV thermometry simulated backend node: <ns>/program in, <ns>/counts out.'
 
@@ -380,7 +380,7 @@ class SimBackendNode(Node):
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    """Entry point of ``ros2 run nv_sim_backend sim_backend``."""
+    """Entry point of ``ros2 run nv_sim_backend nv-sim-backend``."""
     return run_node(SimBackendNode, program=PROGRAM, description=DESCRIPTION,
                     parameters=PARAMETERS, args=args)
 

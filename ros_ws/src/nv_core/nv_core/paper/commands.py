@@ -15,11 +15,12 @@
 """
 The verbs of ``nv-core-paper``: argument parser, one function per subcommand, ``run()``.
 
-The arguments and the JSON output are a contract (README "Reproducing the paper"). Tables go
-to stdout, progress bars and log messages to stderr; an :class:`~nv_core.errors.NVCoreError`
-(bad input, or a failed step of ``all``) is reported as one line on stderr with exit code 2.
-Import this module through :func:`nv_core.paper.cli.main`, which limits the BLAS threads
-before numpy is loaded.
+The arguments and the JSON output are a contract (docs/physics.md, "Reproducing the paper").
+Tables go to stdout, progress bars and log messages to stderr; an
+:class:`~nv_core.errors.NVCoreError` (bad input, or a failed step of ``all``) is reported as one
+line on stderr with exit code 2.
+Run it through :func:`nv_core.paper.cli.main`, which limits BLAS to one thread first
+(:mod:`nv_core.threads`).
 """
 
 import argparse

@@ -169,9 +169,9 @@ D2_CLOSED_FORM_GAP = Printed('5e-4', 'sec:analytic-d2')
 
 # ------------------------------------------------------------ known deviations
 #: Printed numbers this implementation does NOT reproduce to half a unit of the last digit
-#: (found, investigated, not resolved; README "Reproducing the paper"): key -> (tolerance the
-#: tests use instead, our value, short reason). Keys are (table, row, column) as the tests
-#: address them.
+#: (found, investigated, not resolved; docs/physics.md, "Reproducing the paper"): key ->
+#: (tolerance the tests use instead, our value, short reason). Keys are (table, row, column)
+#: as the tests address them.
 KNOWN_DEVIATIONS = {
     # Table summary d = 5: we get 12.50481 (G_chi 1.21775 matches the printed 1.218); the
     # printed 12.51 needs >= 12.505. 16 restarts reach the optimum to 1e-9 (reliability
@@ -187,7 +187,7 @@ KNOWN_DEVIATIONS = {
     ('mechanism', 'd=2 t=1.5T2*: numerical optimum chi'): (0.001, 11.10156, 'converged'),
     # t_eff table, d = 10 at t = 10 T2*: 2.9276 against 2.92 (the other three rows agree to
     # half a unit). Probably set-dependent at long t (many sets are equally optimal,
-    # DESIGN.md); not verified: one unit.
+    # docs/physics.md); not verified: one unit.
     ('mechanism', 'd=10 t=10T2*: t_eff'): (0.01, 2.92763, 'probably set-dependent'),
     # Table robustness d = 5, T2* - 10 %: 0.89757 against 0.897 (the same for every optimal
     # set we find, to 1e-10): one unit.
@@ -210,6 +210,6 @@ REGRESSION_PINS = {
     # Best F_C^(z) at d = 3, t = 2 T2* to 7 digits (the paper prints 143.6).
     'best_fisher_d3_t2': (143.6109, 1e-5),
     # Eq. d2-closed with T2(305 K) = T2* / 1.00045 against the numerical d = 2 optimum
-    # (DESIGN.md, notes for reproducing): relative gap below this bound.
+    # (docs/physics.md, "Notes for reproducing the paper"): relative gap below this bound.
     'd2_closed_form_t2_of_t_gap': (0.0, 4e-5),
 }

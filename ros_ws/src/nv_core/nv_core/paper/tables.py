@@ -16,8 +16,8 @@
 The paper's tables as pure functions of a :class:`~nv_core.paper.runner.Study`.
 
 Each function returns rows (plain dicts, the JSON/CSV output of the CLI); their keys are a
-contract (README "Reproducing the paper"). The paper's own values of the ``mechanism`` rows
-come from :mod:`nv_core.paper.reference`.
+contract (docs/physics.md, "Reproducing the paper"). The paper's own values of the
+``mechanism`` rows come from :mod:`nv_core.paper.reference`.
 """
 
 import math

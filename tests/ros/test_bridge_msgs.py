@@ -13,12 +13,12 @@
 # limitations under the License.
 
 """
-nv_bridge's conversions of all five message types: dict <-> message <-> CDR, and duck typing.
+All five message types through nv_bridge (from_msg, to_msg): dict <-> message <-> CDR, duck types.
 
 Messages decoded from an MCAP file by ``mcap_ros2`` are plain objects with attributes (arrays as
 lists, tuples, ``array.array`` or numpy arrays); :func:`_duck` builds such objects from a real
 message, and they must convert exactly as the message does. The msg -> dict half
-(``nv_bridge.records``) must work in a process where rclpy and the message packages cannot be
+(``nv_bridge.from_msg``) must work in a process where rclpy and the message packages cannot be
 imported at all.
 """
 
@@ -30,10 +30,9 @@ import textwrap
 import types
 
 import numpy as np
-from nv_bridge import conversions, records
-from nv_bridge.conversions import (ConversionError, dict_to_msg, MESSAGE_CLASSES, msg_to_dict,
-                                   photon_counts_from_msg, photon_counts_to_msg,
-                                   program_to_msg)
+from nv_bridge import from_msg, to_msg
+from nv_bridge.from_msg import ConversionError, msg_to_dict, photon_counts_from_msg
+from nv_bridge.to_msg import dict_to_msg, MESSAGE_CLASSES, photon_counts_to_msg, program_to_msg
 from nv_core.errors import FieldError, HistogramError, NVCoreError, ProgramError
 from nv_core.programs import PROGRAM_FIELDS, qsp, ramsey
 from nv_msgs_py.msg import FisherDiagnostics, ProgramStatus, TemperatureEstimate
@@ -85,11 +84,11 @@ def _status_msg():
 
 
 MESSAGES = [
-    pytest.param(records.PULSE_PROGRAM, _program_msg, id='PulseProgram'),
-    pytest.param(records.PHOTON_COUNTS, _counts_msg, id='PhotonCounts'),
-    pytest.param(records.TEMPERATURE_ESTIMATE, _estimate_msg, id='TemperatureEstimate'),
-    pytest.param(records.FISHER_DIAGNOSTICS, _fisher_msg, id='FisherDiagnostics'),
-    pytest.param(records.PROGRAM_STATUS, _status_msg, id='ProgramStatus'),
+    pytest.param(from_msg.PULSE_PROGRAM, _program_msg, id='PulseProgram'),
+    pytest.param(from_msg.PHOTON_COUNTS, _counts_msg, id='PhotonCounts'),
+    pytest.param(from_msg.TEMPERATURE_ESTIMATE, _estimate_msg, id='TemperatureEstimate'),
+    pytest.param(from_msg.FISHER_DIAGNOSTICS, _fisher_msg, id='FisherDiagnostics'),
+    pytest.param(from_msg.PROGRAM_STATUS, _status_msg, id='ProgramStatus'),
 ]
 ARRAY_STYLES = [
     pytest.param(list, id='list'),
@@ -121,15 +120,15 @@ def _same(a, b):
 class TestAllFiveTypes:
 
     def test_every_type_is_covered(self):
-        assert sorted(records.MSG_TO_DICT) == sorted(conversions.DICT_TO_MSG) == sorted(
-            records.MESSAGE_FIELDS) == sorted(MESSAGE_CLASSES)
+        assert sorted(from_msg.MSG_TO_DICT) == sorted(to_msg.DICT_TO_MSG) == sorted(
+            from_msg.MESSAGE_FIELDS) == sorted(MESSAGE_CLASSES)
         assert len(MESSAGE_CLASSES) == 5
 
-    @pytest.mark.parametrize('type_name', sorted(records.MESSAGE_FIELDS))
+    @pytest.mark.parametrize('type_name', sorted(from_msg.MESSAGE_FIELDS))
     def test_field_table_is_the_message_definition(self, type_name):
-        assert dict(records.MESSAGE_FIELDS[type_name]) == \
+        assert dict(from_msg.MESSAGE_FIELDS[type_name]) == \
             MESSAGE_CLASSES[type_name].get_fields_and_field_types()
-        assert [n for n, _ in records.MESSAGE_FIELDS[type_name]] == \
+        assert [n for n, _ in from_msg.MESSAGE_FIELDS[type_name]] == \
             list(MESSAGE_CLASSES[type_name].get_fields_and_field_types())
 
     @pytest.mark.parametrize('type_name, make', MESSAGES)
@@ -150,13 +149,13 @@ class TestAllFiveTypes:
         assert _same(msg_to_dict(type_name, _duck(msg, style)), msg_to_dict(type_name, msg))
 
     def test_program_dict_has_the_core_keys(self):
-        data = msg_to_dict(records.PULSE_PROGRAM, _program_msg())
+        data = msg_to_dict(from_msg.PULSE_PROGRAM, _program_msg())
         assert tuple(data['program']) == PROGRAM_FIELDS
         assert data['program_id'] == 'lock/qsp-d2'
         assert data['program']['euler_rad'][2] == [0.7, 0.8, 0.9]
 
     def test_counts_embed_the_program_record(self):
-        data = msg_to_dict(records.PHOTON_COUNTS, _counts_msg())
+        data = msg_to_dict(from_msg.PHOTON_COUNTS, _counts_msg())
         assert data['program']['header']['stamp_ns'] == 5 * 10 ** 9 + 456_789
         assert data['program']['program'] == ramsey(1e-6, shots=10).to_dict()
         assert (data['shots'], data['count_histogram'], data['total_photons']) == \
@@ -172,24 +171,24 @@ class TestErrors:
 
     def test_errors_sit_under_the_core_root(self):
         assert issubclass(ConversionError, FieldError)
-        assert issubclass(records.ProgramConversionError, ProgramError)
+        assert issubclass(from_msg.ProgramConversionError, ProgramError)
         assert issubclass(ConversionError, NVCoreError)
 
     def test_missing_attribute_names_the_field(self):
         duck = _duck(_estimate_msg())
         del duck.mode_k
         with pytest.raises(ConversionError) as info:
-            msg_to_dict(records.TEMPERATURE_ESTIMATE, duck)
+            msg_to_dict(from_msg.TEMPERATURE_ESTIMATE, duck)
         assert info.value.field == 'mode_k'
 
     @pytest.mark.parametrize('type_name, make, field, value', [
-        pytest.param(records.TEMPERATURE_ESTIMATE, _estimate_msg, 'modes', 2 ** 32,
+        pytest.param(from_msg.TEMPERATURE_ESTIMATE, _estimate_msg, 'modes', 2 ** 32,
                      id='modes-beyond-uint32'),
-        pytest.param(records.TEMPERATURE_ESTIMATE, _estimate_msg, 'main_mode_probability',
+        pytest.param(from_msg.TEMPERATURE_ESTIMATE, _estimate_msg, 'main_mode_probability',
                      None, id='main-mode-probability-none'),
-        pytest.param(records.FISHER_DIAGNOSTICS, _fisher_msg, 'efficiency', '0.9',
+        pytest.param(from_msg.FISHER_DIAGNOSTICS, _fisher_msg, 'efficiency', '0.9',
                      id='efficiency-text'),
-        pytest.param(records.FISHER_DIAGNOSTICS, _fisher_msg, 'shots_used', -1,
+        pytest.param(from_msg.FISHER_DIAGNOSTICS, _fisher_msg, 'shots_used', -1,
                      id='shots-used-negative'),
     ])
     def test_bad_value_of_an_estimator_field(self, type_name, make, field, value):
@@ -203,21 +202,21 @@ class TestErrors:
         duck = _duck(_fisher_msg())
         duck.duty_cycle = '0.3'
         with pytest.raises(ConversionError) as info:
-            msg_to_dict(records.FISHER_DIAGNOSTICS, duck)
+            msg_to_dict(from_msg.FISHER_DIAGNOSTICS, duck)
         assert info.value.field == 'duty_cycle'
 
     def test_dict_with_an_unknown_key(self):
-        data = msg_to_dict(records.PROGRAM_STATUS, _status_msg())
+        data = msg_to_dict(from_msg.PROGRAM_STATUS, _status_msg())
         data['colour'] = 'blue'
         with pytest.raises(ConversionError) as info:
-            dict_to_msg(records.PROGRAM_STATUS, data)
+            dict_to_msg(from_msg.PROGRAM_STATUS, data)
         assert info.value.field == 'colour'
 
     def test_negative_count_for_a_uint64(self):
-        data = msg_to_dict(records.PHOTON_COUNTS, _counts_msg())
+        data = msg_to_dict(from_msg.PHOTON_COUNTS, _counts_msg())
         data['count_histogram'] = [7, -2, 1]
         with pytest.raises(ConversionError) as info:
-            dict_to_msg(records.PHOTON_COUNTS, data)
+            dict_to_msg(from_msg.PHOTON_COUNTS, data)
         assert info.value.field == 'count_histogram[1]'
 
 
@@ -264,13 +263,13 @@ ROS_FREE_SCRIPT = textwrap.dedent("""
     for name in BLOCKED:
         sys.modules[name] = None          # any import of them raises ImportError
     try:
-        import nv_bridge.conversions      # noqa: F401 (needs the message classes)
+        import nv_bridge.to_msg      # noqa: F401 (needs the message classes)
     except ImportError:
         blocked = True
     else:
         blocked = False
 
-    from nv_bridge import records
+    from nv_bridge import from_msg
 
     def ns(**kw):
         return types.SimpleNamespace(**kw)
@@ -284,14 +283,14 @@ ROS_FREE_SCRIPT = textwrap.dedent("""
     counts = ns(header=header, program=program, backend_instance_id='b1', batch_seq=0, shots=3,
                 count_histogram=[2, 1], total_photons=1, lab_time_start_s=0.0,
                 lab_time_end_s=1e-5)
-    out = {name: records.msg_to_dict(name, msg) for name, msg in (
-        (records.PULSE_PROGRAM, program), (records.PHOTON_COUNTS, counts))}
-    out['valid'] = records.program_from_msg(program).shots
-    out['batch'] = records.photon_counts_from_msg(counts).histogram.tolist()
+    out = {name: from_msg.msg_to_dict(name, msg) for name, msg in (
+        (from_msg.PULSE_PROGRAM, program), (from_msg.PHOTON_COUNTS, counts))}
+    out['valid'] = from_msg.program_from_msg(program).shots
+    out['batch'] = from_msg.photon_counts_from_msg(counts).histogram.tolist()
     program.t_init_s = 0.0
     try:
-        records.program_from_msg(program)
-    except records.ProgramConversionError as error:
+        from_msg.program_from_msg(program)
+    except from_msg.ProgramConversionError as error:
         out['unset'] = error.field
     out['blocked'] = blocked
     out['ros_loaded'] = sorted(n for n in BLOCKED if sys.modules.get(n) is not None)
@@ -306,14 +305,14 @@ def test_records_work_without_rclpy_and_the_messages():
     out = json.loads(done.stdout)
     assert out['blocked'] is True            # the block works: the ROS half cannot load
     assert out['ros_loaded'] == []
-    assert out[records.PULSE_PROGRAM]['program']['euler_rad'][1][1] == 1.5707963267948966
-    assert out[records.PHOTON_COUNTS]['count_histogram'] == [2, 1]
+    assert out[from_msg.PULSE_PROGRAM]['program']['euler_rad'][1][1] == 1.5707963267948966
+    assert out[from_msg.PHOTON_COUNTS]['count_histogram'] == [2, 1]
     assert (out['valid'], out['batch'], out['unset']) == (3, [2, 1], 't_init_s')
 
 
 @pytest.mark.parametrize('lab_s', [0.0, 1e-9, 0.5, 1.0 - 4e-10, 3.25, 86_400.123456789])
 def test_lab_time_msg_is_rclpy_time(lab_s):
-    from nv_bridge.conversions import lab_time_msg
+    from nv_bridge.to_msg import lab_time_msg
     from rclpy.time import Time
 
     msg = lab_time_msg(lab_s)
@@ -328,9 +327,9 @@ def test_estimate_to_msg_carries_every_field_of_the_summary():
     posterior = TemperatureFilter()
     posterior.update(ramsey(1e-6, 1.5), np.array([900, 80, 20]))
     summary = posterior.summary()
-    msg = conversions.estimate_to_msg(summary)
-    for name in conversions.ESTIMATE_FIELDS:
+    msg = to_msg.estimate_to_msg(summary)
+    for name in to_msg.ESTIMATE_FIELDS:
         assert getattr(msg, name) == getattr(summary, name), name
     # Every field of the message but the header comes from the summary.
     fields = set(TemperatureEstimate.get_fields_and_field_types()) - {'header'}
-    assert fields == set(conversions.ESTIMATE_FIELDS)
+    assert fields == set(to_msg.ESTIMATE_FIELDS)

@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-The closed loop on the driver's doubles converges as it does on the simulated backend.
+The closed loop on the driver's simulated device converges as on the simulated backend.
 
 ROS-free and seeded (deterministic): the sequencer's controller
 (:class:`nv_core.closed_loop.LoopController`) and the estimator's filter
@@ -21,8 +21,8 @@ ROS-free and seeded (deterministic): the sequencer's controller
 (tests/ros/test_pulse_streamer_node.py: a QSP d = 3 target with 10 ns pulses, search range
 [300, 310] K, truth 305.3 K) for 80 batches of 20000 shots, once on
 :class:`nv_core.simulation.SimulatedSensor` and once on
-:class:`nv_pulse_streamer.device.PulseStreamerBackend` with the fake device and the counter
-double (every program compiled, streamed, decoded, simulated). Over 40 seeds the final
+:class:`nv_pulse_streamer.device.PulseStreamerBackend` with the simulated Pulse Streamer and
+counter (every program compiled, streamed, decoded, simulated). Over 40 seeds the final
 z-scores (mean - truth) / std have mean 0 and spread 1 on both (the posterior is honest:
 no bias from compiling), and the final widths agree.
 """
@@ -36,7 +36,8 @@ from nv_core.library import build_program
 from nv_core.simulation import BackendLimits, make_trajectory, SimulatedSensor
 from nv_pulse_streamer.config import HardwareConfig
 from nv_pulse_streamer.device import PulseStreamerBackend
-from nv_pulse_streamer.doubles import FakePulseStreamer, make_sample, SimulatedCounter
+from nv_pulse_streamer.simulated_device import (make_sample, SimulatedCounter,
+                                                SimulatedPulseStreamer)
 import pytest
 
 TRUE_K = 305.3
@@ -51,10 +52,10 @@ def run_loop(backend_kind, seed):
     """Return (z-score, std, batches until tracking) of one loop run."""
     trajectory = make_trajectory('constant', temperature_k=TRUE_K)
     rng = np.random.default_rng(seed)
-    if backend_kind == 'simulated':
+    if backend_kind == 'sim_backend':
         backend = SimulatedSensor(trajectory, rng, limits=NO_RATE_LIMIT)
     else:
-        device = FakePulseStreamer()
+        device = SimulatedPulseStreamer()
         counter = SimulatedCounter(device, make_sample(trajectory, rng), CONFIG)
         backend = PulseStreamerBackend(CONFIG, device, counter, limits=NO_RATE_LIMIT)
     target = build_program('qsp', depth=3, shots=20000, t_p_s=10e-9)
@@ -79,10 +80,10 @@ def run_loop(backend_kind, seed):
 @pytest.fixture(scope='module')
 def runs():
     return {kind: np.array([run_loop(kind, seed) for seed in SEEDS], dtype=float)
-            for kind in ('simulated', 'pulse_streamer')}
+            for kind in ('sim_backend', 'pulse_streamer')}
 
 
-@pytest.mark.parametrize('kind', ['simulated', 'pulse_streamer'])
+@pytest.mark.parametrize('kind', ['sim_backend', 'pulse_streamer'])
 def test_the_final_estimates_are_unbiased_and_honest(runs, kind):
     z = runs[kind][:, 0]
     assert abs(z.mean()) < 3.5 / math.sqrt(len(z)), z.mean()        # no bias
@@ -91,7 +92,7 @@ def test_the_final_estimates_are_unbiased_and_honest(runs, kind):
 
 
 def test_the_driver_loop_is_as_precise_and_as_fast_as_the_simulated_one(runs):
-    simulated, driver = runs['simulated'], runs['pulse_streamer']
+    simulated, driver = runs['sim_backend'], runs['pulse_streamer']
     assert np.median(driver[:, 1]) == pytest.approx(np.median(simulated[:, 1]), rel=0.1)
     assert np.all(np.isfinite(driver[:, 2]))                          # every run tracked
     # Batches until the hand-over (the ladder takes 18 or 22 on both).

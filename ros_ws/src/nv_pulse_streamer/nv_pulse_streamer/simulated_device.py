@@ -13,16 +13,16 @@
 # limitations under the License.
 
 """
-Doubles of the device and the counter: the backend without hardware.
+A simulated device and counter: the backend without hardware.
 
-:class:`FakePulseStreamer` keeps what was streamed and "plays" it on a clock (immediately, or
+:class:`SimulatedPulseStreamer` keeps what was streamed and "plays" it on a clock (immediately, or
 in real time scaled by ``time_scale``). :class:`SimulatedCounter` is wired to it as a time
 tagger is to the device's gate and sync outputs: it reads the streamed sequence back
 (:func:`~nv_pulse_streamer.played.decode`, :func:`~nv_pulse_streamer.played.played_program`:
 the pulses' phases, angles and times as the device would output them) and returns the photon
 counts that nv_core's simulated sensor gives for that sequence at the true temperature. The
 counts are thus as right as the compiler: a wrong phase, angle or spacing in the sequence
-gives wrong physics downstream. Used by the tests and by the node's ``transport:=double``
+gives wrong physics downstream. Used by the tests and by the node's ``transport:=simulated``
 (a dry run of a configuration).
 """
 
@@ -39,9 +39,9 @@ from .errors import CompileError, DeviceError
 from .played import decode, played_program
 
 
-class FakePulseStreamer(Transport):
+class SimulatedPulseStreamer(Transport):
     """
-    Transport double: records ``stream`` calls and finishes after the streamed time.
+    Simulated Pulse Streamer: records ``stream`` calls and finishes after the streamed time.
 
     ``time_scale`` s: a batch of N runs of a T ns sequence finishes N T 1e-9 / s wall seconds
     after ``start_now`` (0: at once). ``fail`` set to ``'stream'``, ``'start_now'`` or
@@ -62,7 +62,7 @@ class FakePulseStreamer(Transport):
 
     def _maybe_fail(self, what: str) -> None:
         if self.fail == what:
-            raise DeviceError(f'fake Pulse Streamer: {what} failed (device unreachable)')
+            raise DeviceError(f'simulated Pulse Streamer: {what} failed (device unreachable)')
 
     def stream(self, sequence, n_runs: int) -> None:
         """Keep ``sequence`` and ``n_runs``."""
@@ -75,7 +75,7 @@ class FakePulseStreamer(Transport):
         """Start the kept sequence on the clock."""
         self._maybe_fail('start_now')
         if self.sequence is None:
-            raise DeviceError('fake Pulse Streamer: start_now before stream')
+            raise DeviceError('simulated Pulse Streamer: start_now before stream')
         self.started_at = self._clock()
 
     def has_finished(self) -> bool:
@@ -95,14 +95,14 @@ class FakePulseStreamer(Transport):
 
 class SimulatedCounter(Counter):
     """
-    Counter double: the counts of a simulated NV sample for what the fake device streamed.
+    Simulated counter: the counts of a simulated NV sample for what the simulated device plays.
 
     ``sensor`` is a :class:`nv_core.simulation.SimulatedSensor` (its trajectory is the true
     temperature, its lab time advances with the shots); its limits must admit every program
     (:func:`make_sample` builds one).
     """
 
-    def __init__(self, transport: FakePulseStreamer, sensor: SimulatedSensor,
+    def __init__(self, transport: SimulatedPulseStreamer, sensor: SimulatedSensor,
                  config: HardwareConfig) -> None:
         self.transport = transport
         self.sensor = sensor
@@ -112,7 +112,7 @@ class SimulatedCounter(Counter):
         self.last_batch: Optional[Batch] = None
 
     def start(self, shots: int) -> None:
-        """Arm the sample with the sequence the fake device holds."""
+        """Arm the sample with the sequence the simulated device holds."""
         sequence = self.transport.sequence
         if sequence is None:
             raise DeviceError('simulated counter: nothing streamed')

@@ -20,7 +20,7 @@ access only, so a message of the generated Python classes, a message decoded fro
 by ``mcap_ros2`` (plain objects whose arrays may be lists, tuples, ``array.array`` or numpy
 arrays, whose headers have ``.stamp.sec`` and ``.stamp.nanosec``) or any object with the same
 attributes converts through the same code. The other direction (dict -> message) needs the
-message classes and lives in :mod:`nv_bridge.conversions`, which re-exports everything here.
+message classes and lives in :mod:`nv_bridge.to_msg`.
 
 The dict form of each of the five ``nv_msgs_py`` types is the message's fields by name, with
 

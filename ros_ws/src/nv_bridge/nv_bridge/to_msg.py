@@ -17,15 +17,15 @@ Conversions between nv_core values, plain dicts and the five ``nv_msgs_py`` mess
 
 The one place where the suite's values meet their wire form; every node uses it, and so would a
 hardware driver speaking the same topics. Message -> dict (and the validation of a received
-program or batch) is duck-typed and ROS-free: it lives in :mod:`nv_bridge.records` (imported
-by the MCAP replay without rclpy) and is re-exported here. This module adds the direction that
-needs the message classes: dict or nv_core value -> message.
+program or batch) is duck-typed and ROS-free: it lives in :mod:`nv_bridge.from_msg` (imported
+by the MCAP replay without rclpy). This module holds the direction that needs the message
+classes: dict or nv_core value -> message.
 
 In a ``PulseProgram`` message the angles are stored column-wise, as three float64 arrays
 ``alpha_rad``, ``beta_rad`` and ``gamma_rad`` of length ``depth + 1``: ``euler_rad[k] ==
 [alpha_rad[k], beta_rad[k], gamma_rad[k]]``. The dict -> message functions check types and
 shapes only; a received program is validated by :func:`program_from_msg` (the wire rules of
-:data:`nv_bridge.records.UNSET_IF_ZERO`, then nv_core's).
+:data:`nv_bridge.from_msg.UNSET_IF_ZERO`, then nv_core's).
 """
 
 from typing import Any, Callable, Dict, Mapping, NamedTuple, Optional
@@ -33,13 +33,10 @@ from typing import Any, Callable, Dict, Mapping, NamedTuple, Optional
 from builtin_interfaces.msg import Time as TimeMsg
 import numpy as np
 
-from nv_bridge.records import (  # noqa: F401 (re-exported)
-    ANGLE_COLUMNS, ConversionError, CountBatch, FISHER_DIAGNOSTICS,
-    fisher_diagnostics_msg_to_dict, header_to_dict, MESSAGE_FIELDS, MSG_TO_DICT, msg_to_dict,
-    PHOTON_COUNTS, photon_counts_from_msg, photon_counts_msg_to_dict, program_from_msg,
-    program_msg_to_dict, PROGRAM_STATUS, program_status_msg_to_dict, ProgramConversionError,
-    PULSE_PROGRAM, pulse_program_msg_to_dict, read_value, TEMPERATURE_ESTIMATE,
-    temperature_estimate_msg_to_dict, UNSET_IF_ZERO)
+from nv_bridge.from_msg import (
+    ANGLE_COLUMNS, ConversionError, FISHER_DIAGNOSTICS, MESSAGE_FIELDS, PHOTON_COUNTS,
+    program_from_msg, PROGRAM_STATUS, ProgramConversionError, PULSE_PROGRAM, read_value,
+    TEMPERATURE_ESTIMATE)
 from nv_core.errors import NVCoreError
 from nv_core.photons import validate_histogram
 from nv_core.programs import PROGRAM_FIELDS, PulseProgram
@@ -62,7 +59,7 @@ def lab_time_msg(lab_s: float) -> TimeMsg:
     return TimeMsg(sec=ns // _NS_PER_S, nanosec=ns % _NS_PER_S)
 
 
-#: Message class of each type name of :data:`nv_bridge.records.MESSAGE_FIELDS`.
+#: Message class of each type name of :data:`nv_bridge.from_msg.MESSAGE_FIELDS`.
 MESSAGE_CLASSES = {
     PULSE_PROGRAM: PulseProgramMsg,
     PHOTON_COUNTS: PhotonCounts,
@@ -168,7 +165,7 @@ def program_dict_to_msg(program: Mapping[str, Any], *, program_id: str = '',
 
 def pulse_program_dict_to_msg(data: Mapping[str, Any], *,
                               msg: Optional[PulseProgramMsg] = None) -> PulseProgramMsg:
-    """Message of the dict form of :func:`nv_bridge.records.pulse_program_msg_to_dict`."""
+    """Message of the dict form of :func:`nv_bridge.from_msg.pulse_program_msg_to_dict`."""
     _check_keys(data, ('header', 'program_id', 'content_hash', 'program'))
     msg = program_dict_to_msg(data['program'], program_id=data['program_id'],
                               content_hash=data['content_hash'], msg=msg)
@@ -230,27 +227,27 @@ def program_status_to_msg(program_msg: Any, verdict: ProgramVerdict,
 # ------------------------------------------------------------------------- other messages
 def photon_counts_dict_to_msg(data: Mapping[str, Any], *,
                               msg: Optional[PhotonCounts] = None) -> PhotonCounts:
-    """Message of the dict form of :func:`nv_bridge.records.photon_counts_msg_to_dict`."""
+    """Message of the dict form of :func:`nv_bridge.from_msg.photon_counts_msg_to_dict`."""
     return _fill(PhotonCounts() if msg is None else msg, PHOTON_COUNTS, data)
 
 
 def temperature_estimate_dict_to_msg(data: Mapping[str, Any], *,
                                      msg: Optional[TemperatureEstimate] = None
                                      ) -> TemperatureEstimate:
-    """Message of the dict form of :func:`nv_bridge.records.temperature_estimate_msg_to_dict`."""
+    """Message of the dict form of :func:`nv_bridge.from_msg.temperature_estimate_msg_to_dict`."""
     return _fill(TemperatureEstimate() if msg is None else msg, TEMPERATURE_ESTIMATE, data)
 
 
 def fisher_diagnostics_dict_to_msg(data: Mapping[str, Any], *,
                                    msg: Optional[FisherDiagnostics] = None
                                    ) -> FisherDiagnostics:
-    """Message of the dict form of :func:`nv_bridge.records.fisher_diagnostics_msg_to_dict`."""
+    """Message of the dict form of :func:`nv_bridge.from_msg.fisher_diagnostics_msg_to_dict`."""
     return _fill(FisherDiagnostics() if msg is None else msg, FISHER_DIAGNOSTICS, data)
 
 
 def program_status_dict_to_msg(data: Mapping[str, Any], *,
                                msg: Optional[ProgramStatus] = None) -> ProgramStatus:
-    """Message of the dict form of :func:`nv_bridge.records.program_status_msg_to_dict`."""
+    """Message of the dict form of :func:`nv_bridge.from_msg.program_status_msg_to_dict`."""
     return _fill(ProgramStatus() if msg is None else msg, PROGRAM_STATUS, data)
 
 
