@@ -136,8 +136,8 @@ class TestThePackages:
         assert python_files('nv_bridge')
         assert violations('nv_bridge', set(NODE_PACKAGES)) == []
 
-    def test_bridge_records_import_nothing_of_ros(self):
-        source = (SRC / 'nv_bridge' / 'nv_bridge' / 'records.py').read_text(encoding='utf-8')
+    def test_bridge_from_msg_imports_nothing_of_ros(self):
+        source = (SRC / 'nv_bridge' / 'nv_bridge' / 'from_msg.py').read_text(encoding='utf-8')
         assert forbidden_imports(source, set(ROS_MODULES) - {'nv_bridge'}) == []
 
     def test_core_imports_nothing_of_ros(self):
@@ -179,7 +179,7 @@ class TestTheChecker:
         assert found == [f'fake.py:{line} imports nv_sequencer']
 
     @pytest.mark.parametrize('source', [
-        pytest.param('from nv_bridge.conversions import program_to_msg\n', id='bridge'),
+        pytest.param('from nv_bridge.to_msg import program_to_msg\n', id='bridge'),
         pytest.param('import nv_sequencer_tools\n', id='longer-name'),
         pytest.param('from . import nv_sequencer\n', id='relative'),
         pytest.param('text = "import nv_sequencer"\n', id='string'),
