@@ -134,7 +134,7 @@ class TestDepthTwoClosedForm:
         _check(('d2', 'closed form gap'), gap, reference.D2_CLOSED_FORM_GAP)
 
     def test_gap_closes_with_t2_of_305k(self, d2_numeric):
-        # DESIGN.md: with T2(305 K) in the closed form they agree to ~4e-5 (here: 3e-6).
+        # docs/physics.md: with T2(305 K) in the closed form they agree to ~4e-5 (here: 3e-6).
         closed = analysis.d2_closed_form_chi(1.5 * T2STAR, temperature_k=T0)
         np.testing.assert_allclose(closed, d2_numeric.chi_per_k, rtol=4e-5)
 

@@ -98,7 +98,7 @@ class TestEntryParams:
         _table(OTHER).save(path)
         entry = AngleTable.load(path).lookup(2, 1.5)
         assert entry.params == OTHER
-        # before the fix the drive was resonant for the default parameters: chi 3.3 /K
+        # a drive resonant for the default parameters instead would give chi 3.3 /K
         np.testing.assert_allclose(_chi(entry, OTHER), entry.chi_per_k, rtol=1e-9)
 
     def test_program_carries_the_table_frequency(self):

@@ -33,10 +33,11 @@ import pytest
 
 US = 1e-6
 
-# Regression pins: values computed by the code BEFORE the propagation engine (issue 6:
-# response._apply_free / the 7x7 path of response(), BlockModel, control._batch_response,
-# analysis.detuned_response, each written separately), at commit 82a61f0. They are our own
-# numbers, not the paper's; the engine reproduces them to rounding (observed <= 3e-15).
+# Regression pins: values computed by independent implementations that predate the
+# propagation engine (a free-evolution map applied step by step, the 7x7 derivative path,
+# the block model, a batched response and a detuned response, each written separately).
+# They are our own numbers, not the paper's; the engine reproduces them to rounding
+# (observed <= 3e-15).
 PIN_RTOL = 1e-13
 PIN_ATOL = 1e-14
 PINS = {

@@ -485,7 +485,7 @@ class TestLimits:
         assert sensor.arm(RAMSEY).program == RAMSEY
 
     def test_below_one_program_per_second_one_per_period(self):
-        # 0.25 programs/s: one program within any 4 s (it used to accept none at all).
+        # 0.25 programs/s: one program within any 4 s (not none at all).
         now = [10.0]
         sensor = sensor_at(305.0, 0, limits=BackendLimits(max_programs_per_s=0.25),
                            clock=lambda: now[0])
