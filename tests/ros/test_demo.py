@@ -129,8 +129,10 @@ def test_scenario_on_the_pulse_streamer_driver_and_its_simulated_device(ros_doma
 
 def test_comparison_gains_against_the_paper(ros_domain, tmp_path):
     path = tmp_path / 'compare.json'
+    # Three pairs: the standard error comes from the spread of the segments of each kind, and
+    # from two segments (one degree of freedom) it is itself too uncertain to bound anything.
     run_demo(ros_domain, tmp_path, '--compare', '--settings', 'fast_readout,slow_readout',
-             '--pairs', '2', '--segment-batches', '30', '--json', str(path), timeout=170)
+             '--pairs', '3', '--segment-batches', '30', '--json', str(path), timeout=240)
     result = json.loads(path.read_text())
     for row in result['settings']:
         # The acceptance (5 %), widened by two standard errors of this short run.

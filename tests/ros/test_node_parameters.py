@@ -73,11 +73,11 @@ def test_every_wrong_type_is_an_invalid_parameter(executable, name, value, ros_c
 
 
 @pytest.mark.parametrize('executable, name, value', [
-    pytest.param('sequencer', 'shots', 0, id='sequencer-shots'),
-    pytest.param('sequencer', 'period_s', 0.0, id='sequencer-period'),
-    pytest.param('sim_backend', 'true_temperature_k', 1000.0, id='backend-temperature'),
-    pytest.param('sim_backend', 'seed', -1, id='backend-seed'),
-    pytest.param('estimator', 'credible_level', 1.5, id='estimator-credible-level'),
+    pytest.param('nv-sequencer', 'shots', 0, id='sequencer-shots'),
+    pytest.param('nv-sequencer', 'period_s', 0.0, id='sequencer-period'),
+    pytest.param('nv-sim-backend', 'true_temperature_k', 1000.0, id='backend-temperature'),
+    pytest.param('nv-sim-backend', 'seed', -1, id='backend-seed'),
+    pytest.param('nv-estimator', 'credible_level', 1.5, id='estimator-credible-level'),
 ])
 def test_out_of_range_is_an_invalid_parameter(executable, name, value, ros_context):
     with pytest.raises(InvalidParameterError) as info:
