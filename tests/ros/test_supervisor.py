@@ -31,7 +31,7 @@ import sys
 import time
 
 from ament_index_python.packages import get_package_prefix
-from mcap_read import topic_counts
+from mcap_read import stream_read_mcap, topic_counts
 from nv_bridge.qos import RESULTS_QOS
 from nv_bringup import suite
 from nv_bringup.supervisor import parse_param, suite_commands, Supervisor
@@ -130,6 +130,15 @@ def metadata_counts(bag: Path) -> dict:
             for t in info['topics_with_message_count'] if t['message_count']}
 
 
+def streamed_topics(bag_dir: Path) -> set:
+    """Return the topics with at least one message in the chunks written so far."""
+    topics = set()
+    for path in sorted(Path(bag_dir).glob('*.mcap*')):
+        streamed = stream_read_mcap(path)
+        topics |= {streamed.channels[m.channel_id].topic for m in streamed.messages}
+    return topics
+
+
 def kill_and_wait(run: SuiteRun, name: str) -> None:
     """SIGKILL a node of the suite; wait until the supervisor reports it and restarts it."""
     pid = run.pid(name)
@@ -150,12 +159,11 @@ class TestSuiteRuns:
             run.wait_for_log(rf'^\[nv/{role}\] \[INFO\] \[\d+\.\d+\] \[nv\.nv_{role}\]: ')
         ros_probe.wait_for_publishers('/nv/program')
         assert ros_probe.node.count_publishers('/nv/program') == 1
-        # The recorder discovers topics every 0.5 s: stop only after it has matched the
-        # estimator's and the backend's topics and more estimates have come since.
-        for topic in ('/nv/estimate', '/nv/counts'):
-            run.wait_for_log(rf'^\[nv/recorder\] .*matched {topic} \(')
-        ros_probe.wait_for_messages(estimates, len(estimates) + 3, timeout=TIMEOUT_S,
-                                    what='estimates after the recorder matched')
+        # The recorder discovers topics every 0.5 s: stop only after its written chunks hold
+        # the sequencer's, the estimator's and the backend's topics.
+        topics = {'/nv/program', '/nv/estimate', '/nv/counts'}
+        ros_probe.spin_until(lambda: topics <= streamed_topics(tmp_path / 'rec' / 'nv'),
+                             what=f'{sorted(topics)} in the bag')
         assert run.popen.poll() is None
         assert run.stop(signal.SIGINT) == 0, run.log()
         out = run.log()
@@ -197,9 +205,10 @@ class TestNodeDeaths:
         restarted = '[supervisor] restarted nv/recorder'
         run.wait_for_log(r'^\[nv/recorder\] .*recording /nv/\* and /diagnostics to '
                          + re.escape(str(record / 'nv.1')), after=restarted)
-        run.wait_for_log(r'^\[nv/recorder\] .*matched /nv/estimate ', after=restarted)
-        ros_probe.wait_for_messages(estimates, len(estimates) + 3, timeout=TIMEOUT_S,
-                                    what='estimates while the new recorder records')
+        # It matches the new estimator (a killed one's publisher may linger in the graph):
+        # wait until its written chunks hold an estimate.
+        ros_probe.spin_until(lambda: '/nv/estimate' in streamed_topics(record / 'nv.1'),
+                             what='an estimate in the new bag')
         assert run.popen.poll() is None
         assert run.stop() == 1, run.log()                    # a death is a fault
         out = run.log()
