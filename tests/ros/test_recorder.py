@@ -145,6 +145,19 @@ def _tail(recorded, seen):
     assert recorded[len(recorded) - len(seen):] == seen
 
 
+def _joined_latched(recorded, seen):
+    # The recorder subscribes to /nv/program when discovery shows the sequencer's publisher
+    # and the publisher (keep last 1) hands a late joiner only its current program: while
+    # the sequencer changes programs every few hundred ms (localisation), the recorder and the
+    # probe may each join at a different program. From where each joined, nothing is lost:
+    # the program numbers ('<reason>/<n>') run on without a gap to the same last program.
+    numbers = [int(program_id.rsplit('/', 1)[1]) for program_id in recorded]
+    assert numbers == list(range(numbers[0], numbers[0] + len(numbers))), recorded
+    assert recorded[-1] == seen[-1]
+    overlap = min(len(recorded), len(seen))
+    assert recorded[-overlap:] == seen[-overlap:]
+
+
 def _read_rosbags(bag_dir):
     """Deserialise every message with rosbags' AnyReader on the bag directory."""
     decoded = collections.defaultdict(list)
@@ -207,8 +220,8 @@ def test_a_closed_loop_run_is_recorded_and_read_by_three_readers(ros_processes, 
     assert metadata['message_count'] == sum(counts.values())
     for name, count in expected.items():
         assert counts[name] == count, name
-    _tail([m.program_id for m in decoded['/nv/program']],
-          [m.program_id for m in inboxes['/nv/program'].messages])
+    _joined_latched([m.program_id for m in decoded['/nv/program']],
+                    [m.program_id for m in inboxes['/nv/program'].messages])
     _tail([m.program_id for m in decoded['/nv/program_status']],
           [m.program_id for m in inboxes['/nv/program_status'].messages])
     assert counts['/diagnostics'] > 0
