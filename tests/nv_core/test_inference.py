@@ -388,6 +388,61 @@ def test_without_the_jump_check_a_step_is_not_recovered():
     assert not any(inside[50 + RECOVERY_BATCHES:70])
 
 
+def test_the_log_evidence_of_the_batches_is_the_marginal_likelihood():
+    # The chain rule: the batches' log evidence, summed, is log of the prior-averaged
+    # likelihood of all of them (the Bayes factor's two terms are such sums), here on a
+    # wide prior where the grid refines several times, against a fine brute-force grid.
+    program = STEP_PROGRAM.replace(shots=2000)
+    s = sensor(program, 7)
+    filt = TemperatureFilter(*STEP_PRIOR)
+    histograms = [s.run().histogram for _ in range(40)]
+    total = sum(filt.update(program, h).log_evidence for h in histograms)
+    x = np.linspace(*STEP_PRIOR, 400_001)
+    z = np.clip(response(program, x).z, -1.0, 1.0)
+    log_l = sum(log_likelihood(h, z) for h in histograms)
+    top = float(log_l.max())
+    brute = top + math.log(float(np.mean(np.exp(log_l - top))))
+    assert math.isclose(total, brute, abs_tol=1e-3)
+
+
+def false_suspicions(seed, **options):
+    # A constant truth, a trigger lowered to h = 3 (a suspected jump every ~60 batches):
+    # every suspicion is false. Return (suspicions, widenings, largest log Bayes factor).
+    program = STEP_PROGRAM.replace(shots=2000)
+    s = sensor(program, [43, seed])
+    filt = TemperatureFilter(*STEP_PRIOR, jump_threshold=3.0, **options)
+    suspicions, widened, top, testing = 0, 0, -math.inf, False
+    for _ in range(1500):
+        report = filt.update(program, s.run().histogram)
+        under_test = not math.isnan(report.jump_log_bayes_factor)
+        suspicions += under_test and not testing
+        testing = under_test and not report.widened
+        widened += report.widened
+        if under_test:
+            top = max(top, report.jump_log_bayes_factor)
+    return suspicions, widened, top
+
+
+def test_the_bayes_factor_throws_out_false_suspicions():
+    # With the default b = ln 10^8 none of the ~10 false suspicions widens (their largest
+    # log Bayes factors are 4-5); with b = 0 (widen whenever the jump model is the likelier:
+    # the CUSUM alone, nearly) each of them does.
+    suspicions, widened, top = false_suspicions(0)
+    assert suspicions >= 5 and widened == 0
+    assert top < filter_module.DEFAULT_LOG_BAYES_FACTOR
+    _, widened_at_zero, _ = false_suspicions(0, jump_log_bayes_factor=0.0)
+    assert widened_at_zero >= 1
+
+
+def test_the_report_carries_no_bayes_factor_without_a_suspicion():
+    program = STEP_PROGRAM.replace(shots=2000)
+    s = sensor(program, 3)
+    filt = TemperatureFilter(*STEP_PRIOR)
+    reports = [filt.update(program, s.run().histogram) for _ in range(20)]
+    assert all(math.isnan(r.jump_log_bayes_factor) and math.isfinite(r.log_evidence)
+               for r in reports)
+
+
 # ------------------------------------------------------------------------ bad input
 def test_bad_batches_are_rejected_and_leave_the_filter_unchanged():
     program = qsp_program(10_000)
@@ -420,6 +475,8 @@ def test_bad_batches_are_rejected_and_leave_the_filter_unchanged():
     pytest.param({'drift_k2_per_s': -1.0}, id='negative-drift'),
     pytest.param({'credible_level': 1.0}, id='level-1'),
     pytest.param({'jump_batches': 0}, id='jump-batches-0'),
+    pytest.param({'jump_log_bayes_factor': -1.0}, id='negative-bayes-factor'),
+    pytest.param({'jump_log_bayes_factor': float('nan')}, id='nan-bayes-factor'),
     pytest.param({'params': 'paper'}, id='params'),
 ])
 def test_bad_options_are_rejected(kwargs):

@@ -201,9 +201,10 @@ class EstimatorNode(Node):
         if report.widened:
             self._widened += 1
             self.get_logger().warning(
-                f'batch {msg.batch_seq}: the posterior could not explain the last '
-                f'{self._filter.jump_batches} batches; widened back to the prior '
-                f'({self._widened} times so far)')
+                f'batch {msg.batch_seq}: a jump of the temperature (log Bayes factor '
+                f'{report.jump_log_bayes_factor:.1f} >= '
+                f'{self._filter.jump_log_bayes_factor:.1f} over no jump); widened back to '
+                f'the prior with the batches since the jump ({self._widened} times so far)')
         end = float(msg.lab_time_end_s)
         if self._due(end):
             self._last_published_lab = end

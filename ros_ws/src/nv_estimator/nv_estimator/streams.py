@@ -56,8 +56,9 @@ ESTIMATOR_SETTINGS: Dict[str, Setting] = {
         '2 D dt of lab time [K^2/s] (0: constant temperature).', (0.0, 100.0)),
     'credible_level': Setting(0.95, 'Probability mass of the reported credible interval.',
                               (0.5, 0.9999)),
-    'jump_batches': Setting(2, 'Consecutive batches flagged by the predictive check before '
-                            'the filter widens back to its prior.', (1, 1000)),
+    'jump_batches': Setting(2, 'Consecutive batches flagged by the predictive check that '
+                            'make a suspected jump (a Bayes factor of the jump model then '
+                            'decides whether the filter widens back to its prior).', (1, 1000)),
     'publish_period_s': Setting(
         0.0, 'Least lab time between two publications of estimate, temperature and fisher '
         '[s] (0: every batch).', (0.0, 1e6)),

@@ -37,8 +37,9 @@ The posterior lives on an adaptive grid (:mod:`nv_core.inference.grid`: segments
 cluster of probability, refined until every batch is resolved), diffuses between batches
 under the random-walk drift (:mod:`nv_core.inference.drift`, with the Cramér-Rao bound of the
 random walk), and each batch is first checked for a jump of the temperature
-(:mod:`nv_core.inference.jump`: a CUSUM of its predictive z-score; after a jump the filter
-widens back to its prior and replays the evidence). :mod:`nv_core.inference.summary` gives
+(:mod:`nv_core.inference.jump`: a CUSUM of its predictive z-score raises a suspicion, a
+Bayes factor of the jump model against the no-jump model decides; after a jump the filter
+widens back to its prior with the evidence of the jump). :mod:`nv_core.inference.summary` gives
 the summary's mathematics (credible interval, mode, modes). The efficiency of the summary is
 the Cramér-Rao variance 1 / J over the posterior variance, J the sum over the batches used of
 shots x photon Fisher information at the posterior mean (D = 0) or the random-walk recursion
@@ -58,7 +59,7 @@ from nv_core.inference.drift import (diffuse, faded_information, FISHER_MEMO_SIZ
                                      FISHER_REFRESH_SD, recommended_drift_k2_per_s)
 from nv_core.inference.grid import (cell_masses, Cluster, find_clusters, Grid, ideal_layout,
                                     interpolate, LOG_TAIL, too_coarse, touches_edge)
-from nv_core.inference.jump import JumpCheck, predictive_z
+from nv_core.inference.jump import DEFAULT_LOG_BAYES_FACTOR, JumpCheck, predictive_z
 from nv_core.inference.summary import count_modes, mode, PosteriorSummary, quantile
 from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
 from nv_core.photons import (fisher_photon_exact, log_count_probabilities, mean_photons,
@@ -89,6 +90,10 @@ class UpdateReport:
     widened: bool
     regridded: bool
     cache_hit: bool
+    #: The batch's log evidence log p(h | earlier batches) under the filter before it.
+    log_evidence: float = math.nan
+    #: log Bayes factor of the jump hypothesis after this batch (nan: none under test).
+    jump_log_bayes_factor: float = math.nan
 
 
 @dataclass
@@ -116,8 +121,11 @@ class TemperatureFilter:
     params
         Sensor parameters (the model of the sample and of the readout).
     jump_threshold, jump_slack, jump_batches
-        CUSUM threshold h, slack k, and flagged batches before widening
+        CUSUM threshold h, slack k, and flagged batches in a row that make a suspected jump
         (:mod:`nv_core.inference.jump`).
+    jump_log_bayes_factor
+        log Bayes factor b of the jump model over the no-jump model at which the filter
+        widens: at most e^-b false widenings per batch (default ln 10^8).
 
     """
 
@@ -125,7 +133,8 @@ class TemperatureFilter:
                  grid_points: int = DEFAULT_GRID_POINTS, drift_k2_per_s: float = 0.0,
                  credible_level: float = 0.95, params: NVParameters = DEFAULT_PARAMETERS,
                  jump_threshold: float = 10.0, jump_slack: float = 0.5,
-                 jump_batches: int = 2) -> None:
+                 jump_batches: int = 2,
+                 jump_log_bayes_factor: float = DEFAULT_LOG_BAYES_FACTOR) -> None:
         low = _real('prior_low_k', prior_low_k)
         high = _real('prior_high_k', prior_high_k)
         if not 0.0 < low < high:
@@ -151,6 +160,9 @@ class TemperatureFilter:
         if isinstance(jump_batches, bool) or not isinstance(jump_batches, numbers.Integral) \
                 or jump_batches < 1:
             raise OptionError(f'jump_batches: expected an integer >= 1, got {jump_batches!r}')
+        bayes = _real('jump_log_bayes_factor', jump_log_bayes_factor)
+        if bayes < 0.0:
+            raise OptionError(f'jump_log_bayes_factor: expected >= 0, got {bayes!r}')
         self.prior_low_k, self.prior_high_k = low, high
         self.grid_points = int(grid_points)
         self.drift_k2_per_s = drift
@@ -158,6 +170,7 @@ class TemperatureFilter:
         self.params = params
         self.jump_threshold, self.jump_slack = threshold, slack
         self.jump_batches = int(jump_batches)
+        self.jump_log_bayes_factor = bayes
         self._k_cut = photon_cutoff(params)
         #: Per program (content hash): (temperature [K], photon Fisher information per shot).
         self._fisher_memo: 'OrderedDict[str, Tuple[float, float]]' = OrderedDict()
@@ -176,6 +189,8 @@ class TemperatureFilter:
         self._drift_information = 0.0
         self._last_hash = ''
         self._jumps = JumpCheck(self.jump_threshold, self.jump_slack, self.jump_batches)
+        #: The jump hypothesis under test: (its filter, the CUSUM side, log Bayes factor).
+        self._hypothesis: Optional[Tuple['TemperatureFilter', int, float]] = None
         self._summary: Optional[PosteriorSummary] = None
 
     def _set_grid(self, grid: Grid, log_p: np.ndarray) -> None:
@@ -267,21 +282,37 @@ class TemperatureFilter:
         dt = 0.0 if self._last_end is None else end - self._last_end
         if dt < 0.0:                     # the clock went back (a restarted backend)
             dt = float(span)
+        batch = (program, h, float(span), end)
         self._summary = None
         self._diffuse(dt)
         table, hit = self._table(program, h.size - 1)
         z_score = predictive_z(h, self._mass(), table.mean_count, table.var_count)
-        flagged, jump = self._jumps.step(z_score, (program, h, float(span), end))
-        regridded = self._absorb(program, h, table)
+        regridded, log_evidence = self._absorb(program, h, table)
         self._account(program, shots, float(span), dt)
         self._last_end = end
-        widened = False
-        if jump:
-            self._widen()
-            widened = regridded = True
+        flagged, suspected = self._jumps.step(z_score, log_evidence, batch)
         regridded = self._maybe_regrid() or regridded
+        bayes = self._test_jump(suspected, batch, log_evidence)
+        widened = bayes >= self.jump_log_bayes_factor
+        if widened:
+            self._adopt_hypothesis()
+            regridded = True
         return UpdateReport(shots=shots, predictive_z=z_score, flagged=flagged,
-                            widened=widened, regridded=regridded, cache_hit=hit)
+                            widened=widened, regridded=regridded, cache_hit=hit,
+                            log_evidence=log_evidence, jump_log_bayes_factor=bayes)
+
+    def _ingest(self, batch: Tuple[PulseProgram, np.ndarray, float, float]) -> float:
+        # One batch into the posterior, without the jump check; return its log evidence.
+        program, h, span, end = batch
+        self._summary = None
+        dt = 0.0 if self._last_end is None else max(0.0, end - self._last_end)
+        self._diffuse(dt)
+        table, _ = self._table(program, h.size - 1)
+        _, log_evidence = self._absorb(program, h, table)
+        self._account(program, int(h.sum()), span, dt)
+        self._last_end = end
+        self._maybe_regrid()
+        return log_evidence
 
     def _account(self, program: PulseProgram, shots: int, span: float, dt: float) -> None:
         key = program.content_hash()
@@ -299,24 +330,26 @@ class TemperatureFilter:
         used = np.flatnonzero(h)
         return h[used].astype(float) @ table.log_p[used]
 
-    def _absorb(self, program: PulseProgram, h: np.ndarray, table: _Table) -> bool:
+    def _absorb(self, program: PulseProgram, h: np.ndarray, table: _Table
+                ) -> Tuple[bool, float]:
         # Add the batch's log-likelihood. If the posterior is then too narrow for the grid,
         # evaluate the batch again, exactly, on a finer grid around it (the previous
         # posterior, which that grid resolved, interpolated onto it), until resolved.
+        # Return (refined, the batch's log evidence on the grid that resolved it).
         prior_grid, prior_log_p = self._grid, self._log_p
-        log_p = prior_log_p + self._log_likelihood(h, table)
+        before, log_p = prior_log_p, prior_log_p + self._log_likelihood(h, table)
         self._log_p = log_p - log_p.max()
         refined = False
         for _ in range(20):
             if not self._too_coarse():
                 break
             grid = self._ideal_grid()
-            log_p = interpolate(prior_grid, prior_log_p, grid)
+            before = interpolate(prior_grid, prior_log_p, grid)
             fine, _ = self._table(program, h.size - 1, grid)
-            log_p = log_p + self._log_likelihood(h, fine)
+            log_p = before + self._log_likelihood(h, fine)
             self._set_grid(grid, log_p - log_p.max())
             refined = True
-        return refined
+        return refined, _log_evidence(self._grid.w, before, log_p)
 
     # ------------------------------------------------------------------- grid
     def _clusters(self) -> List[Cluster]:
@@ -397,19 +430,44 @@ class TemperatureFilter:
         return fisher
 
     # ------------------------------------------------------------------- jump
-    def _widen(self) -> None:
-        # Back to the prior, then the batches of the excursion that revealed the jump.
-        replay = self._jumps.replay_batches()
-        self.reset()
-        for program, h, span, end in replay:
-            self._summary = None
-            dt = 0.0 if self._last_end is None else max(0.0, end - self._last_end)
-            self._diffuse(dt)
-            table, _ = self._table(program, h.size - 1)
-            self._absorb(program, h, table)
-            self._account(program, int(h.sum()), span, dt)
-            self._last_end = end
-            self._maybe_regrid()
+    def _test_jump(self, suspected: bool, batch: Tuple[PulseProgram, np.ndarray, float, float],
+                   log_evidence: float) -> float:
+        # The jump hypothesis (:mod:`nv_core.inference.jump`): started at a suspected jump
+        # (a filter from the prior replays the excursion's batches), fed every batch while
+        # the excursion lasts; return its log Bayes factor (nan: no hypothesis under test).
+        if self._hypothesis is None:
+            if not suspected:
+                return math.nan
+            replay, no_jump = self._jumps.replay_batches()
+            hypothesis = self._fresh()
+            jump = sum(hypothesis._ingest(item) for item in replay)
+            self._hypothesis = (hypothesis, self._jumps.side(), jump - no_jump)
+        else:
+            hypothesis, side, bayes = self._hypothesis
+            if not self._jumps.in_excursion(side):
+                self._hypothesis = None
+                return math.nan
+            self._hypothesis = (hypothesis, side,
+                                bayes + hypothesis._ingest(batch) - log_evidence)
+        return self._hypothesis[2]
+
+    def _fresh(self) -> 'TemperatureFilter':
+        # A filter at the prior with this one's settings (and its memo of Fisher values).
+        fresh = TemperatureFilter(
+            self.prior_low_k, self.prior_high_k, grid_points=self.grid_points,
+            drift_k2_per_s=self.drift_k2_per_s, credible_level=self.credible_level,
+            params=self.params, jump_threshold=self.jump_threshold,
+            jump_slack=self.jump_slack, jump_batches=self.jump_batches,
+            jump_log_bayes_factor=self.jump_log_bayes_factor)
+        fresh._fisher_memo = self._fisher_memo
+        return fresh
+
+    def _adopt_hypothesis(self) -> None:
+        # Widen: the jump hypothesis's posterior (the prior and the batches since the jump)
+        # becomes the filter's, with a new jump check.
+        hypothesis = self._hypothesis[0]
+        self.__dict__.update(hypothesis.__dict__)
+        self._summary = None
 
     # ---------------------------------------------------------------- summary
     def summary(self) -> PosteriorSummary:
@@ -443,3 +501,12 @@ class TemperatureFilter:
             lab_time_used_s=self._lab_used, fisher_information_k2=fisher,
             cramer_rao_variance_k2=crv, posterior_variance_k2=var, efficiency=eff,
             content_hash=self._last_hash)
+
+
+def _log_evidence(w: np.ndarray, before: np.ndarray, after: np.ndarray) -> float:
+    """Return log(sum_i w_i e^after_i / sum_i w_i e^before_i): a batch's log evidence."""
+    log_w = np.log(w)
+    a, b = after + log_w, before + log_w
+    a_max, b_max = float(a.max()), float(b.max())
+    return (a_max + math.log(float(np.exp(a - a_max).sum()))
+            - b_max - math.log(float(np.exp(b - b_max).sum())))

@@ -201,7 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
     est.add_argument('--grid-points', type=int, help='points of the grid')
     est.add_argument('--drift-k2-per-s', type=float, help='random-walk diffusion [K^2/s]')
     est.add_argument('--credible-level', type=float, help='credible-interval probability')
-    est.add_argument('--jump-batches', type=int, help='flagged batches before widening')
+    est.add_argument('--jump-batches', type=int, help='flagged batches that make a suspected jump')
     est.add_argument('--publish-period-s', type=float,
                      help='least lab time between two estimates [s] (0: every batch)')
     est.add_argument('--out', help='CSV file of the replayed estimate of every batch')
