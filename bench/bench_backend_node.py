@@ -52,7 +52,9 @@ WARMUP_S = 2.0
 WINDOW_S = 5.0
 AIM_BATCHES_PER_S = 1000.0
 DOMAIN_ID = os.environ.get('NV_BENCH_DOMAIN', '97')
-BACKEND_ARGS = ['-p', 'time_scale:=0.0', '-p', 'random_walk_k2_per_s:=0.01', '-p', 'seed:=1']
+#: The backend runs this benchmark's programs (its node, below, is the sender).
+BACKEND_ARGS = ['-p', 'time_scale:=0.0', '-p', 'random_walk_k2_per_s:=0.01', '-p', 'seed:=1',
+                '-p', 'program_sources:=[/nv_bench_backend_node]']
 
 
 class Counter:

@@ -101,8 +101,9 @@ MAX_STEPS = 10
 #: Pre-built batches of the feed (cycled; batch_seq and lab times set at each publish).
 PREBUILT = 2000
 ESTIMATOR_NAME = '/nv/nv_estimator'
+#: The backend runs the programs of the benchmark's node (``nv_bench_estimator_node``).
 BACKEND_ARGS = ['-p', 'time_scale:=0.0', '-p', f'true_temperature_k:={TRUE_K}',
-                '-p', 'seed:=1']
+                '-p', 'seed:=1', '-p', 'program_sources:=[/nv_bench_estimator_node]']
 ESTIMATOR_ARGS = ['-p', f'prior_low_k:={PRIOR_K[0]}', '-p', f'prior_high_k:={PRIOR_K[1]}']
 
 

@@ -21,7 +21,8 @@ The packages' import rules, read from their source (ast), so that nodes meet onl
   treats a recorded stream as the node treats a live one); nothing else of nv_estimator.
 - nv_bringup starts every node (it is the only package whose package.xml depends on all of
   them) and imports none of them.
-- nv_bridge imports no node package.
+- nv_bridge imports no node package; its ``from_msg`` (MCAP replay) and ``program_sources``
+  (the trust rules) import nothing of ROS.
 - nv_core imports nothing of ROS (rclpy, the message packages, nv_bridge).
 
 Every ``.py`` file of a package is parsed, its launch file and tests included; imports inside
@@ -136,8 +137,9 @@ class TestThePackages:
         assert python_files('nv_bridge')
         assert violations('nv_bridge', set(NODE_PACKAGES)) == []
 
-    def test_bridge_from_msg_imports_nothing_of_ros(self):
-        source = (SRC / 'nv_bridge' / 'nv_bridge' / 'from_msg.py').read_text(encoding='utf-8')
+    @pytest.mark.parametrize('module', ['from_msg.py', 'program_sources.py'])
+    def test_bridge_ros_free_modules_import_nothing_of_ros(self, module):
+        source = (SRC / 'nv_bridge' / 'nv_bridge' / module).read_text(encoding='utf-8')
         assert forbidden_imports(source, set(ROS_MODULES) - {'nv_bridge'}) == []
 
     def test_core_imports_nothing_of_ros(self):

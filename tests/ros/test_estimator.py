@@ -42,6 +42,9 @@ SHOTS = 10_000
 #: Shots after which the estimate has converged (sd ~ 0.024 K).
 CONVERGED_SHOTS = 1_000_000
 ESTIMATOR = 'nv_estimator'
+#: The backend runs the programs of the test's probe (``/nv_test_probe``, root namespace) and
+#: of the sequencer (its default ``program_sources`` trusts only the sequencer).
+TRUST_PROBE = ('-p', 'program_sources:=[nv_sequencer, /nv_test_probe]')
 
 
 def _program():
@@ -103,7 +106,8 @@ def _start_estimator(ros_processes, outputs, *args, name=ESTIMATOR):
 
 def _start_backend(ros_processes, ros_probe, name='backend'):
     backend = ros_processes.start('nv_sim_backend', 'nv-sim-backend', '-p', 'time_scale:=1.0',
-                                  '-p', f'true_temperature_k:={TRUE_K}', name=name)
+                                  '-p', f'true_temperature_k:={TRUE_K}', *TRUST_PROBE,
+                                  name=name)
     backend.wait_for_log('sim_backend started')
     return backend
 

@@ -25,6 +25,7 @@ directory: executables, packages, node names, namespaces, parameter files and pa
 """
 
 import importlib.util
+import os
 from pathlib import Path
 import re
 import sys
@@ -182,7 +183,32 @@ def test_the_launch_arguments(fake_launch):
     declared = {e.name: e.default_value for e in description.entities
                 if isinstance(e, FakeDeclareLaunchArgument)}
     assert declared == {'namespace': 'nv', 'record': 'true', 'output': '',
-                        'backend': 'sim_backend'}
+                        'backend': 'sim_backend', 'discovery_range': ''}
+
+
+@pytest.mark.parametrize('environment, argument, expected', [
+    pytest.param(None, '', 'LOCALHOST', id='default-localhost'),
+    pytest.param('SUBNET', '', 'SUBNET', id='the-environment-says-otherwise'),
+    pytest.param('SUBNET', 'localhost', 'LOCALHOST', id='the-argument-wins'),
+    pytest.param(None, 'off', 'OFF', id='argument'),
+])
+def test_every_node_runs_with_the_suites_discovery_range(fake_launch, monkeypatch,
+                                                         environment, argument, expected):
+    if environment is None:
+        monkeypatch.delenv(suite.DISCOVERY_RANGE_VARIABLE, raising=False)
+    else:
+        monkeypatch.setenv(suite.DISCOVERY_RANGE_VARIABLE, environment)
+    nodes = launched_nodes(load_launch_file(LAUNCH_FILE), discovery_range=argument)
+    assert nodes
+    ranges = {n.kwargs['additional_env'][suite.DISCOVERY_RANGE_VARIABLE] for n in nodes}
+    assert ranges == {expected}
+    # nv-suite decides the same way (its --discovery-range, the environment, LOCALHOST).
+    assert suite.discovery_range(os.environ, argument) == expected
+
+
+def test_a_bad_discovery_range_is_refused(fake_launch):
+    with pytest.raises(suite.SuiteError, match='discovery range: expected one of'):
+        launched_nodes(load_launch_file(LAUNCH_FILE), discovery_range='everywhere')
 
 
 def test_the_pulse_streamer_backend_is_started_as_the_supervisor_starts_it(fake_launch):

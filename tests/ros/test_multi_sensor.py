@@ -106,7 +106,9 @@ def test_four_sensors_on_one_domain(ros_domain, ros_probe, tmp_path):
                 publishers = node.get_publishers_info_by_topic(name)
                 assert [p.node_namespace for p in publishers] == [f'/{ns}'], (name, publishers)
             readers = node.get_subscriptions_info_by_topic(f'/{ns}/counts')
-            assert sorted(r.node_name for r in readers) == ['nv_estimator', 'nv_recorder']
+            # (The sequencer looks at the newest batch: which program runs.)
+            assert sorted(r.node_name for r in readers) == ['nv_estimator', 'nv_recorder',
+                                                            'nv_sequencer']
             assert {r.node_namespace for r in readers} == {f'/{ns}'}
         # Each recorder has subscribed to its estimates (it discovers topics every 0.5 s) and
         # more estimates came since: they are in the bags.

@@ -171,6 +171,8 @@ def test_help_lists_one_parameter_per_line(package, executable, ros_executable):
         kind = {int: 'integer', float: 'double', str: 'string', bool: 'bool',
                 list: 'double_array'}[
             type(spec.default)]
+        if isinstance(spec.default, list) and isinstance(spec.default[0], str):
+            kind = 'string_array'                # program_sources
         if spec.bounds is None:
             assert f'{name} ({kind}, default {spec.default!r}' in lines[0]
         else:

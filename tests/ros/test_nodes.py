@@ -32,6 +32,9 @@ from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 import pytest
 from rcl_interfaces.srv import GetParameters, ListParameters
 
+#: The backend runs the programs of the test's probe (``/nv_test_probe``, root namespace) and
+#: of the sequencer (its default ``program_sources`` trusts only the sequencer).
+TRUST_PROBE = ('-p', 'program_sources:=[nv_sequencer, /nv_test_probe]')
 NODES = [
     pytest.param('nv_sequencer', 'nv-sequencer', '/nv/nv_sequencer',
                  {'period_s', 'protocol', 'tau_s', 'closed_loop', 'operating_temperature_k',
@@ -113,7 +116,7 @@ def test_sequencer_programs_are_accepted_by_the_backend(ros_processes, ros_probe
 def test_backend_rejects_a_bad_program_with_the_field(ros_processes, ros_probe):
     statuses = ros_probe.subscribe(ProgramStatus, '/nv/program_status')
     publisher = ros_probe.publisher(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)
-    backend = ros_processes.start('nv_sim_backend', 'nv-sim-backend')
+    backend = ros_processes.start('nv_sim_backend', 'nv-sim-backend', *TRUST_PROBE)
     ros_probe.wait_for_subscribers(publisher)
     bad = program_to_msg(ramsey(1e-6), program_id='bad/1')
     bad.tau_s = -1e-6
@@ -153,7 +156,7 @@ def test_namespace_remap(ros_processes, ros_probe):
 def test_backend_names_the_field_the_sender_got_wrong(change, field, ros_processes, ros_probe):
     statuses = ros_probe.subscribe(ProgramStatus, '/nv/program_status')
     publisher = ros_probe.publisher(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)
-    ros_processes.start('nv_sim_backend', 'nv-sim-backend')
+    ros_processes.start('nv_sim_backend', 'nv-sim-backend', *TRUST_PROBE)
     ros_probe.wait_for_subscribers(publisher)
     msg = PulseProgramMsg() if 'protocol' in change else program_to_msg(ramsey(1e-6))
     for name, value in change.items():

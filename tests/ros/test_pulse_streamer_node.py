@@ -47,6 +47,9 @@ TRUE_K = 305.3
 #: Converged: the posterior standard deviation below this [K] (~0.004 K after 40 batches).
 CONVERGED_K = 0.006
 ZERO_C = 273.15
+#: The backend runs the programs of the test's probe (``/nv_test_probe``, root namespace) and
+#: of the sequencer (its default ``program_sources`` trusts only the sequencer).
+TRUST_PROBE = ('-p', 'program_sources:=[nv_sequencer, /nv_test_probe]')
 #: The shipped configuration, with a drive fast enough for the localisation's first stages
 #: (pulse centres >= 16 ns apart: 10 ns pulses at 50 MHz, a 2 ns I/Q settle and hold) and a
 #: source that reaches the search range [300, 310] K by phase advance.
@@ -120,7 +123,7 @@ def test_a_program_the_device_cannot_play_is_rejected_with_its_field(ros_process
     publisher = ros_probe.publisher(PulseProgramMsg, '/nv/program', PROGRAM_QOS)
     driver = ros_processes.start('nv_pulse_streamer', 'nv-pulse-streamer', '--params-file',
                                  str(CONFIG), '-p', 'transport:=simulated', '-p',
-                                 'simulated_time_scale:=0.0')
+                                 'simulated_time_scale:=0.0', *TRUST_PROBE)
     driver.wait_for_log('pulse_streamer started')
     ros_probe.wait_for_subscribers(publisher)
     f_mw = resonant_frequency_hz(305.0)

@@ -36,6 +36,9 @@ import pytest
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Temperature
 
+#: The backend runs the programs of the test's probe (``/nv_test_probe``, root namespace) and
+#: of the sequencer (its default ``program_sources`` trusts only the sequencer).
+TRUST_PROBE = ('-p', 'program_sources:=[nv_sequencer, /nv_test_probe]')
 FAST = ('-p', 'time_scale:=0.0')
 #: The sequencer publishing one fixed phase-optimised Ramsey program (no closed loop).
 RAMSEY_TARGET = ('-p', 'protocol:=ramsey', '-p', 'closed_loop:=false')
@@ -56,7 +59,7 @@ def _start_backend(ros_processes, ros_probe, *args, time_scale='0.0'):
     counts, counts_sub = _subscribe(ros_probe, PhotonCounts, '/nv/counts')
     truth, truth_sub = _subscribe(ros_probe, Temperature, '/nv/sim/true_temperature')
     backend = ros_processes.start('nv_sim_backend', 'nv-sim-backend',
-                                  '-p', f'time_scale:={time_scale}', *args)
+                                  '-p', f'time_scale:={time_scale}', *TRUST_PROBE, *args)
     ros_probe.spin_until(lambda: counts_sub.get_publisher_count() >= 1
                          and truth_sub.get_publisher_count() >= 1,
                          what='the backend matched with the probe')
@@ -254,6 +257,7 @@ def test_background_counts_raise_the_mean_count_per_shot(ros_processes, ros_prob
         inbox, sub = _subscribe(ros_probe, PhotonCounts, f'{namespace}/counts')
         ros_processes.start('nv_sim_backend', 'nv-sim-backend', '-p', 'time_scale:=1.0',
                             '-p', 'seed:=7', '-p', f'background_photons:={background}',
+                            *TRUST_PROBE,
                             '-r', f'__ns:={namespace}', name=f'backend{namespace}')
         ros_probe.spin_until(lambda: sub.get_publisher_count() >= 1, what='the backend')
         inboxes[namespace] = inbox

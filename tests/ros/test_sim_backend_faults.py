@@ -56,6 +56,9 @@ RSS_GROWTH_LIMIT_KB = 30 * 1024
 BIG_TIMEOUT_S = 120.0
 #: Wall seconds per batch of the restarted backend (see the restart test).
 BATCH_WALL_S = 2.0
+#: The backend runs the programs of the test's probe (``/nv_test_probe``, root namespace) and
+#: of the sequencer (its default ``program_sources`` trusts only the sequencer).
+TRUST_PROBE = ('-p', 'program_sources:=[nv_sequencer, /nv_test_probe]')
 
 
 def vm_rss_kb(pid: int) -> int:
@@ -196,7 +199,8 @@ def test_fuzzed_programs_are_answered_and_the_backend_survives(ros_processes, ro
                                                   durability=STATUS_QOS.durability))
     counts = ros_probe.subscribe(PhotonCounts, '/nv/counts', qos=COUNTS_QOS)
     publisher = ros_probe.publisher(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)
-    backend = ros_processes.start('nv_sim_backend', 'nv-sim-backend', '-p', 'time_scale:=0.0')
+    backend = ros_processes.start('nv_sim_backend', 'nv-sim-backend', '-p', 'time_scale:=0.0',
+                                  *TRUST_PROBE)
     ros_probe.wait_for_subscribers(publisher)
 
     fuzz = fuzz_programs(rng, FUZZ_COUNT, 'fuzz')

@@ -43,6 +43,9 @@ BATCHES = 20                     # pooled batches: 2e7 shots, se(z) ~ 0.007
 N0, N1 = DEFAULT_PARAMETERS.n0_photons, DEFAULT_PARAMETERS.n1_photons
 RAMSEY = ramsey(2e-6).replace(shots=SHOTS)
 QSP10 = load_default_angle_table().lookup(10, 3.0).program().replace(shots=SHOTS)
+#: The backend runs the programs of the test's probe (``/nv_test_probe``, root namespace) and
+#: of the sequencer (its default ``program_sources`` trusts only the sequencer).
+TRUST_PROBE = ('-p', 'program_sources:=[nv_sequencer, /nv_test_probe]')
 
 
 def _start_backend(ros_processes, ros_probe, *args):
@@ -52,7 +55,7 @@ def _start_backend(ros_processes, ros_probe, *args):
     counts_sub = ros_probe.node.create_subscription(PhotonCounts, '/nv/counts', counts.append,
                                                     COUNTS_QOS)
     backend = ros_processes.start('nv_sim_backend', 'nv-sim-backend', '-p', 'time_scale:=0.0',
-                                  *args)
+                                  *TRUST_PROBE, *args)
     ros_probe.spin_until(lambda: counts_sub.get_publisher_count() >= 1,
                          what='the backend matched with the probe')
     return backend, counts

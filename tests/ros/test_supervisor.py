@@ -257,7 +257,8 @@ class TestCommandLine:
 
     def test_bad_options_exit_with_code_2(self):
         for args in (['--param', 'bogus:x=1'], ['--namespace', '1nv'],
-                     ['--params-file', '/nonexistent.yaml'], ['--sensors', '0']):
+                     ['--params-file', '/nonexistent.yaml'], ['--sensors', '0'],
+                     ['--discovery-range', 'everywhere']):
             done = subprocess.run([str(nv_suite_path()), *args], capture_output=True,
                                   text=True, timeout=60)
             assert done.returncode == 2, (args, done.stdout, done.stderr)
@@ -269,6 +270,8 @@ class TestCommandLine:
         assert done.returncode == 0
         assert 'usage: nv-suite' in done.stdout
         assert 'ONE RECORDER PER SENSOR' in done.stdout and '--respawn' in done.stdout
+        assert '--discovery-range' in done.stdout
+        assert 'ROS_AUTOMATIC_DISCOVERY_RANGE' in done.stdout
 
     def test_commands_of_two_sensors(self, tmp_path):
         extra = tmp_path / 'extra.yaml'
@@ -348,6 +351,24 @@ class TestSupervisorClass:
         relayed = [(p, line) for p, line in lines if p != 'supervisor']
         assert [line for p, line in relayed if p == 'a'] == ['one', 'two', 'three']
         assert [line for p, line in relayed if p == 'b'] == ['b says']
+
+    @pytest.mark.parametrize('environment, expected', [
+        pytest.param({}, 'LOCALHOST', id='default-localhost'),
+        pytest.param({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}, 'SUBNET',
+                     id='the-environment-says-otherwise'),
+    ])
+    def test_nodes_discover_on_this_host_unless_told_otherwise(self, environment, expected):
+        lines = []
+        env = {k: v for k, v in os.environ.items() if k != 'ROS_AUTOMATIC_DISCOVERY_RANGE'}
+        env.update(environment)
+        commands = {'a': _python('import os; print(os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"])')}
+        supervisor = Supervisor(commands, env=env, echo=lambda p, line: lines.append((p, line)))
+        supervisor.start()
+        deadline = time.monotonic() + 30
+        while not supervisor.deaths and time.monotonic() < deadline:
+            supervisor.poll(0.1)
+        supervisor.stop()
+        assert [line for p, line in lines if p == 'a'] == [expected]
 
     def test_a_node_that_ignores_sigint_is_killed_after_the_grace_period(self):
         lines = []

@@ -19,7 +19,11 @@ The ROS side shared by every node of the NV thermometry suite.
   without rclpy uses the same code) and the validation of a received program or count batch;
 - :mod:`nv_bridge.to_msg`: dicts and nv_core values -> the five ``nv_msgs_py`` messages;
 - :mod:`nv_bridge.node_runtime`: parameters, ``--help``, health on ``/diagnostics``, the main
-  loop.
+  loop;
+- :mod:`nv_bridge.backend_parameters`, :mod:`nv_bridge.backend_node`: what every backend node
+  shares (limits, ``program_sources``, program answers, batch messages);
+- :mod:`nv_bridge.program_sources`: whose programs a backend runs (ROS-free rules);
+  :mod:`nv_bridge.publisher_gid`: a subscription that gives each message's publisher GID.
 
 No node package imports another node package: what they share lives here.
 """

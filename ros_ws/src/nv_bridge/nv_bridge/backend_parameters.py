@@ -13,16 +13,19 @@
 # limitations under the License.
 
 """
-What every backend node shares: its limit and interlock parameters, and the batch size.
+What every backend node shares: its limit and interlock parameters, the batch size, its sources.
 
 The simulated backend and a hardware driver declare the same parameters for
-:class:`nv_core.simulation.BackendLimits` (the same names, defaults, ranges and text), so a
-launch or parameter file moves from one to the other unchanged.
+:class:`nv_core.simulation.BackendLimits` (the same names, defaults, ranges and text), the
+same ``shots_per_batch`` and the same ``program_sources``
+(:class:`nv_bridge.program_sources.ProgramSources`), so a launch or parameter file moves from
+one to the other unchanged.
 """
 
 from typing import Any, Dict
 
 from nv_bridge.node_runtime import ParameterSpec
+from nv_bridge.program_sources import ANY_SOURCE, DEFAULT_SOURCES, PARAMETER, ProgramSources
 from nv_core.errors import FieldError
 from nv_core.programs import MAX_DEPTH, MAX_SHOTS
 from nv_core.simulation import BackendLimits
@@ -52,6 +55,21 @@ LIMIT_PARAMETERS = {
 #: The batch size parameter of a backend node.
 SHOTS_PER_BATCH = ParameterSpec(0, "Shots per published batch (0: the program's shots).",
                                 (0, 1_000_000_000), read_only=True)
+
+
+#: The trusted senders of programs (read at start).
+SOURCE_PARAMETERS = {
+    PARAMETER: ParameterSpec(
+        list(DEFAULT_SOURCES), 'Nodes whose programs are run (others are rejected on '
+        'program_status, field source): names relative to the namespace (nv_sequencer: '
+        f"its sequencer) or absolute (/lab/script); ['{ANY_SOURCE}']: any sender.",
+        read_only=True),
+}
+
+
+def build_sources(values: Dict[str, Any], namespace: str) -> ProgramSources:
+    """Return the trusted senders of ``values['program_sources']`` for a node in ``namespace``."""
+    return ProgramSources.from_parameter(values[PARAMETER], namespace)
 
 
 def build_limits(values: Dict[str, Any]) -> BackendLimits:

@@ -60,6 +60,9 @@ PROGRAM_SUBSCRIPTION_QOS = reliable(1000, latched=True)
 STATUS_QOS = reliable(1000)
 #: ``counts`` and ``sim/true_temperature``: reliable, keep last 100.
 COUNTS_QOS = reliable(100)
+#: ``counts`` for a look at the newest batch only (the sequencer's check of what runs):
+#: reliable, keep last 1, so older batches are dropped in DDS, never taken in Python.
+LATEST_COUNTS_QOS = reliable(1)
 #: ``estimate`` and ``fisher``: reliable, keep last 50.
 RESULTS_QOS = reliable(50)
 #: ``temperature`` and ``/diagnostics``: the ROS default that every ROS tool subscribes with.

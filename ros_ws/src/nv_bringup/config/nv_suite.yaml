@@ -13,6 +13,8 @@
   ros__parameters:
     true_temperature_k: 305.0
     seed: 0
+    # Only the sequencer of this namespace may send programs (['*']: any sender).
+    program_sources: [nv_sequencer]
 /**/nv_estimator:
   ros__parameters:
     prior_low_k: 295.0

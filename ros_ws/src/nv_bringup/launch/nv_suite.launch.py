@@ -24,9 +24,13 @@ pip-only ``nv-suite`` starts. Usage (full ROS 2 Jazzy installation)::
 The recorder writes its bag to ``<output>/<namespace>`` (default output: ``recordings/<UTC
 time>``), as ``nv-suite --record <output>`` does; ``record:=false`` starts no recorder.
 ``backend:=pulse_streamer`` starts the Pulse Streamer driver in place of the simulated backend
-(``nv_bringup.suite.stack``), as ``nv-suite --backend pulse_streamer`` does.
+(``nv_bringup.suite.stack``), as ``nv-suite --backend pulse_streamer`` does. Every node runs
+with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless the environment sets that variable or
+``discovery_range:=SUBNET`` (or ``OFF``, ``SYSTEM_DEFAULT``) asks otherwise
+(``nv_bringup.suite.discovery_range``), as ``nv-suite --discovery-range`` does.
 """
 
+import os
 from typing import List
 
 from launch import LaunchContext, LaunchDescription
@@ -52,6 +56,8 @@ def _nodes(context: LaunchContext) -> List[Node]:
     record = _flag(LaunchConfiguration('record').perform(context), 'record')
     output = LaunchConfiguration('output').perform(context) or str(suite.default_record_dir())
     backend = LaunchConfiguration('backend').perform(context)
+    discovery = suite.discovery_range(os.environ,
+                                      LaunchConfiguration('discovery_range').perform(context))
     nodes = []
     for node in suite.stack(backend):
         parameters = [str(suite.params_file_path(ref)) for ref in node.params_files]
@@ -61,7 +67,8 @@ def _nodes(context: LaunchContext) -> List[Node]:
             parameters.append({suite.OUTPUT_PARAMETER: str(suite.bag_directory(output,
                                                                                namespace))})
         nodes.append(Node(package=node.package, executable=node.executable, name=node.name,
-                          namespace=namespace, parameters=parameters, output='screen'))
+                          namespace=namespace, parameters=parameters, output='screen',
+                          additional_env={suite.DISCOVERY_RANGE_VARIABLE: discovery}))
     return nodes
 
 
@@ -78,5 +85,9 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('output', default_value='',
                               description='Recording directory; the bag is <output>/<namespace>'
                               ' (default recordings/<UTC time>).'),
+        DeclareLaunchArgument('discovery_range', default_value='',
+                              description='ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes: LOCALHOST,'
+                              " SUBNET, OFF or SYSTEM_DEFAULT (default: the environment's, "
+                              'else LOCALHOST).'),
         OpaqueFunction(function=_nodes),
     ])

@@ -51,6 +51,7 @@ import argparse
 import datetime
 import json
 import math
+import os
 from pathlib import Path
 import subprocess
 import sys
@@ -593,6 +594,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.lab_scale <= 0.0 or (args.time_scale is not None and args.time_scale < 0.0):
         print('nv-demo: --lab-scale must be > 0 and --time-scale >= 0', file=sys.stderr)
         return EXIT_USAGE
+    # Discovery on this host, as nv-suite: for the nodes and the demo's own status node.
+    os.environ[suite.DISCOVERY_RANGE_VARIABLE] = suite.discovery_range(os.environ)
     return run_compare(args) if args.compare else run_demo(args)
 
 

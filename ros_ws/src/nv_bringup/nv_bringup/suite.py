@@ -38,6 +38,12 @@ recorder     nv_recording   nv-recorder      nv_recorder      the namespace's to
 Swabian Pulse Streamer 8/2, or its simulated device) in place of ``sim_backend``; it reads
 its rig's file ``nv_pulse_streamer/config/pulse_streamer.yaml`` before the suite's.
 
+Discovery stays on this host: both start every node with ``ROS_AUTOMATIC_DISCOVERY_RANGE``
+``LOCALHOST`` unless the environment sets that variable or the launch argument
+``discovery_range`` / ``nv-suite --discovery-range`` asks for another range
+(:func:`discovery_range`): a mistaken script on another machine of the network cannot reach
+the sensor, and the sensor does not flood the network's discovery.
+
 ``ros2 run <package> <executable>`` starts a node by hand; the role names it in the stack
 (the supervisor's process names, ``-P role:name=value``). Every node reads the suite's
 parameter file ``nv_bringup/config/nv_suite.yaml``, whose sections are keyed
@@ -58,6 +64,12 @@ SUITE_PARAMS = 'nv_bringup/config/nv_suite.yaml'
 DEFAULT_NAMESPACE = 'nv'
 #: The recorder's parameter that names its bag directory (renumbered on a restart).
 OUTPUT_PARAMETER = 'output'
+
+#: The environment variable of ROS 2's automatic discovery range (Jazzy).
+DISCOVERY_RANGE_VARIABLE = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
+#: Its values, and the suite's default (unless the environment or an option says otherwise).
+DISCOVERY_RANGES = ('LOCALHOST', 'SUBNET', 'OFF', 'SYSTEM_DEFAULT')
+DEFAULT_DISCOVERY_RANGE = 'LOCALHOST'
 
 _NAMESPACE_TOKEN = re.compile(r'[A-Za-z_][A-Za-z0-9_]*')
 
@@ -124,6 +136,22 @@ def spec(role: str) -> NodeSpec:
             return node
     raise SuiteError(f'unknown role {role!r}: expected one of '
                      f'{[n.role for n in SUITE + (PULSE_STREAMER,)]}')
+
+
+def discovery_range(environ: Mapping[str, str], requested: str = '') -> str:
+    """
+    Return the ``ROS_AUTOMATIC_DISCOVERY_RANGE`` of the suite's nodes.
+
+    ``requested`` (an option or launch argument, case-insensitive) wins; else the value the
+    environment ``environ`` sets; else :data:`DEFAULT_DISCOVERY_RANGE` (``LOCALHOST``).
+    """
+    text = (requested or '').strip().upper()
+    if not text:
+        return environ.get(DISCOVERY_RANGE_VARIABLE) or DEFAULT_DISCOVERY_RANGE
+    if text not in DISCOVERY_RANGES:
+        raise SuiteError(f'discovery range: expected one of {list(DISCOVERY_RANGES)}, got '
+                         f'{requested!r}')
+    return text
 
 
 def executable_path(node: NodeSpec) -> Path:

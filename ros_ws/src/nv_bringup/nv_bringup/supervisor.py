@@ -20,6 +20,8 @@ carry. ``nv-suite`` starts the same node executables (where ``ros2 run`` finds t
 same parameter files, both built from :data:`nv_bringup.suite.SUITE`: per sensor namespace a
 sequencer, a simulated backend, an estimator and a recorder, all on one ``ROS_DOMAIN_ID``.
 ``--backend pulse_streamer`` puts the Pulse Streamer driver in place of the simulated backend.
+Discovery stays on this host: every node gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
+unless the environment sets that variable or ``--discovery-range`` asks for another range.
 
 Several sensors: ``--sensors K`` starts K independent stacks in the namespaces nv0 ... nv<K-1>
 (or name them with a repeated ``--namespace``), ONE RECORDER PER SENSOR: the bag of namespace
@@ -65,11 +67,13 @@ from nv_bringup import suite
 SELF = 'supervisor'
 #: Longest wait of one step of :meth:`Supervisor.run` [s].
 STEP_S = 0.1
-#: Environment variables every node gets unless the environment sets them.
+#: Environment variables every node gets unless the environment sets them (discovery on this
+#: host: ``nv_bringup.suite.discovery_range``).
 NODE_ENVIRONMENT = {
     'PYTHONUNBUFFERED': '1',
     'RCUTILS_COLORIZED_OUTPUT': '0',
     'RCUTILS_LOGGING_BUFFERED_STREAM': '0',
+    suite.DISCOVERY_RANGE_VARIABLE: suite.DEFAULT_DISCOVERY_RANGE,
 }
 #: Exit codes of nv-suite.
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -481,6 +485,11 @@ def _parser() -> argparse.ArgumentParser:
                        help='K sensor stacks in the namespaces nv0 ... nv<K-1>')
     parser.add_argument('--domain-id', type=int, default=None,
                         help="ROS_DOMAIN_ID of every node (default: the environment's)")
+    parser.add_argument('--discovery-range', default='', type=str.upper,
+                        choices=suite.DISCOVERY_RANGES + ('',), metavar='RANGE',
+                        help=f'{suite.DISCOVERY_RANGE_VARIABLE} of every node: '
+                        f'{", ".join(suite.DISCOVERY_RANGES)} (default: the environment\'s, '
+                        f'else {suite.DEFAULT_DISCOVERY_RANGE})')
     parser.add_argument('--respawn', action='store_true',
                         help='restart a node that dies (default: a death stops the suite)')
     parser.add_argument('--respawn-delay', type=float, default=1.0, metavar='S',
@@ -542,11 +551,15 @@ def main(argv: Optional[List[str]] = None) -> int:
     env = dict(os.environ)
     if args.domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(args.domain_id)
+    env[suite.DISCOVERY_RANGE_VARIABLE] = suite.discovery_range(os.environ,
+                                                                args.discovery_range)
     supervisor = Supervisor(commands, env=env, grace_s=args.grace, respawn=args.respawn,
                             respawn_delay_s=args.respawn_delay)
     started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')
     default_echo(SELF, f'{len(namespaces)} sensor stack(s) {namespaces} on ROS_DOMAIN_ID='
-                 f'{env.get("ROS_DOMAIN_ID", "0 (unset)")}, recording to '
+                 f'{env.get("ROS_DOMAIN_ID", "0 (unset)")} '
+                 f'({suite.DISCOVERY_RANGE_VARIABLE}={env[suite.DISCOVERY_RANGE_VARIABLE]}), '
+                 f'recording to '
                  f'{record if record is not None else "nothing"} ({started})')
     code = supervisor.run(args.duration)
     default_echo(SELF, supervisor.summary())

@@ -44,6 +44,11 @@ phase-optimised Ramsey at its own rate optimum. The overhead is split into t_ini
 by :func:`split_overhead`. The command ``python -m nv_core.control auto`` prints it as JSON
 (:mod:`nv_core.control_cli`).
 
+:func:`target_program` is the sequencer's target: its ``protocol`` (``'auto'`` or one of the
+library's), depth, tau or t/T2*, timing and shots as the node's parameters give them, built
+by :func:`choose_protocol` or :func:`build_program`; the node and the ROS-free loop
+simulation (:mod:`nv_core.closed_loop.simulate`) share it.
+
 Every malformed setting raises :class:`~nv_core.errors.ProgramError` (a
 :class:`~nv_core.errors.FieldError`) naming the setting in ``.field`` (``'protocol'``,
 ``'depth'``, ``'interrogation_time_s'``, ``'t_over_t2star'``, ``'t_p_s'``, ``'t_ovh_s'``,
@@ -69,14 +74,16 @@ from nv_core.programs import (cpmg, DEFAULT_SHOTS, MAX_DEPTH, PROTOCOLS, PulsePr
 import scipy.optimize
 
 __all__ = [
-    'AUTO_TIE_TOLERANCE', 'AutoCandidate', 'AutoChoice', 'T_SEARCH_MODES', 'build_program',
-    'choose_protocol', 'split_overhead',
+    'AUTO_TIE_TOLERANCE', 'AutoCandidate', 'AutoChoice', 'T_SEARCH_MODES', 'TARGET_PROTOCOLS',
+    'build_program', 'choose_protocol', 'split_overhead', 'target_program',
 ]
 
 #: How ``auto`` searches the interrogation time: continuously (bounded Brent search around
 #: the best point of the table's grid, angles re-optimised at each trial t from the nearest
 #: known optimum), or on the paper's grid (the shipped table's entries as they are).
 T_SEARCH_MODES = ('continuous', 'paper_grid')
+#: Protocols of :func:`target_program` (the sequencer's ``protocol`` parameter).
+TARGET_PROTOCOLS = ('auto',) + tuple(PROTOCOLS)
 #: ``auto`` picks a QSP depth only if its rate beats Ramsey's by more than this relative
 #: margin; a tie (e.g. t_ovh = t_p = 0, where the optimum is Ramsey itself) goes to Ramsey.
 AUTO_TIE_TOLERANCE = 1e-4
@@ -513,3 +520,56 @@ def choose_protocol(t_ovh_s: float, t_p_s: float = DEFAULT_T_P_S,
                       gain_rate_over_ramsey=chosen.gain_rate_over_ramsey,
                       gain_rate_over_ramsey_paper_grid=chosen.gain_rate_over_ramsey_paper_grid,
                       program=program, t_search=t_search, candidates=tuple(candidates))
+
+
+# ---------------------------------------------------------------------- the target
+def target_program(protocol: str = 'auto', *, depth: int = 10, tau_s: float = 0.0,
+                   t_over_t2star: float = 0.0, t_p_s: float = DEFAULT_T_P_S,
+                   t_init_s: float = DEFAULT_T_INIT_S, t_read_s: float = DEFAULT_T_READ_S,
+                   t_dead_s: float = DEFAULT_T_DEAD_S, t_dose_s: float = DEFAULT_T_DOSE_S,
+                   shots: int = DEFAULT_SHOTS, operating_temperature_k: float = T_TARGET_K,
+                   params: NVParameters = DEFAULT_PARAMETERS) -> Tuple[PulseProgram, str]:
+    """
+    Return the sequencer's target program for its settings, and a one-line description.
+
+    ``'auto'``: :func:`choose_protocol` for the overhead t_init + t_read + t_dead, ``t_p_s``
+    and ``t_dose_s`` (continuous t), the program then given the configured split of the
+    overhead (``auto`` splits it as the paper does; the rates depend on the sum only);
+    ``depth``, ``tau_s`` and ``t_over_t2star`` are not used. Otherwise :func:`build_program`
+    of ``protocol``: ``depth`` for ``'qsp'`` and ``'cpmg'`` only; the interrogation time
+    ``tau_s`` x the number of blocks if ``tau_s`` > 0, else ``t_over_t2star`` if > 0, else
+    the library's default. The defaults are the sequencer node's parameter defaults.
+
+    Raises
+    ------
+    ProgramError
+        A :class:`~nv_core.errors.FieldError` naming the setting (``'protocol'``,
+        ``'tau_s'`` for an interrogation time out of range, ``'depth'``, ``'shots'``, ...).
+
+    """
+    if not isinstance(protocol, str) or protocol not in TARGET_PROTOCOLS:
+        raise ProgramError('protocol', f'expected one of {list(TARGET_PROTOCOLS)}, got '
+                           f'{protocol!r}')
+    timing = {'t_p_s': t_p_s, 't_init_s': t_init_s, 't_read_s': t_read_s,
+              't_dead_s': t_dead_s, 't_dose_s': t_dose_s}
+    if protocol == 'auto':
+        overhead = (_number('t_init_s', t_init_s) + _number('t_read_s', t_read_s)
+                    + _number('t_dead_s', t_dead_s))
+        choice = choose_protocol(overhead, t_p_s, t_dose_s, params=params, shots=shots,
+                                 operating_temperature_k=operating_temperature_k)
+        program = choice.program.replace(**timing)
+        return program, (f'auto: {choice.protocol} d = {choice.depth}, t = '
+                         f'{choice.t_over_t2star:.3g} T2*, expected rate gain over Ramsey '
+                         f'{choice.gain_rate_over_ramsey:.4g}')
+    depth_arg = depth if protocol in ('qsp', 'cpmg') else None
+    n_blocks = depth_arg if depth_arg else (2 if protocol == 'spin_echo' else 1)
+    t_kwargs = ({'interrogation_time_s': tau_s * n_blocks} if tau_s > 0.0 else
+                {'t_over_t2star': t_over_t2star} if t_over_t2star > 0.0 else {})
+    try:
+        program = build_program(protocol, depth=depth_arg, shots=shots,
+                                operating_temperature_k=operating_temperature_k,
+                                params=params, **timing, **t_kwargs)
+    except ProgramError as error:
+        field = {'interrogation_time_s': 'tau_s'}.get(error.field, error.field)
+        raise ProgramError(field, error.reason) from None
+    return program, f'{protocol} d = {program.depth}, tau = {program.tau_s:.4g} s'

@@ -18,9 +18,12 @@ The Pulse Streamer driver node: pulse program in, compiled, streamed; photon cou
 A thin node over :class:`nv_pulse_streamer.device.PulseStreamerBackend`, speaking the topics of
 the simulated backend (a sequencer and an estimator cannot tell them apart):
 
-- subscribes ``program`` (``nv_msgs_py/msg/PulseProgram``, latched: ``PROGRAM_SUBSCRIPTION_QOS``)
+- subscribes ``program`` (``nv_msgs_py/msg/PulseProgram``, latched: ``PROGRAM_SUBSCRIPTION_QOS``),
+  and runs only the programs of the nodes in ``program_sources`` (as the simulated backend:
+  default its namespace's sequencer)
 - publishes ``program_status`` (``nv_msgs_py/msg/ProgramStatus``), one per received program:
-  rejected with the field and the reason (the message checks, the backend limits, the
+  rejected with the field and the reason (the sender, field ``source``; the message checks,
+  the backend limits, the
   interlock, then the compiler's device checks), or accepted, the reason then saying what
   the device plays differently (``accepted; played with tau_s 1.33333333e-06 -> 1.333e-06
   s, cycle x 0.999842``; ``accepted; played with t_dose_s 0 -> 4.75e-06 s (lead pad 300
@@ -67,11 +70,12 @@ import uuid
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
-from nv_bridge.backend_node import counts_msg, ProgramDesk, true_temperature_msg
-from nv_bridge.backend_parameters import (build_limits, check_shots_per_batch,
-                                          LIMIT_PARAMETERS, SHOTS_PER_BATCH)
+from nv_bridge.backend_node import (counts_msg, ProgramDesk, ProgramReceiver,
+                                    true_temperature_msg)
+from nv_bridge.backend_parameters import (build_limits, build_sources, check_shots_per_batch,
+                                          LIMIT_PARAMETERS, SHOTS_PER_BATCH, SOURCE_PARAMETERS)
 from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, run_node
-from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, PROGRAM_SUBSCRIPTION_QOS, STATUS_QOS
+from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, STATUS_QOS
 from nv_core.errors import FieldError, NVCoreError
 from nv_core.simulation import make_trajectory, TemperatureTrajectory
 from nv_core.simulation.trajectories import PiecewiseTrajectory
@@ -141,6 +145,7 @@ PARAMETERS.update({
                                    'nv_pulse_streamer.device.Counter, built as Class(config)); '
                                    'needed with transport device.', read_only=True),
     **LIMIT_PARAMETERS,
+    **SOURCE_PARAMETERS,
     'shots_per_batch': SHOTS_PER_BATCH,
     'simulated_true_temperature_k': ParameterSpec(
         305.0, 'transport simulated: true temperature of the simulated sample at lab time 0 [K].',
@@ -205,6 +210,7 @@ def check_parameters(values: Dict[str, Any]) -> None:
     simulated_trajectory(values)
     build_limits(values)
     check_shots_per_batch(values)
+    build_sources(values, '/')
     if values['transport'] not in TRANSPORTS:
         raise FieldError('transport', f'expected one of {list(TRANSPORTS)}, got '
                          f'{values["transport"]!r}')
@@ -255,21 +261,23 @@ class PulseStreamerNode(Node):
                                                 COUNTS_QOS) if self._simulated else None)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                       DEFAULT_QOS)
-        self._program_sub = self.create_subscription(PulseProgramMsg, 'program',
-                                                     self._on_program,
-                                                     PROGRAM_SUBSCRIPTION_QOS)
+        self._programs = ProgramReceiver(
+            self, build_sources(values, self.get_namespace()), self._on_program)
         self._batch_timer = self.create_timer(TICK_S, self._on_tick)
         self._diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S,
                                                     self._publish_diagnostics)
         self.get_logger().info(
             f'pulse_streamer started: instance {self.instance_id}, transport '
             f'{values["transport"]}' + ('' if self._simulated else f' at {config.address}')
-            + f', listening on {self._program_sub.topic_name}')
+            + f', listening on {self._programs.subscription.topic_name} (program_sources: '
+            f'{self._programs.sources.describe()})')
 
-    def _on_program(self, msg: PulseProgramMsg) -> None:
+    def _on_program(self, msg: PulseProgramMsg,
+                    source_error: Optional[FieldError] = None) -> None:
+        # source_error: an untrusted sender (ProgramReceiver), rejected before compiling.
         status = self._desk.answer(
             msg, self._backend.arm,
-            lambda: played_text(self._backend.armed, self._backend.compiled))
+            lambda: played_text(self._backend.armed, self._backend.compiled), source_error)
         status.header.stamp = self.get_clock().now().to_msg()
         if status.accepted:
             self._fault = ''

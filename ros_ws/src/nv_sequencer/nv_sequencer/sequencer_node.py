@@ -15,9 +15,10 @@
 """
 The sequencer node: which pulse program the sensor runs, and the closed loop that keeps it sharp.
 
-A thin node over ``nv_core``: the protocol library (:func:`nv_core.library.build_program`,
-:func:`nv_core.library.choose_protocol` for ``protocol:=auto``), the interlock check every
-backend applies (:func:`nv_core.simulation.apply_limits`), and the closed loop
+A thin node over ``nv_core``: the protocol library (:func:`nv_core.library.target_program`:
+:func:`~nv_core.library.build_program`, :func:`~nv_core.library.choose_protocol` for
+``protocol:=auto``), the interlock check every backend applies
+(:func:`nv_core.simulation.apply_limits`), and the closed loop
 (:class:`nv_core.closed_loop.LoopController`: fringe localisation with a ladder of short
 Ramsey stages, then the target program with its working point retuned onto the estimate).
 
@@ -25,14 +26,22 @@ Topics (relative to the node's namespace, default ``/nv``):
 
 - publishes ``program`` (``nv_msgs_py/msg/PulseProgram``, latched: transient-local, depth 1),
   only when the program changes (a start, a parameter change, a stage of the localisation, a
-  retune); every program has a new ``program_id``, ``<kind>/<n>`` with kind ``target``,
-  ``stage<k>`` or ``retune``
+  retune) or must be re-asserted; every program has a new ``program_id``, ``<kind>/<n>`` with
+  kind ``target``, ``stage<k>``, ``retune``, ``fallback`` or ``reassert``
 - subscribes ``estimate`` (``nv_msgs_py/msg/TemperatureEstimate``) with ``closed_loop:=true``
 - subscribes ``program_status`` (``nv_msgs_py/msg/ProgramStatus``): a program the backend
   rejects is reported, and the last program it accepted is published again
+- looks at ``counts`` (``nv_msgs_py/msg/PhotonCounts``) every :data:`WATCH_PERIOD_S`: the
+  newest batch only (keep last 1, taken by a timer: ``LATEST_COUNTS_QOS``, nothing per
+  batch in Python). Once a program of its own was accepted, a batch whose embedded program
+  it did not issue (none of its recent programs, nor one as a backend plays it:
+  :func:`nv_bridge.program_sources.played_from`) means that somebody else's program runs: it
+  is counted, logged at WARN once per episode, and the current program is published again
+  (``reassert/<n>``, at most once per :data:`REASSERT_INTERVAL_S`)
 - publishes ``/diagnostics`` every ``period_s``: state, stage, running program, retunes, the
   age of the last estimate (``silent`` at WARN after ``silence_timeout_s`` without one: the
-  last program keeps running), rejections
+  last program keeps running), rejections, batches of programs it did not issue (WARN for
+  :data:`FOREIGN_WARN_S` after the last one)
 
 Parameters (``--help`` lists them with their ranges): the target program (``protocol``
 ``auto``/``ramsey``/``qsp``/``spin_echo``/``cpmg``, ``depth``, ``tau_s`` or ``t_over_t2star``
@@ -53,16 +62,19 @@ import time
 from typing import Any, Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nv_bridge.from_msg import program_from_msg
 from nv_bridge.node_runtime import declare_parameters, health, parameter_values, \
     ParameterSpec, run_node
-from nv_bridge.qos import DEFAULT_QOS, PROGRAM_QOS, RESULTS_QOS, STATUS_QOS
+from nv_bridge.program_sources import played_from
+from nv_bridge.publisher_gid import GidSubscription
+from nv_bridge.qos import DEFAULT_QOS, LATEST_COUNTS_QOS, PROGRAM_QOS, RESULTS_QOS, STATUS_QOS
 from nv_bridge.to_msg import program_to_msg
 from nv_core.closed_loop import LoopConfig, LoopController
 from nv_core.errors import FieldError, NVCoreError, OptionError
-from nv_core.library import build_program, choose_protocol, PROTOCOLS
+from nv_core.library import target_program, TARGET_PROTOCOLS
 from nv_core.programs import MAX_DEPTH, PulseProgram
 from nv_core.simulation import apply_limits, BackendLimits
-from nv_msgs_py.msg import ProgramStatus, TemperatureEstimate
+from nv_msgs_py.msg import PhotonCounts, ProgramStatus, TemperatureEstimate
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 from rclpy.node import Node
 
@@ -71,8 +83,16 @@ PROGRAM = 'nv-sequencer'
 #: What the executable does (its ``--help``).
 DESCRIPTION = ('NV thermometry sequencer node: publishes pulse programs on <ns>/program and '
                'keeps the working point on <ns>/estimate.')
+#: Period of the look at the newest count batch: which program runs [s].
+WATCH_PERIOD_S = 0.2
+#: Least wall time between two re-assertions of the current program [s].
+REASSERT_INTERVAL_S = 1.0
+#: ``/diagnostics`` stays at WARN this long after the last batch of a foreign program [s].
+FOREIGN_WARN_S = 10.0
+#: Most content hashes of count batches whose origin (own or not) is remembered.
+RAN_MEMO_SIZE = 256
 #: Protocols of the ``protocol`` parameter.
-PROTOCOL_CHOICES = ('auto',) + tuple(PROTOCOLS)
+PROTOCOL_CHOICES = TARGET_PROTOCOLS
 
 #: Parameters of the node.
 PARAMETERS = {
@@ -151,33 +171,8 @@ def build_target(values: Dict[str, Any]) -> Tuple[PulseProgram, str]:
                          f'{protocol!r}')
     if not values['search_low_k'] < values['search_high_k']:
         raise FieldError('search_low_k', 'expected search_low_k < search_high_k')
-    timing = {name: values[name]
-              for name in ('t_p_s', 't_init_s', 't_read_s', 't_dead_s', 't_dose_s')}
-    if protocol == 'auto':
-        overhead = values['t_init_s'] + values['t_read_s'] + values['t_dead_s']
-        choice = choose_protocol(overhead, values['t_p_s'], values['t_dose_s'],
-                                 shots=values['shots'],
-                                 operating_temperature_k=values['operating_temperature_k'])
-        # auto splits the overhead as the paper does; keep the configured split instead.
-        program = choice.program.replace(**timing)
-        text = (f'auto: {choice.protocol} d = {choice.depth}, t = '
-                f'{choice.t_over_t2star:.3g} T2*, expected rate gain over Ramsey '
-                f'{choice.gain_rate_over_ramsey:.4g}')
-    else:
-        depth = values['depth'] if protocol in ('qsp', 'cpmg') else None
-        n_blocks = depth if depth else (2 if protocol == 'spin_echo' else 1)
-        t_kwargs = ({'interrogation_time_s': values['tau_s'] * n_blocks}
-                    if values['tau_s'] > 0.0 else
-                    {'t_over_t2star': values['t_over_t2star']}
-                    if values['t_over_t2star'] > 0.0 else {})
-        try:
-            program = build_program(protocol, depth=depth, shots=values['shots'],
-                                    operating_temperature_k=values['operating_temperature_k'],
-                                    **timing, **t_kwargs)
-        except FieldError as error:
-            field = {'interrogation_time_s': 'tau_s'}.get(error.field, error.field)
-            raise FieldError(field, error.reason) from None
-        text = f'{protocol} d = {program.depth}, tau = {program.tau_s:.4g} s'
+    program, text = target_program(
+        protocol, **{name: values[name] for name in TARGET_PARAMETERS if name != 'protocol'})
     limits = backend_limits(values)
     try:
         apply_limits(program, limits)
@@ -237,6 +232,16 @@ class SequencerNode(Node):
             TemperatureEstimate, 'estimate', self._on_estimate, RESULTS_QOS)
         self._status_sub = self.create_subscription(ProgramStatus, 'program_status',
                                                     self._on_status, STATUS_QOS)
+        # What the backend runs: the newest batch, taken by a timer (none per batch).
+        self._counts = GidSubscription(self, PhotonCounts, 'counts', None, LATEST_COUNTS_QOS)
+        self._watch_timer = self.create_timer(WATCH_PERIOD_S, self._watch_counts)
+        self._ran: Dict[str, bool] = {}                 # content hash -> issued here
+        self._foreign_batches = 0
+        self._foreign_wall: Optional[float] = None      # when the last one was seen
+        self._foreign_last = ''
+        self._foreign_episode = False
+        self._reasserts = 0
+        self._reassert_wall: Optional[float] = None
         self._published = 0
         self._sent: Dict[str, PulseProgram] = {}       # program_id -> program, recent ones
         self._accepted: Optional[Tuple[str, PulseProgram]] = None
@@ -309,6 +314,8 @@ class SequencerNode(Node):
         msg.header.frame_id = self.get_namespace().strip('/')
         self._program_pub.publish(msg)
         self._published += 1
+        # A hash judged foreign may be this program now: judge it again (own ones stay own).
+        self._ran = {h: ours for h, ours in self._ran.items() if ours}
         self._current = (program_id, program)
         self._sent[program_id] = program
         if len(self._sent) > 64:
@@ -319,7 +326,7 @@ class SequencerNode(Node):
 
     def _on_status(self, msg: ProgramStatus) -> None:
         program = self._sent.get(msg.program_id)
-        if program is None:
+        if program is None or msg.content_hash != program.content_hash():
             return                                  # somebody else's program
         if msg.accepted:
             self._accepted = (msg.program_id, program)
@@ -332,6 +339,53 @@ class SequencerNode(Node):
             program_id, program = self._accepted
             self._send(program, 'fallback', f'the backend rejected {msg.program_id}: back to '
                        f'{program_id}')
+
+    def _watch_counts(self) -> None:
+        newest = self._counts.latest()
+        if newest is not None:
+            self._on_counts(newest[0])
+
+    def _on_counts(self, msg: PhotonCounts) -> None:
+        if self._accepted is None:
+            return          # before the backend took a program of ours: nothing to assert
+        content_hash = str(msg.program.content_hash)
+        ours = self._ran.get(content_hash)
+        if ours is None:
+            ours = self._issued(msg.program)
+            if len(self._ran) >= RAN_MEMO_SIZE:
+                self._ran.clear()
+            self._ran[content_hash] = ours
+        if ours:
+            if self._foreign_episode:
+                self._foreign_episode = False
+                self.get_logger().info("the backend runs this sequencer's program again")
+            return
+        self._foreign_batches += 1
+        self._foreign_wall = time.monotonic()
+        self._foreign_last = f'{msg.program.program_id!r} ({content_hash[:12]})'
+        if not self._foreign_episode:
+            self._foreign_episode = True
+            self.get_logger().warning(
+                f'the backend runs a program this sequencer did not issue: '
+                f'{self._foreign_last}; re-asserting {self._current[0] if self._current else ""}'
+                ' (further batches are counted on /diagnostics)')
+        now = time.monotonic()
+        if self._current is not None and (self._reassert_wall is None
+                                          or now - self._reassert_wall >= REASSERT_INTERVAL_S):
+            self._reassert_wall = now
+            self._reasserts += 1
+            program_id, program = self._current
+            self._send(program, 'reassert', f'counts carry {self._foreign_last}, not a program '
+                       f'of this sequencer: {program_id} again')
+
+    def _issued(self, program_msg: Any) -> bool:
+        # Whether a batch's program is one of the recent programs of this sequencer, as sent
+        # or as a backend plays it (a stretched idle time, tau on the device's clock).
+        try:
+            ran = program_from_msg(program_msg)
+        except NVCoreError:
+            return False
+        return any(played_from(issued, ran) for issued in self._sent.values())
 
     def _count_rejection(self, kind: str) -> None:
         self._rejected[kind] = self._rejected.get(kind, 0) + 1
@@ -384,6 +438,13 @@ class SequencerNode(Node):
             level = max(level, DiagnosticStatus.WARN)
             parts.append('rejections ' + ', '.join(
                 f'{k}: {v}' for k, v in sorted(self._rejected.items())))
+        if self._foreign_batches:
+            ago = now - self._foreign_wall
+            if ago < FOREIGN_WARN_S:
+                level = max(level, DiagnosticStatus.WARN)
+            parts.append(f'{self._foreign_batches} batches seen of programs this sequencer '
+                         f'did not issue (last {self._foreign_last}, {ago:.1f} s ago), its '
+                         f'program re-asserted {self._reasserts} times')
         array = health(self, level, '; '.join(parts), 'nv_sequencer')
         status = array.status[0]
         values = {'state': ctl.state if ctl else 'open_loop',
@@ -393,6 +454,8 @@ class SequencerNode(Node):
                   'retunes': str(ctl.retunes if ctl else 0),
                   'estimates': str(self._estimates),
                   'estimate_age_s': '' if age is None else f'{age:.3f}',
+                  'foreign_batches': str(self._foreign_batches),
+                  'reasserts': str(self._reasserts),
                   'target': self._target_text}
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         self._diagnostics_pub.publish(array)

@@ -25,7 +25,10 @@ between two batches). The running program repeats, batch after batch, until repl
 Topics (relative to the node's namespace, default ``/nv``):
 
 - subscribes ``program`` (``nv_msgs_py/msg/PulseProgram``, latched, queue of 1000:
-  ``PROGRAM_SUBSCRIPTION_QOS``)
+  ``PROGRAM_SUBSCRIPTION_QOS``); runs only the programs of the nodes in ``program_sources``
+  (default ``['nv_sequencer']``, the sequencer of its namespace; ``['*']``: any sender), the
+  sender found from the publisher's GID in the graph (``nv_bridge.backend_node``'s
+  ``ProgramReceiver``); others are rejected with field ``source``, naming the sender
 - publishes ``program_status`` (``nv_msgs_py/msg/ProgramStatus``), one per received program
 - publishes ``counts`` (``nv_msgs_py/msg/PhotonCounts``), one per batch (``COUNTS_QOS``),
   stamped with ROS time, carrying the lab-time span, ``batch_seq`` and ``backend_instance_id``
@@ -81,11 +84,12 @@ import uuid
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
-from nv_bridge.backend_node import counts_msg, ProgramDesk, true_temperature_msg
-from nv_bridge.backend_parameters import (build_limits, check_shots_per_batch,
-                                          LIMIT_PARAMETERS, SHOTS_PER_BATCH)
+from nv_bridge.backend_node import (counts_msg, ProgramDesk, ProgramReceiver,
+                                    true_temperature_msg)
+from nv_bridge.backend_parameters import (build_limits, build_sources, check_shots_per_batch,
+                                          LIMIT_PARAMETERS, SHOTS_PER_BATCH, SOURCE_PARAMETERS)
 from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, run_node
-from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, PROGRAM_SUBSCRIPTION_QOS, STATUS_QOS
+from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, STATUS_QOS
 from nv_core.errors import FieldError, NVCoreError
 from nv_core.parameters import ZERO_CELSIUS_K
 from nv_core.simulation import (ArmReport, BackendLimits, ExternalTrajectory, Imperfections,
@@ -155,6 +159,7 @@ PARAMETERS = {
         0.0, 'Linear drift r of the collection efficiency, eta = 1 + r t [1/s] (0: off).',
         (-1.0, 1.0), read_only=True),
     **LIMIT_PARAMETERS,
+    **SOURCE_PARAMETERS,
     'time_scale': ParameterSpec(
         1.0, 'Lab seconds per wall second (1: real time; 0: as fast as possible).',
         (0.0, 1e6), read_only=True),
@@ -220,6 +225,7 @@ def check_parameters(values: Dict[str, Any]) -> None:
     # A throwaway generator from the declared seed: the check only builds the trajectory.
     build_trajectory(values, np.random.default_rng(values['seed']))
     check_shots_per_batch(values)
+    build_sources(values, '/')
 
 
 def stretch_text(report: ArmReport, limits: BackendLimits) -> str:
@@ -266,9 +272,8 @@ class SimBackendNode(Node):
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                       DEFAULT_QOS)
         # Transient-local: a backend started after the sequencer receives the latched program.
-        self._program_sub = self.create_subscription(PulseProgramMsg, 'program',
-                                                     self._on_program,
-                                                     PROGRAM_SUBSCRIPTION_QOS)
+        self._programs = ProgramReceiver(
+            self, build_sources(values, self.get_namespace()), self._on_program)
         self._set_temperature_sub = self.create_subscription(
             Temperature, 'sim/set_temperature', self._on_set_temperature, COUNTS_QOS)
         self._batch_timer = self.create_timer(TICK_S, self._on_tick)
@@ -276,14 +281,18 @@ class SimBackendNode(Node):
                                                     self._publish_diagnostics)
         self.get_logger().info(
             f'sim_backend started: instance {self.instance_id}, listening on '
-            f'{self._program_sub.topic_name}, trajectory '
+            f'{self._programs.subscription.topic_name} (program_sources: '
+            f'{self._programs.sources.describe()}), trajectory '
             f'{self._sensor.trajectory.kind} from {self._sensor.trajectory.temperature0_k} K, '
             f'time_scale {self._time_scale}')
 
-    def _on_program(self, msg: PulseProgramMsg) -> None:
-        # Only the suite's own errors are a rejection; anything else is a bug and propagates.
+    def _on_program(self, msg: PulseProgramMsg,
+                    source_error: Optional[FieldError] = None) -> None:
+        # source_error: an untrusted sender (ProgramReceiver). Only the suite's own errors are
+        # a rejection; anything else is a bug and propagates.
         status = self._desk.answer(
-            msg, self._sensor.arm, lambda: stretch_text(self._sensor.armed, self._sensor.limits))
+            msg, self._sensor.arm, lambda: stretch_text(self._sensor.armed, self._sensor.limits),
+            source_error)
         status.header.stamp = self.get_clock().now().to_msg()
         if status.accepted:
             self._fault = ''
