@@ -20,13 +20,19 @@ The closed loop of the sequencer: keep the working point on the estimate, locali
 point), :mod:`~nv_core.closed_loop.config` (:class:`LoopConfig`, the loop's parameters, and
 the localisation ladder tau_k = tau_0 rho^k: :func:`first_stage_tau_s`,
 :func:`schedule_taus`) and :mod:`~nv_core.closed_loop.controller` (:class:`LoopController`,
-the state machine: retune rule, lost lock, localisation).
+the state machine: retune rule, lost lock, localisation), :mod:`~nv_core.closed_loop.design`
+(the localisation by experiment design); :mod:`~nv_core.closed_loop.simulate`
+(:func:`simulate_loop`: the loop as the nodes run it, sensor, filter and controller, ROS-free;
+:class:`LoopRun`) and :mod:`~nv_core.closed_loop.cli` (``python -m nv_core.closed_loop
+simulate``).
 """
 
 from nv_core.closed_loop.config import first_stage_tau_s, LoopConfig, schedule_taus
 from nv_core.closed_loop.controller import LoopController, STATES
 from nv_core.closed_loop.fringe import (fringe_width_k, fringe_window_k, PHASE_PROTOCOLS,
                                         retune_program)
+from nv_core.closed_loop.simulate import LoopRun, simulate_loop
 
 __all__ = ['first_stage_tau_s', 'fringe_width_k', 'fringe_window_k', 'LoopConfig',
-           'LoopController', 'PHASE_PROTOCOLS', 'retune_program', 'schedule_taus', 'STATES']
+           'LoopController', 'LoopRun', 'PHASE_PROTOCOLS', 'retune_program', 'schedule_taus',
+           'simulate_loop', 'STATES']
