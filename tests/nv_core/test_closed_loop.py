@@ -35,7 +35,7 @@ from nv_core.programs import ramsey, resonant_frequency_hz
 from nv_core.response import response
 from nv_core.simulation import SimulatedSensor
 from nv_core.simulation.backend import BackendLimits
-from nv_core.simulation.trajectories import TemperatureTrajectory
+from nv_core.simulation.trajectories import ConstantTrajectory, TemperatureTrajectory
 from nv_core.transduction import qubit_frequency_rad_s
 import pytest
 
@@ -295,12 +295,40 @@ class TestLocalisation:
         assert program.operating_temperature_k == 304.6
 
     def test_no_advance_while_multimodal(self):
+        # A second mode above 1e-3 blocks the hand-over (main 0.995 handed over before the
+        # rule of issue 19: main >= 0.999).
         ctrl = LoopController(LoopConfig(target=target_d10()))
         ctrl.start(0.0)
         assert ctrl.on_estimate(estimate(304.6, 0.01, modes=3, main=0.8), 1.0) is None
         assert ctrl.stage == 0
-        assert ctrl.on_estimate(estimate(304.6, 0.01, modes=3, main=0.995), 2.0) is not None
+        assert ctrl.on_estimate(estimate(304.6, 0.01, modes=3, main=0.995), 2.0) is None
+        assert ctrl.state == 'localising' and ctrl.stage == 0
+        assert ctrl.on_estimate(estimate(304.6, 0.01, modes=3, main=0.9995), 3.0) is not None
         assert ctrl.state == 'tracking'
+
+    def test_step_down_when_multimodal_at_a_stage(self):
+        # The livelock of issue 19: stage 3 inherits a 2.2 % mode at one of its aliases and
+        # cannot tell them apart; the ladder now steps down (one stage per decision) and
+        # climbs again once the posterior is unimodal.
+        ctrl = LoopController(LoopConfig(target=target_d10(), localisation='ladder'))
+        ctrl.start(0.0)
+        width3 = ctrl.width(ctrl.stage_at(3, 299.0))
+        ctrl.on_estimate(estimate(299.0, 0.45 * width3), 1.0)
+        assert ctrl.stage == 3
+        stuck = estimate(299.0, 0.4 * width3, modes=2, main=0.978)
+        program = ctrl.on_estimate(stuck, 2.0)
+        assert ctrl.stage == 2 and program.tau_s == ctrl.taus[2]
+        assert 'down to stage 2' in ctrl.reason
+        ctrl.on_estimate(stuck, 3.0)
+        assert ctrl.stage == 1
+        program = ctrl.on_estimate(estimate(299.0, 0.45 * width3), 4.0)
+        assert ctrl.stage == 3 and program.tau_s == ctrl.taus[3]
+
+    def test_no_step_below_stage_zero(self):
+        ctrl = LoopController(LoopConfig(target=target_d10(), localisation='ladder'))
+        ctrl.start(0.0)
+        assert ctrl.on_estimate(estimate(305.0, 3.0, modes=2, main=0.9), 1.0) is None
+        assert ctrl.stage == 0
 
     def test_handover_threshold(self):
         ctrl = LoopController(LoopConfig(target=target_d10()))
@@ -358,6 +386,9 @@ class TestErrors:
             ctrl.on_estimate(estimate(float('nan'), 0.1), 1.0)
 
     @pytest.mark.parametrize('options', [
+        pytest.param({'localisation': 'greedy'}, id='localisation'),
+        pytest.param({'design_horizon_s': -1.0}, id='horizon'),
+        pytest.param({'handover_alias_probability': 0.5}, id='alias'),
         pytest.param({'retune_fraction': 0.0}, id='retune-zero'),
         pytest.param({'retune_fraction': 0.5}, id='retune-half'),
         pytest.param({'min_retune_interval_s': -1.0}, id='interval'),
@@ -471,3 +502,166 @@ class TestClosedLoop:
         points = [p.operating_temperature_k for p in programs if p.protocol == 'qsp']
         assert max(points) > truths[-1] - 0.1 and len(points) > 30
         assert len({p.content_hash() for p in programs}) == len(programs)
+
+
+# ----------------------------------------------------------------------------- the design
+def gaussian_posterior(modes, sd_k=0.005, points=256):
+    """Return (x, mass) of Gaussian modes [(centre [K], probability), ...] of one sd."""
+    xs, ms = [], []
+    for centre, prob in modes:
+        x = np.linspace(centre - 8.0 * sd_k, centre + 8.0 * sd_k, points)
+        m = np.exp(-0.5 * ((x - centre) / sd_k) ** 2)
+        xs.append(x)
+        ms.append(prob * m / m.sum())
+    return np.concatenate(xs), np.concatenate(ms)
+
+
+class TestDesignLocalisation:
+
+    def test_default_is_the_ladder(self):
+        # The bench's verdict (config's module docstring): the ladder's tail is shorter.
+        assert LoopConfig(target=target_d10()).localisation == 'ladder'
+
+    def test_without_posterior_the_ladder(self):
+        ladder = LoopController(LoopConfig(target=target_d10(), localisation='ladder'))
+        design = LoopController(LoopConfig(target=target_d10(), localisation='design'))
+        for ctrl in (ladder, design):
+            ctrl.start(0.0)
+            ctrl.on_estimate(estimate(304.6, 0.4), 1.0)
+        assert design.stage == ladder.stage and design.design is None
+        assert design.program.content_hash() == ladder.program.content_hash()
+
+    def test_picks_the_most_information_per_second(self):
+        ctrl = LoopController(LoopConfig(target=target_d10(), localisation='design'))
+        ctrl.start(0.0)
+        x = np.linspace(295.0, 315.0, 1024)
+        mass = np.exp(-0.5 * ((x - 302.0) / 1.0) ** 2)
+        program = ctrl.on_estimate(estimate(302.0, 3.9), 1.0, posterior=(x, mass))
+        best = ctrl.design.best
+        rates = [c.rate_nats_per_s for c in ctrl.design.candidates]
+        assert best.rate_nats_per_s == max(rates) and len(rates) == len(ctrl.design_taus) + 1
+        assert program.protocol == 'ramsey' and program.tau_s == best.program.tau_s
+        assert program.tau_s in ctrl.design_taus and program.operating_temperature_k == 302.0
+        assert ctrl.reason.startswith('localising: design: Ramsey')
+        # The block is what runs until the next decision (the rate limit, 0.2 s).
+        assert 0.2 <= best.lab_time_s < 0.2 + best.program.shots * best.program.cycle_time_s
+        assert ctrl.taus[ctrl.stage] <= program.tau_s < (
+            ctrl.taus[ctrl.stage + 1] if ctrl.stage + 1 < len(ctrl.taus) else math.inf)
+
+    def test_keeps_the_running_program_when_it_is_the_choice(self):
+        ctrl = LoopController(LoopConfig(target=target_d10(), localisation='design'))
+        ctrl.start(0.0)
+        x = np.linspace(295.0, 315.0, 1024)
+        mass = np.exp(-0.5 * ((x - 302.0) / 1.0) ** 2)
+        first = ctrl.on_estimate(estimate(302.0, 3.9), 1.0, posterior=(x, mass))
+        assert first is not None
+        assert ctrl.on_estimate(estimate(302.0, 3.9), 2.0, posterior=(x, mass)) is None
+        assert 'keeping the running program' in ctrl.reason
+
+    @pytest.mark.parametrize('alias', [pytest.param(1e-4, id='1e-4'),
+                                       pytest.param(2e-3, id='2e-3')])
+    def test_no_handover_to_an_alias(self, alias):
+        # The main mode is narrow enough for the target, but a mode one fringe period of
+        # ladder stage 3 away holds ``alias``: no hand-over; the design asks which fringe
+        # holds T, with a tau that sees the two modes differently.
+        ctrl = LoopController(LoopConfig(target=target_d10(), localisation='design'))
+        ctrl.start(0.0)
+        period = 2.0 * ctrl.width(ctrl.stage_at(3, 305.0))
+        post = gaussian_posterior([(305.0, 1.0 - alias), (305.0 + period, alias)])
+        # What the summary says: below 1e-3 the alias is outside the 0.999 HPD (one mode).
+        est = estimate(305.0, 0.02, modes=1 if alias < 1e-3 else 2, main=1.0 - alias)
+        program = ctrl.on_estimate(est, 1.0, posterior=post)
+        assert ctrl.state == 'localising' and 'about the fringe' in ctrl.reason
+        z = response(program, np.array([305.0, 305.0 + period])).z
+        assert abs(z[0] - z[1]) > 0.3
+
+    def test_hands_over_once_the_alias_is_gone(self):
+        ctrl = LoopController(LoopConfig(target=target_d10(), localisation='design'))
+        ctrl.start(0.0)
+        period = 2.0 * ctrl.width(ctrl.stage_at(3, 305.0))
+        post = gaussian_posterior([(305.0, 1.0), (305.0 + period, 1e-8)])
+        program = ctrl.on_estimate(estimate(305.0, 0.02), 1.0, posterior=post)
+        assert ctrl.state == 'tracking' and program.protocol == 'qsp'
+        assert 'beyond one window' in ctrl.reason
+
+    def test_lost_lock_relocalises_by_the_design(self):
+        ctrl = tracking_controller(localisation='design')
+        x = np.linspace(295.0, 315.0, 1024)
+        mass = np.exp(-0.5 * ((x - 305.0) / 0.5) ** 2)
+        program = ctrl.on_estimate(estimate(305.0, 2.0), 1.01, posterior=(x, mass))
+        assert ctrl.state == 'localising' and 'lost lock' in ctrl.reason
+        assert 'design' in ctrl.reason
+        assert program.tau_s == ctrl.design.best.program.tau_s
+
+    @pytest.mark.parametrize('posterior', [
+        pytest.param((np.arange(3.0), np.arange(4.0)), id='shapes'),
+        pytest.param((np.arange(3.0), np.zeros(3)), id='no-mass'),
+        pytest.param((np.arange(3.0), np.array([1.0, np.nan, 1.0])), id='nan'),
+        pytest.param(3.0, id='not-a-pair'),
+    ])
+    def test_bad_posterior(self, posterior):
+        ctrl = LoopController(LoopConfig(target=target_d10()))
+        ctrl.start(0.0)
+        with pytest.raises(OptionError):
+            ctrl.on_estimate(estimate(305.0, 1.0), 1.0, posterior=posterior)
+
+
+@pytest.fixture(scope='module')
+def auto_target():
+    """Return the sequencer's default target: protocol auto, 1000 shots, 2.3 us overhead."""
+    from nv_core.library import choose_protocol
+    choice = choose_protocol(2.3e-6, 5e-8, 0.0, shots=1000, operating_temperature_k=305.0)
+    return choice.program.replace(t_init_s=2e-6, t_read_s=3e-7, t_dead_s=0.0, t_dose_s=0.0)
+
+
+def localise(target, truth_k, seed, localisation, lab_s=4.0):
+    """Run sensor -> filter -> controller until the hand-over; return what it handed over."""
+    ctrl = LoopController(LoopConfig(target=target, localisation=localisation))
+    filt = TemperatureFilter(295.0, 315.0)
+    clock = [0.0]
+    sensor = SimulatedSensor(ConstantTrajectory(truth_k), np.random.default_rng(seed),
+                             limits=BackendLimits(max_programs_per_s=10.0),
+                             clock=lambda: clock[0])
+    sensor.arm(ctrl.start(0.0))
+    while sensor.lab_time_s < lab_s:
+        batch = sensor.run()
+        clock[0] = batch.lab_end_s
+        filt.update(sensor.armed.program, batch.histogram, lab_time_end_s=batch.lab_end_s)
+        est = filt.summary()
+        new = ctrl.on_estimate(est, batch.lab_end_s, posterior=filt.masses())
+        if new is not None:
+            sensor.arm(new)
+        if ctrl.state == 'tracking':
+            low, high = ctrl.window(ctrl.program)
+            second = 1.0 - est.main_mode_probability if est.modes > 1 else 0.0
+            return batch.lab_end_s, second, low <= truth_k <= high, ctrl.reason
+    return None, None, None, ctrl.reason
+
+
+class TestLocalisationEndsRight:
+    """The truths of the livelock traced in issue 19 (below 300 K, above 308 K) lock right."""
+
+    @pytest.mark.parametrize('localisation', ['ladder', 'design'])
+    @pytest.mark.parametrize('index', [pytest.param(185, id='298.34K'),
+                                       pytest.param(33, id='309.43K')])
+    def test_the_benchs_livelocks_lock(self, index, localisation):
+        # Runs of bench/bench_localisation.py (seed 0: truth i of default_rng(0), run seed
+        # i + 1) that the ladder before issue 19 never locked in 10 s (27 of 200 did not).
+        from nv_core.closed_loop.simulate import simulate_loop
+        truth = float(np.random.default_rng(0).uniform(295.0, 315.0, 200)[index])
+        run = simulate_loop(truth, seed=index + 1, lab_s=3.0, stop_after_tracking_s=0.2,
+                            loop_options={'localisation': localisation},
+                            posterior=localisation == 'design')
+        assert run.locked_at_s is not None and run.locked_at_s < 2.0
+        assert run.alias_handovers == 0 and run.state == 'tracking'
+
+    @pytest.mark.parametrize('localisation', ['design', 'ladder'])
+    @pytest.mark.parametrize('truth_k, seed', [pytest.param(298.0, 1901, id='298K'),
+                                               pytest.param(309.5, 1902, id='309.5K')])
+    def test_locks_within_two_seconds_on_the_right_fringe(self, auto_target, truth_k, seed,
+                                                          localisation):
+        locked, second, inside, reason = localise(auto_target, truth_k, seed, localisation)
+        assert locked is not None and locked < 2.0, reason
+        assert inside and second <= 1e-3
+        if localisation == 'design':
+            assert 'beyond one window' in reason

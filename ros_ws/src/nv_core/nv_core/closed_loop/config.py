@@ -32,6 +32,24 @@ shrink as ~ 1 / tau: 1 us gives W = 0.22 K at 305 K). Every stage program has th
 timing (t_p, t_init, t_read, t_dead, t_dose) and ``stage_shots`` (default the target's) and is
 centred at the current estimate, clipped into the search range (at start-up: the target's
 operating temperature).
+
+Localisation by experiment design
+---------------------------------
+With ``localisation='design'`` and the filter's posterior passed to the controller, the
+next localisation program is the candidate of most expected information per
+lab second (:mod:`nv_core.closed_loop.design`): phase-optimised Ramsey stages at the taus of
+:meth:`LoopConfig.design_taus` (the ladder's taus and their geometric midpoints, ratio
+sqrt(rho): taus that are not powers of rho of each other tell apart the aliases of one
+another) and the target, each centred at the posterior's centre, weighed over the block that
+runs until the next decision (``design_horizon_s``, default ``min_retune_interval_s``).
+``localisation='ladder'`` (the default; also 'design' without a posterior) keeps the ladder
+above. The default is the bench's verdict (bench/bench_localisation.py, 200 seeded truths
+over [295, 315] K, the sequencer's ``auto`` target, 1000 shots, 0.2 s rate limit): the
+ladder locked 200 of 200 (median 1.005 s, p99 1.63 s, max 2.17 s, no alias hand-over), the
+design 199 (median 1.006 s, p99 1.58 s, max 2.11 s, no alias hand-over, 3 % fewer shots)
+and livelocked once at 296.8 K: at the low end, where kappa(T) is small, its greedy choice
+can keep a stage that removes the last alias too slowly. The decision cadence (one program
+per 0.2 s) fixes the median of both at five decisions.
 """
 
 from dataclasses import dataclass
@@ -45,6 +63,9 @@ from nv_core.errors import OptionError
 from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
 from nv_core.programs import PulseProgram
 from nv_core.transduction import qubit_frequency_rad_s
+
+#: Values of :attr:`LoopConfig.localisation`.
+LOCALISATIONS = ('design', 'ladder')
 
 
 def first_stage_tau_s(centre_k: float, low_k: float, high_k: float,
@@ -122,10 +143,23 @@ class LoopConfig:
         Credible width, as a fraction of the next stage's / the target's W, below which the
         ladder advances / hands over.
     unimodal_probability
-        Main-mode probability that counts as unimodal for advancing and handing over.
+        Main-mode probability that counts as unimodal for advancing and handing over
+        (default 0.999: a hand-over with a second mode above 1e-3 is a hand-over to an
+        alias).
+    handover_alias_probability
+        With the posterior passed in, the most of it that may lie farther than W_target
+        from the estimate at a hand-over (default 1e-6: the posterior is calibrated, so
+        this bounds the rate of hand-overs to a fringe without the truth).
     lost_width_fraction, lost_main_mode_probability
         Lost lock: credible width above this fraction of W, or a main mode below this
         probability (with modes > 1).
+    localisation
+        ``'ladder'`` (default: see the module docstring): the ladder always; ``'design'``:
+        the next localisation program by expected information per lab second when the
+        controller gets the posterior (the ladder without one).
+    design_horizon_s
+        Lab time [s] over which a candidate's information is counted (its batches until the
+        next decision); ``None``: ``min_retune_interval_s``.
     params
         Sensor parameters (resonance, readout phase, fringe windows).
 
@@ -145,9 +179,12 @@ class LoopConfig:
     min_tau_s: float = 0.0
     advance_fraction: float = 0.5
     handover_fraction: float = 0.75
-    unimodal_probability: float = 0.99
+    unimodal_probability: float = 0.999
     lost_width_fraction: float = 1.25
     lost_main_mode_probability: float = 0.9
+    handover_alias_probability: float = 1e-6
+    localisation: str = 'ladder'
+    design_horizon_s: Optional[float] = None
     params: NVParameters = DEFAULT_PARAMETERS
 
     def __post_init__(self) -> None:
@@ -159,6 +196,9 @@ class LoopConfig:
         if not isinstance(self.params, NVParameters):
             raise OptionError(f'params: expected NVParameters, got '
                               f'{type(self.params).__name__}')
+        if self.localisation not in LOCALISATIONS:
+            raise OptionError(f'localisation: expected one of {list(LOCALISATIONS)}, got '
+                              f'{self.localisation!r}')
         checks = {
             'retune_fraction': lambda v: 0.0 < v < 0.5,
             'min_retune_interval_s': lambda v: v >= 0.0,
@@ -167,6 +207,7 @@ class LoopConfig:
             'advance_fraction': lambda v: 0.0 < v <= 1.0,
             'handover_fraction': lambda v: 0.0 < v <= 1.0,
             'unimodal_probability': lambda v: 0.5 < v <= 1.0,
+            'handover_alias_probability': lambda v: 0.0 <= v < 0.5,
             'lost_width_fraction': lambda v: v > 0.0,
             'lost_main_mode_probability': lambda v: 0.0 < v <= 1.0,
             'search_low_k': lambda v: v > 0.0,
@@ -194,6 +235,11 @@ class LoopConfig:
                 if not value > 0.0:
                     raise OptionError(f'{name}: expected > 0 s, got {value!r}')
                 object.__setattr__(self, name, value)
+        if self.design_horizon_s is not None:
+            value = _number('design_horizon_s', self.design_horizon_s)
+            if not value >= 0.0:
+                raise OptionError(f'design_horizon_s: expected >= 0 s, got {value!r}')
+            object.__setattr__(self, 'design_horizon_s', value)
         if self.stage_shots is not None and (
                 isinstance(self.stage_shots, bool)
                 or not isinstance(self.stage_shots, numbers.Integral) or self.stage_shots < 1):
@@ -220,6 +266,23 @@ class LoopConfig:
             first = first_stage_tau_s(centre, self.search_low_k, self.search_high_k,
                                       self.params, margin=self.first_stage_margin)
         return schedule_taus(min(first, last), self.tau_ratio, last)
+
+    def design_taus(self) -> Tuple[float, ...]:
+        """
+        Return the Ramsey taus [s] the design weighs: the ladder's and their midpoints.
+
+        The ladder tau_0 ... tau_max and the geometric mean of each neighbouring pair
+        (ratio sqrt(rho) for the geometric steps), sorted.
+        """
+        ladder = self.taus()
+        mids = [math.sqrt(a * b) for a, b in zip(ladder, ladder[1:])]
+        return tuple(sorted(ladder + tuple(mids)))
+
+    def horizon_s(self) -> float:
+        """Return the design's horizon [s] (``design_horizon_s``, or the rate limit)."""
+        if self.design_horizon_s is None:
+            return self.min_retune_interval_s
+        return self.design_horizon_s
 
     def coverable_range_k(self, tau_s: float) -> Tuple[float, float]:
         """

@@ -44,25 +44,60 @@ or was restarted); or its mean lies outside the program's fringe window (a jump)
 
 Localisation (state ``localising``)
 -----------------------------------
-The controller climbs the ladder of :mod:`nv_core.closed_loop.config` (Ramsey stages
-tau_k = tau_0 rho^k, then tau_max, each centred at the current estimate). On each
-estimate, with w the width of its credible interval:
+On each estimate that the rate limit lets through, with w the width of its credible
+interval:
 
 1. **hand-over**: if the posterior is unimodal (``modes`` == 1 or main-mode probability >=
-   ``unimodal_probability``, 0.99) and w < ``handover_fraction`` (0.75) x W_target (W of the
-   target retuned at the estimate), switch to the target program retuned at the estimate
-   (state ``tracking``); this may happen from any stage;
-2. **advance**: else, if unimodal and w < ``advance_fraction`` (0.5) x W of a longer stage
-   (centred at the estimate), go to the longest such stage (stages may be skipped);
-3. **recentre**: else, if the estimate has left the stage's centre by more than
-   ``retune_fraction`` x W_stage, rebuild the stage centred at the estimate (the retune rule);
-4. otherwise keep the stage running.
+   ``unimodal_probability``, 0.999: no second mode above 1e-3) and w < ``handover_fraction``
+   (0.75) x W_target (W of the target retuned at the estimate) and lies inside that
+   window (near the ends of the range, where kappa(T) changes, the window of the target
+   retuned at the mean can end close to it: a hand-over with the truth beyond that edge,
+   seen at 313.6 K, tracks the wrong side of a fringe), and, when the posterior is
+   passed in, at most ``handover_alias_probability`` (1e-6) of it lies farther than
+   W_target from the estimate (beyond the target's neighbouring half fringes, where its
+   aliases lie), switch to the target program retuned at the estimate (state
+   ``tracking``), from any program;
+2. **experiment design** (``localisation='design'`` and the posterior passed in,
+   ``on_estimate(..., posterior=(x, mass))``): else run the candidate of most expected
+   information per lab second (:func:`nv_core.closed_loop.design.choose_program`): Ramsey at
+   each of :meth:`LoopConfig.design_taus` and the target, centred at the estimate's mean (at
+   the posterior's densest point if it is not unimodal), over the block that runs until the
+   next decision. Once the credible width would do for the hand-over but a second mode (or
+   more than ``handover_alias_probability`` beyond one target window) still blocks it, the
+   information weighed is about the fringe (T within one target window of the centre or
+   beyond:
+   :func:`~nv_core.closed_loop.design.information_nats` with labels), not about T:
+   the few nats that remove a 1e-3 alias are worth less than the main mode's narrowing
+   by the target, which would otherwise run on (seen: 6.7 s on one seed). The running
+   program is kept if the choice is the same program (same protocol and tau) within
+   ``retune_fraction`` x its W of the new centre. A fixed-tau Ramsey
+   cannot tell its own aliases apart, so the information of a block that only repeats it
+   saturates and the design moves to a tau that separates them: it never stays on a stage
+   that learns nothing;
+3. **the ladder** (``localisation='ladder'``, or no posterior: the ROS sequencer gets only
+   the ``TemperatureEstimate`` summary today, so it climbs the ladder), the ladder of
+   :mod:`nv_core.closed_loop.config` (Ramsey stages tau_k = tau_0 rho^k, then tau_max, each
+   centred at the current estimate):
 
-After a lost lock the ladder is re-entered at its longest stage whose window the estimate
-already fits into (step 2's rule, stage 0 if none). Every new program (stage changes and
-recentring included, the start-up program and the reaction to a lost lock excepted) respects
-the rate limit. The hand-over threshold lies below the lost-lock one (0.75 W < 1.25 W, and
-0.99 against 0.9 for the main mode), so the two states do not chatter.
+   a. **advance**: if unimodal and w < ``advance_fraction`` (0.5) x W of a longer stage
+      (centred at the estimate), go to the longest such stage (stages may be skipped);
+   b. **step down**: else, if the posterior is not unimodal at a stage k > 0, go to stage
+      k - 1 (twice the window and the fringe period: a mode one period of stage k away sits
+      half a period of stage k - 1 away, where z has the other sign), centred at the
+      estimate; the ladder climbs again once the posterior is unimodal. Without it the
+      ladder livelocked: a stage that inherits a second mode at one of its aliases (2 % in
+      the runs of issue 19) keeps it for ever, and no rule left the stage;
+   c. **recentre**: else, if the estimate has left the stage's centre by more than
+      ``retune_fraction`` x W_stage, rebuild the stage centred at the estimate (the retune
+      rule);
+   d. otherwise keep the stage running.
+
+After a lost lock the localisation is re-entered at once: by the design's choice when the
+posterior is passed in, else at the ladder's longest stage whose window the estimate already
+fits into (rule a, stage 0 if none). Every new program (stage changes and recentring
+included, the start-up program and the reaction to a lost lock excepted) respects the rate
+limit. The hand-over threshold lies below the lost-lock one (0.75 W < 1.25 W, and 0.999
+against 0.9 for the main mode), so the two states do not chatter.
 
 The estimate is any object (or mapping) with the fields of
 :class:`nv_core.inference.PosteriorSummary` that are used: ``mean_k``, ``credible_low_k``,
@@ -74,14 +109,17 @@ steady posterior is (2 D / I)^(1/4) wide (std): 0.017 K for the d = 10 target at
 which is why the hand-over fraction is 0.75 and not smaller.
 """
 
-from typing import Any, Dict, Optional, Tuple
+import bisect
+from typing import Any, Dict, List, Optional, Tuple
 
+import numpy as np
 from nv_core.analysis import optimize_readout_phase
 from nv_core.checks import option_error, real_number
 from nv_core.closed_loop.config import LoopConfig
+from nv_core.closed_loop.design import choose_program, DesignChoice
 from nv_core.closed_loop.fringe import fringe_window_k, retune_program
 from nv_core.errors import OptionError
-from nv_core.programs import PulseProgram, ramsey
+from nv_core.programs import PulseProgram, ramsey, resonant_frequency_hz
 
 #: States of :class:`LoopController`.
 STATES = ('idle', 'localising', 'tracking')
@@ -113,6 +151,22 @@ def _estimate(obj: Any) -> Dict[str, float]:
     return out
 
 
+def _posterior(posterior: Any) -> Optional[Tuple[np.ndarray, np.ndarray]]:
+    if posterior is None:
+        return None
+    try:
+        x, mass = posterior
+        xs, ms = np.asarray(x, dtype=float), np.asarray(mass, dtype=float)
+    except (TypeError, ValueError) as error:
+        raise OptionError(f'posterior: expected (x, mass) arrays, got {posterior!r}') from error
+    if xs.ndim != 1 or xs.shape != ms.shape or xs.size == 0 or not (
+            np.all(np.isfinite(xs)) and np.all(np.isfinite(ms)) and np.all(ms >= 0.0)
+            and ms.sum() > 0.0):
+        raise OptionError('posterior: expected finite x [K] and masses >= 0 of one shape (n,) '
+                          'with a positive sum')
+    return xs, ms / ms.sum()
+
+
 # --------------------------------------------------------------------------- the controller
 class LoopController:
     """
@@ -122,7 +176,10 @@ class LoopController:
     program they return. ``state`` is ``'idle'``, ``'localising'`` or ``'tracking'``,
     ``stage`` the index of the running ladder stage (``None`` while tracking), ``program``
     the program last returned, ``reason`` why the last decision was taken (for the log) and
-    ``retunes`` the number of programs returned after the first.
+    ``retunes`` the number of programs returned after the first. With the design, ``stage``
+    is the ladder stage of the longest ladder tau <= the running Ramsey's (the last stage
+    while the target runs as a localisation program) and ``design`` the last
+    :class:`~nv_core.closed_loop.design.DesignChoice` (``None`` before the first).
     """
 
     def __init__(self, config: LoopConfig) -> None:
@@ -130,6 +187,9 @@ class LoopController:
             raise OptionError(f'config: expected a LoopConfig, got {type(config).__name__}')
         self.config = config
         self.taus = config.taus()
+        self.design_taus = config.design_taus()
+        self.design: Optional[DesignChoice] = None
+        self._ramsey_phased: List[PulseProgram] = []
         self.state = 'idle'
         self.stage: Optional[int] = None
         self.program: Optional[PulseProgram] = None
@@ -152,10 +212,14 @@ class LoopController:
 
     def stage_at(self, stage: int, temperature_k: float) -> PulseProgram:
         """Return ladder stage ``stage`` (phase-optimised Ramsey) centred at ``temperature_k``."""
+        return self.ramsey_at(self.taus[stage], temperature_k)
+
+    def ramsey_at(self, tau_s: float, temperature_k: float) -> PulseProgram:
+        """Return the phase-optimised Ramsey of ``tau_s`` with the stages' timing and shots."""
         cfg = self.config
         t = cfg.target
         shots = t.shots if cfg.stage_shots is None else cfg.stage_shots
-        prog = ramsey(self.taus[stage], 0.0, t_p_s=t.t_p_s, t_init_s=t.t_init_s,
+        prog = ramsey(float(tau_s), 0.0, t_p_s=t.t_p_s, t_init_s=t.t_init_s,
                       t_read_s=t.t_read_s, t_dead_s=t.t_dead_s, t_dose_s=t.t_dose_s,
                       shots=shots, operating_temperature_k=cfg.clip(temperature_k),
                       params=cfg.params)
@@ -216,22 +280,27 @@ class LoopController:
         self._last_change_s = now
         return self.program
 
-    def on_estimate(self, estimate: Any, now_s: float) -> Optional[PulseProgram]:
+    def on_estimate(self, estimate: Any, now_s: float, *,
+                    posterior: Any = None) -> Optional[PulseProgram]:
         """
         Take one estimate arrived at ``now_s`` [s]; return a new program to publish, or None.
 
         ``estimate``: an object or mapping with the fields ``mean_k``, ``credible_low_k``,
-        ``credible_high_k``, ``modes``, ``main_mode_probability``. Raises
-        :class:`~nv_core.errors.OptionError` for a missing or non-finite field (the state
-        unchanged) and before :meth:`start`.
+        ``credible_high_k``, ``modes``, ``main_mode_probability``. ``posterior``: optionally
+        the filter's posterior ``(x, mass)`` (grid points [K], cell probabilities:
+        :meth:`nv_core.inference.TemperatureFilter.masses`), for the experiment design and the
+        hand-over's alias check; without it the localisation climbs the ladder. Raises
+        :class:`~nv_core.errors.OptionError` for a missing or non-finite field or a bad
+        posterior (the state unchanged) and before :meth:`start`.
         """
         if self.state == 'idle':
             raise OptionError('on_estimate: call start() first')
         now = _number('now_s', now_s)
         est = _estimate(estimate)
+        post = _posterior(posterior)
         if self.state == 'tracking':
-            return self._track(est, now)
-        return self._climb(est, now)
+            return self._track(est, now, post)
+        return self._climb(est, now, post)
 
     def _rate_ok(self, now: float) -> bool:
         last = self._last_change_s
@@ -248,7 +317,8 @@ class LoopController:
         return est['modes'] <= 1 or (
             est['main_mode_probability'] >= self.config.unimodal_probability)
 
-    def _track(self, est: Dict[str, float], now: float) -> Optional[PulseProgram]:
+    def _track(self, est: Dict[str, float], now: float,
+               post: Optional[Tuple[np.ndarray, np.ndarray]]) -> Optional[PulseProgram]:
         cfg = self.config
         prog = self.program
         low, high = self.window(prog)
@@ -265,7 +335,7 @@ class LoopController:
         elif not low <= mean <= high:
             lost = f'estimate {mean:.4f} K outside the fringe window [{low:.4f}, {high:.4f}] K'
         if lost is not None:
-            self._localise(est, f'lost lock ({lost})')
+            self._localise(est, f'lost lock ({lost})', post)
             self.retunes += 1
             self._last_change_s = now
             return self.program
@@ -299,14 +369,111 @@ class LoopController:
                 break
         return found
 
-    def _localise(self, est: Dict[str, float], why: str) -> None:
+    def _localise(self, est: Dict[str, float], why: str,
+                  post: Optional[Tuple[np.ndarray, np.ndarray]] = None) -> None:
+        self.state = 'localising'
+        if self._designing(post):
+            prog, text = self._design(est, post)
+            self.program = prog
+            self.reason = f'{why}: localising the fringe, {text}'
+            return
         found = self._fitting_stage(est, -1) if self._unimodal(est) else None
         stage, prog = found if found is not None else (0, self.stage_at(0, est['mean_k']))
-        self.state, self.stage, self.program = 'localising', stage, prog
+        self.stage, self.program = stage, prog
         self.reason = (f'{why}: localising the fringe, stage {stage} (Ramsey tau '
                        f'{self.taus[stage]:.3g} s) at {prog.operating_temperature_k:.4f} K')
 
-    def _climb(self, est: Dict[str, float], now: float) -> Optional[PulseProgram]:
+    def _designing(self, post: Optional[Tuple[np.ndarray, np.ndarray]]) -> bool:
+        return self.config.localisation == 'design' and post is not None
+
+    # ----------------------------------------------------------------- design
+    def _centre(self, est: Dict[str, float], x: np.ndarray, mass: np.ndarray) -> float:
+        # The estimate's mean, or the posterior's densest point if it is not unimodal.
+        if self._unimodal(est):
+            return est['mean_k']
+        width = np.gradient(x) if x.size > 1 else np.ones(1)
+        return float(x[int(np.argmax(mass / np.maximum(width, 1e-300)))])
+
+    def design_candidates(self, centre_k: float) -> Tuple[PulseProgram, ...]:
+        """
+        Return the design's candidates at ``centre_k``: Ramsey at each design tau, the target.
+
+        For speed each Ramsey keeps the readout phase optimised once per tau (at the first
+        centre; :meth:`ramsey_at` rebuilds the chosen one with its phase re-optimised): the
+        optimum moves only with the slow T-dependence of the decay, which leaves the
+        information of a candidate unchanged to the design's purpose.
+        """
+        centre = self.config.clip(centre_k)
+        if not self._ramsey_phased:
+            self._ramsey_phased = [self.ramsey_at(tau, centre) for tau in self.design_taus]
+        mw = resonant_frequency_hz(centre, self.config.params)
+        return tuple(p.replace(operating_temperature_k=centre, mw_frequency_hz=mw)
+                     for p in self._ramsey_phased) + (self.target_at(centre),)
+
+    def _design(self, est: Dict[str, float], post: Tuple[np.ndarray, np.ndarray]
+                ) -> Tuple[PulseProgram, str]:
+        cfg = self.config
+        x, mass = post
+        centre = cfg.clip(self._centre(est, x, mass))
+        candidates = self.design_candidates(centre)
+        # Narrow enough for the target but not alias-free: weigh the information about
+        # which fringe holds T (within one target window of the centre, or beyond), the
+        # question the hand-over waits for, not about T within the main mode.
+        w_target = self.width(candidates[-1])
+        fringe = self._fits_target(est, candidates[-1]) and (
+            not self._unimodal(est) or self._alias_mass(post, centre, w_target)
+            > cfg.handover_alias_probability)
+        goal = 'the fringe' if fringe else 'T'
+
+        def beyond(points: np.ndarray) -> np.ndarray:
+            return (np.abs(points - centre) > w_target).astype(np.int64)
+
+        choice = choose_program(x, mass, candidates, cfg.params, horizon_s=cfg.horizon_s(),
+                                labels=beyond if fringe else None)
+        if fringe and not choice.best.information_nats > 0.0:
+            goal = 'T'
+            choice = choose_program(x, mass, candidates, cfg.params,
+                                    horizon_s=cfg.horizon_s())
+        self.design = choice
+        best = choice.best
+        prog = best.program
+        if prog.protocol == 'ramsey':
+            prog = self.ramsey_at(prog.tau_s, prog.operating_temperature_k)
+            self.stage = max(bisect.bisect_right(self.taus, prog.tau_s * (1 + 1e-9)) - 1, 0)
+            what = f'Ramsey tau {prog.tau_s:.3g} s'
+        else:
+            self.stage = len(self.taus) - 1
+            what = 'the target'
+        return prog, (f'design: {what} at {prog.operating_temperature_k:.4f} K '
+                      f'({best.information_nats:.3g} nats about {goal} in '
+                      f'{best.lab_time_s:.3g} s, {best.rate_nats_per_s:.3g} nats/s)')
+
+    def _same_program(self, new: PulseProgram) -> bool:
+        old = self.program
+        if old.protocol != new.protocol or old.tau_s != new.tau_s or old.depth != new.depth:
+            return False
+        offset = new.operating_temperature_k - old.operating_temperature_k
+        return abs(offset) <= self.config.retune_fraction * self.width(old)
+
+    # ----------------------------------------------------------------- hand-over
+    def _fits_target(self, est: Dict[str, float], target: PulseProgram) -> bool:
+        # The credible interval is narrower than handover_fraction x W and inside the
+        # target's window (retuned at the mean, the window need not be centred on it: near
+        # the ends of the range kappa(T) changes and an extremum can lie close to the mean).
+        low, high = self.window(target)
+        credible = est['credible_high_k'] - est['credible_low_k']
+        return (credible < self.config.handover_fraction * (high - low)
+                and low < est['credible_low_k'] and est['credible_high_k'] < high)
+
+    def _alias_mass(self, post: Tuple[np.ndarray, np.ndarray], mean: float,
+                    w_target: float) -> float:
+        # The probability farther than W_target from the mean: beyond the target's
+        # neighbouring half fringes (where its aliases lie).
+        x, mass = post
+        return float(mass[np.abs(x - mean) > w_target].sum())
+
+    def _climb(self, est: Dict[str, float], now: float,
+               post: Optional[Tuple[np.ndarray, np.ndarray]]) -> Optional[PulseProgram]:
         cfg = self.config
         credible = est['credible_high_k'] - est['credible_low_k']
         unimodal = self._unimodal(est)
@@ -316,12 +483,21 @@ class LoopController:
         if unimodal:
             target = self.target_at(est['mean_k'])
             w_target = self.width(target)
-            if credible < cfg.handover_fraction * w_target:
+            alias = 0.0 if post is None else self._alias_mass(post, est['mean_k'], w_target)
+            if self._fits_target(est, target) and alias <= cfg.handover_alias_probability:
                 self.state, self.stage = 'tracking', None
                 return self._publish(
                     target, now, f'fringe localised: credible width {credible:.4g} K < '
-                    f'{cfg.handover_fraction} x target window {w_target:.4g} K; tracking at '
-                    f'{target.operating_temperature_k:.4f} K')
+                    f'{cfg.handover_fraction} x target window {w_target:.4g} K'
+                    + ('' if post is None else f', {alias:.2g} beyond one window')
+                    + f'; tracking at {target.operating_temperature_k:.4f} K')
+        if self._designing(post):
+            prog, text = self._design(est, post)
+            if self._same_program(prog):
+                self.reason = f'localising: keeping the running program ({text})'
+                return None
+            return self._publish(prog, now, f'localising: {text}')
+        if unimodal:
             found = self._fitting_stage(est, self.stage)
             if found is not None:
                 k, prog = found
@@ -330,6 +506,14 @@ class LoopController:
                     prog, now, f'localising: credible width {credible:.4g} K fits stage {k} '
                     f'(Ramsey tau {self.taus[k]:.3g} s, window {self.width(prog):.4g} K) at '
                     f'{prog.operating_temperature_k:.4f} K')
+        elif self.stage > 0:
+            self.stage -= 1
+            prog = self.stage_at(self.stage, est['mean_k'])
+            return self._publish(
+                prog, now, f'localising: {int(est["modes"])} modes, main mode '
+                f'{est["main_mode_probability"]:.4f} < {cfg.unimodal_probability}: down to '
+                f'stage {self.stage} (Ramsey tau {self.taus[self.stage]:.3g} s, window '
+                f'{self.width(prog):.4g} K) at {prog.operating_temperature_k:.4f} K')
         width = self.width(self.program)
         offset = est['mean_k'] - self.program.operating_temperature_k
         if abs(offset) > cfg.retune_fraction * width:
