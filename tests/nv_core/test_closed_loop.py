@@ -296,15 +296,32 @@ class TestLocalisation:
 
     def test_no_advance_while_multimodal(self):
         # A second mode above 1e-3 blocks the hand-over (main 0.995 handed over before the
-        # rule of issue 19: main >= 0.999).
+        # rule of issue 19: main >= 0.999); stage 0 advances from main 0.99 on (a second
+        # mode there is inherited: a longer stage removes it), other stages need 0.999.
         ctrl = LoopController(LoopConfig(target=target_d10()))
         ctrl.start(0.0)
         assert ctrl.on_estimate(estimate(304.6, 0.01, modes=3, main=0.8), 1.0) is None
         assert ctrl.stage == 0
-        assert ctrl.on_estimate(estimate(304.6, 0.01, modes=3, main=0.995), 2.0) is None
-        assert ctrl.state == 'localising' and ctrl.stage == 0
-        assert ctrl.on_estimate(estimate(304.6, 0.01, modes=3, main=0.9995), 3.0) is not None
+        program = ctrl.on_estimate(estimate(304.6, 0.01, modes=3, main=0.995), 2.0)
+        assert ctrl.state == 'localising' and ctrl.stage == len(ctrl.taus) - 1
+        assert program.protocol == 'ramsey' and program.tau_s == ctrl.taus[-1]
+        # There, still multimodal: one stage down (a stage's own aliases need a shorter one).
+        program = ctrl.on_estimate(estimate(304.6, 0.01, modes=3, main=0.995), 3.0)
+        assert ctrl.state == 'localising' and ctrl.stage == len(ctrl.taus) - 2
+        assert program.tau_s == ctrl.taus[-2]
+        assert ctrl.on_estimate(estimate(304.6, 0.01, modes=3, main=0.9995), 4.0) is not None
         assert ctrl.state == 'tracking'
+
+    def test_a_restarted_estimators_inherited_alias_leaves_stage_0(self):
+        # The ROS fault test: after the estimator's restart the posterior (the target's
+        # batches, then stage 0's) was 305.0189 +- 0.0122 K with 2 modes, main 0.99; stage 0
+        # kept running. It now advances to a stage that tells the target's aliases apart.
+        ctrl = LoopController(LoopConfig(target=target_d10()))
+        ctrl.start(0.0)
+        est = {'mean_k': 305.0189, 'credible_low_k': 305.0182, 'credible_high_k': 305.0216,
+               'modes': 2, 'main_mode_probability': 0.99}
+        program = ctrl.on_estimate(est, 1.0)
+        assert program is not None and ctrl.stage > 0 and ctrl.state == 'localising'
 
     def test_step_down_when_multimodal_at_a_stage(self):
         # The livelock of issue 19: stage 3 inherits a 2.2 % mode at one of its aliases and
@@ -336,7 +353,10 @@ class TestLocalisation:
         w_target = ctrl.width(ctrl.target_at(304.4))
         ctrl.on_estimate(estimate(304.4, 0.8 * w_target), 1.0)
         assert ctrl.state == 'localising' and ctrl.stage == len(ctrl.taus) - 1
-        program = ctrl.on_estimate(estimate(304.4, 0.7 * w_target), 2.0)
+        # 0.7 W: narrow enough, but widened by the margin (1.68) it pokes out of the window.
+        assert ctrl.on_estimate(estimate(304.4, 0.7 * w_target), 2.0) is None
+        assert ctrl.state == 'localising'
+        program = ctrl.on_estimate(estimate(304.4, 0.55 * w_target), 3.0)
         assert ctrl.state == 'tracking' and ctrl.stage is None
         assert program.protocol == 'qsp' and program.operating_temperature_k == 304.4
 

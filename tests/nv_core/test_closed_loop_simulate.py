@@ -201,7 +201,7 @@ class TestSimulateLoop:
             width = run.final['credible_high_k'] - run.final['credible_low_k']
             assert width / run.final['std_k'] == pytest.approx(2.0 * half, rel=0.05)
         config = LoopConfig(default_target(shots=10_000), min_retune_interval_s=0.5)
-        slow = short_run(config=config, shots=None)
+        slow = short_run(config=config, shots=None, lab_s=4.0)
         assert slow.locked_at_s > smoke_run.locked_at_s
 
     def test_starts_on_the_target_without_localisation(self):

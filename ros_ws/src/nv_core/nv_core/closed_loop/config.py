@@ -146,6 +146,18 @@ class LoopConfig:
         Main-mode probability that counts as unimodal for advancing and handing over
         (default 0.999: a hand-over with a second mode above 1e-3 is a hand-over to an
         alias).
+    handover_margin
+        The credible interval, widened about its centre by this factor, must lie inside the
+        target's window for the hand-over (default 1.68: the 95 % interval of a Gaussian
+        becomes its 99.9 % one). Without it a hand-over near an edge of the window (far from
+        T_c the window of the target retuned at the mean is lopsided) put the truth beyond
+        the edge in 2 of 1000 seeded truths: the 5 % the 95 % interval misses.
+    first_stage_advance_probability
+        Main-mode probability at which the ladder's stage 0 advances although the posterior is
+        not unimodal (default 0.99): a second mode at stage 0 was not made by its own data
+        (its window spans the search range) but inherited (a lost lock, a restarted
+        estimator: aliases of the target), and a longer stage, whose tau is not a multiple of
+        the target's, tells them apart far faster than stage 0 does.
     handover_alias_probability
         With the posterior passed in, the most of it that may lie farther than W_target
         from the estimate at a hand-over (default 1e-6: the posterior is calibrated, so
@@ -180,6 +192,8 @@ class LoopConfig:
     advance_fraction: float = 0.5
     handover_fraction: float = 0.75
     unimodal_probability: float = 0.999
+    first_stage_advance_probability: float = 0.99
+    handover_margin: float = 1.68
     lost_width_fraction: float = 1.25
     lost_main_mode_probability: float = 0.9
     handover_alias_probability: float = 1e-6
@@ -207,6 +221,8 @@ class LoopConfig:
             'advance_fraction': lambda v: 0.0 < v <= 1.0,
             'handover_fraction': lambda v: 0.0 < v <= 1.0,
             'unimodal_probability': lambda v: 0.5 < v <= 1.0,
+            'first_stage_advance_probability': lambda v: 0.5 < v <= 1.0,
+            'handover_margin': lambda v: v >= 1.0,
             'handover_alias_probability': lambda v: 0.0 <= v < 0.5,
             'lost_width_fraction': lambda v: v > 0.0,
             'lost_main_mode_probability': lambda v: 0.0 < v <= 1.0,

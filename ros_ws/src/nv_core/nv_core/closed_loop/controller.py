@@ -49,8 +49,9 @@ interval:
 
 1. **hand-over**: if the posterior is unimodal (``modes`` == 1 or main-mode probability >=
    ``unimodal_probability``, 0.999: no second mode above 1e-3) and w < ``handover_fraction``
-   (0.75) x W_target (W of the target retuned at the estimate) and lies inside that
-   window (near the ends of the range, where kappa(T) changes, the window of the target
+   (0.75) x W_target (W of the target retuned at the estimate) and, widened about its
+   centre by ``handover_margin`` (1.68: a Gaussian's 95 % interval becomes its 99.9 %
+   one), lies inside that window (near the ends of the range, where kappa(T) changes, the window of the target
    retuned at the mean can end close to it: a hand-over with the truth beyond that edge,
    seen at 313.6 K, tracks the wrong side of a fringe), and, when the posterior is
    passed in, at most ``handover_alias_probability`` (1e-6) of it lies farther than
@@ -80,7 +81,12 @@ interval:
    centred at the current estimate):
 
    a. **advance**: if unimodal and w < ``advance_fraction`` (0.5) x W of a longer stage
-      (centred at the estimate), go to the longest such stage (stages may be skipped);
+      (centred at the estimate), go to the longest such stage (stages may be skipped); at
+      stage 0 main-mode probability >= ``first_stage_advance_probability`` (0.99) will do:
+      its window spans the range, so a second mode there is inherited (after a lost lock
+      or a restarted estimator: an alias of the target), and stage 0, the least
+      informative, would take tens of seconds to remove it (seen: a restarted estimator's
+      posterior at 0.99 kept the loop on stage 0);
    b. **step down**: else, if the posterior is not unimodal at a stage k > 0, go to stage
       k - 1 (twice the window and the fringe period: a mode one period of stage k away sits
       half a period of stage k - 1 away, where z has the other sign), centred at the
@@ -457,13 +463,16 @@ class LoopController:
 
     # ----------------------------------------------------------------- hand-over
     def _fits_target(self, est: Dict[str, float], target: PulseProgram) -> bool:
-        # The credible interval is narrower than handover_fraction x W and inside the
-        # target's window (retuned at the mean, the window need not be centred on it: near
-        # the ends of the range kappa(T) changes and an extremum can lie close to the mean).
+        # The credible interval is narrower than handover_fraction x W and, widened by
+        # handover_margin about its centre, inside the target's window (retuned at the mean,
+        # the window need not be centred on it: near the ends of the range kappa(T) changes
+        # and an extremum can lie close to the mean).
         low, high = self.window(target)
         credible = est['credible_high_k'] - est['credible_low_k']
+        centre = 0.5 * (est['credible_high_k'] + est['credible_low_k'])
+        reach = 0.5 * self.config.handover_margin * credible
         return (credible < self.config.handover_fraction * (high - low)
-                and low < est['credible_low_k'] and est['credible_high_k'] < high)
+                and low < centre - reach and centre + reach < high)
 
     def _alias_mass(self, post: Tuple[np.ndarray, np.ndarray], mean: float,
                     w_target: float) -> float:
@@ -497,7 +506,8 @@ class LoopController:
                 self.reason = f'localising: keeping the running program ({text})'
                 return None
             return self._publish(prog, now, f'localising: {text}')
-        if unimodal:
+        if unimodal or (self.stage == 0 and est['main_mode_probability']
+                        >= cfg.first_stage_advance_probability):
             found = self._fitting_stage(est, self.stage)
             if found is not None:
                 k, prog = found
