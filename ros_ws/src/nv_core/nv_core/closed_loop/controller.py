@@ -51,9 +51,10 @@ interval:
    ``unimodal_probability``, 0.999: no second mode above 1e-3) and w < ``handover_fraction``
    (0.75) x W_target (W of the target retuned at the estimate) and, widened about its
    centre by ``handover_margin`` (1.68: a Gaussian's 95 % interval becomes its 99.9 %
-   one), lies inside that window (near the ends of the range, where kappa(T) changes, the window of the target
-   retuned at the mean can end close to it: a hand-over with the truth beyond that edge,
-   seen at 313.6 K, tracks the wrong side of a fringe), and, when the posterior is
+   one), lies inside that window (near the ends of the range, where kappa(T) changes,
+   the window of the target retuned at the mean can end close to it: a hand-over with the
+   truth beyond that edge, seen at 313.6 K, tracks the wrong side of a fringe), and, when
+   the posterior is
    passed in, at most ``handover_alias_probability`` (1e-6) of it lies farther than
    W_target from the estimate (beyond the target's neighbouring half fringes, where its
    aliases lie), switch to the target program retuned at the estimate (state
