@@ -28,6 +28,7 @@ from nv_core.analysis import optimize_readout_phase
 from nv_core.angle_table import load_default_angle_table
 from nv_core.closed_loop import (first_stage_tau_s, fringe_width_k, fringe_window_k,
                                  LoopConfig, LoopController, retune_program, schedule_taus)
+from nv_core.closed_loop.simulate import default_target
 from nv_core.errors import OptionError
 from nv_core.inference import recommended_drift_k2_per_s, TemperatureFilter
 from nv_core.inference.diagnostics import fisher_diagnostics
@@ -329,16 +330,20 @@ class TestLocalisation:
         # climbs again once the posterior is unimodal.
         ctrl = LoopController(LoopConfig(target=target_d10(), localisation='ladder'))
         ctrl.start(0.0)
-        width3 = ctrl.width(ctrl.stage_at(3, 299.0))
-        ctrl.on_estimate(estimate(299.0, 0.45 * width3), 1.0)
+        # Stage 3's window at 299 K is lopsided ([T - 20, T + 4.1] K): an interval fits it
+        # (and is too wide for stage 4's 8.2 K) if it reaches 0.9 of the way to its edge.
+        low3, high3 = ctrl.window(ctrl.stage_at(3, 299.0))
+        fit3 = 0.9 * 2.0 * min(299.0 - low3, high3 - 299.0)
+        assert fit3 < 0.5 * (high3 - low3)
+        ctrl.on_estimate(estimate(299.0, fit3), 1.0)
         assert ctrl.stage == 3
-        stuck = estimate(299.0, 0.4 * width3, modes=2, main=0.978)
+        stuck = estimate(299.0, 0.9 * fit3, modes=2, main=0.978)
         program = ctrl.on_estimate(stuck, 2.0)
         assert ctrl.stage == 2 and program.tau_s == ctrl.taus[2]
         assert 'down to stage 2' in ctrl.reason
         ctrl.on_estimate(stuck, 3.0)
         assert ctrl.stage == 1
-        program = ctrl.on_estimate(estimate(299.0, 0.45 * width3), 4.0)
+        program = ctrl.on_estimate(estimate(299.0, fit3), 4.0)
         assert ctrl.stage == 3 and program.tau_s == ctrl.taus[3]
 
     def test_no_step_below_stage_zero(self):
@@ -359,6 +364,79 @@ class TestLocalisation:
         program = ctrl.on_estimate(estimate(304.4, 0.55 * w_target), 3.0)
         assert ctrl.state == 'tracking' and ctrl.stage is None
         assert program.protocol == 'qsp' and program.operating_temperature_k == 304.4
+
+    def test_handover_on_the_outer_interval(self):
+        # With the estimate's outer (99.9 %) interval the hand-over needs it inside the
+        # window, not the Gaussian widening: a skewed posterior whose tail leaves the
+        # window is kept localising although the widened credible interval would fit.
+        ctrl, margin = (LoopController(LoopConfig(target=target_d10())) for _ in range(2))
+        ctrl.start(0.0)
+        margin.start(0.0)
+        low, high = ctrl.window(ctrl.target_at(304.4))
+        narrow = estimate(304.4, 0.3 * (high - low))
+        margin.on_estimate(narrow, 1.0)
+        assert margin.state == 'tracking'                        # the margin rule: fits
+        # A tail longer than the window: no working point's window holds it.
+        skewed = dict(narrow, outer_low_k=narrow['credible_low_k'] - 0.001,
+                      outer_high_k=narrow['credible_low_k'] + 1.2 * (high - low))
+        program = ctrl.on_estimate(skewed, 1.0)
+        assert ctrl.state == 'localising' and (program is None or program.protocol == 'ramsey')
+        inside = dict(narrow, outer_low_k=low + 0.001, outer_high_k=high - 0.001)
+        program = ctrl.on_estimate(inside, 2.0)
+        assert ctrl.state == 'tracking' and program.operating_temperature_k == 304.4
+
+    @pytest.mark.parametrize('outer', [pytest.param((0.0, 0.0), id='zeros'),
+                                       pytest.param((math.nan, math.nan), id='nan')])
+    def test_outer_interval_not_set_falls_back_to_the_margin(self, outer):
+        # A message's default zeros (a publisher without the field) or NaN (an estimate read
+        # from an older recording) do not hold the credible interval: the margin rule.
+        ctrl = LoopController(LoopConfig(target=target_d10()))
+        ctrl.start(0.0)
+        w_target = ctrl.width(ctrl.target_at(304.4))
+        est = dict(estimate(304.4, 0.55 * w_target), outer_low_k=outer[0],
+                   outer_high_k=outer[1])
+        assert ctrl.on_estimate(est, 1.0).protocol == 'qsp' and ctrl.state == 'tracking'
+
+    def test_handover_off_the_mean_where_the_window_is_lopsided(self):
+        # Far from T_c the target's window retuned at T is lopsided about T (auto target at
+        # 296 K: [T - 1.2, T + 2.5] K): the hand-over retunes it at a working point whose
+        # window holds the estimate's reach, and tracking keeps that point until the window
+        # at the mean would hold it too.
+        target = default_target()
+        ctrl = LoopController(LoopConfig(target=target))
+        at_mean = ctrl.target_at(296.8)
+        low, high = ctrl.window(at_mean)
+        assert 296.8 - low < 0.5 * (high - low)                  # lopsided
+        est = dict(estimate(296.8, 1.6), outer_low_k=295.2, outer_high_k=297.6)
+        assert not low < 295.2                                   # not at the mean
+        program, fits = ctrl.working_point(est)
+        assert fits and program.operating_temperature_k < 296.8
+        w_low, w_high = ctrl.window(program)
+        assert w_low < 295.2 and 297.6 < w_high
+        ctrl.start(0.0)
+        handed = ctrl.on_estimate(est, 1.0)
+        assert ctrl.state == 'tracking'
+        assert handed.operating_temperature_k == program.operating_temperature_k
+        # The same estimate later: the working point is kept (no retune to the mean).
+        assert ctrl.on_estimate(est, 2.0) is None and 'kept' in ctrl.reason
+        # Once narrow enough for the window at the mean: retuned to it.
+        settled = dict(estimate(296.8, 0.2), outer_low_k=296.6, outer_high_k=297.0)
+        assert ctrl.on_estimate(settled, 3.0).operating_temperature_k == 296.8
+
+    def test_a_stage_is_recentred_when_the_interval_leaves_its_window(self):
+        # Stage 5 at 314.3 K spans [312.7, 334.3] K: a posterior moved 1.1 K down (less than
+        # 0.1 W = 2.2 K) but reaching beyond the window's low edge is recentred at once
+        # (seen: 8 s on that edge before the rule, where the stage learns nothing).
+        ctrl = LoopController(LoopConfig(target=default_target()))
+        ctrl.start(0.0)
+        ctrl.on_estimate(estimate(314.3, 1.9), 1.0)
+        assert ctrl.stage == 5
+        low, high = ctrl.window(ctrl.program)
+        moved = estimate(313.2, 1.5)
+        assert moved['credible_low_k'] < low and 314.3 - 313.2 < 0.1 * (high - low)
+        program = ctrl.on_estimate(moved, 2.0)
+        assert ctrl.stage == 5 and program.operating_temperature_k == 313.2
+        assert 'beyond its window' in ctrl.reason
 
     def test_stage_changes_are_rate_limited(self):
         ctrl = LoopController(LoopConfig(target=target_d10(), min_retune_interval_s=1.0))

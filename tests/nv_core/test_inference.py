@@ -82,7 +82,9 @@ def brute_force(program, histograms, prior, points=400_001):
     mean = float(np.dot(p, x))
     cdf = np.cumsum(p)
     return {'mean': mean, 'std': math.sqrt(float(np.dot(p, (x - mean) ** 2))),
-            'low': float(np.interp(0.025, cdf, x)), 'high': float(np.interp(0.975, cdf, x))}
+            'low': float(np.interp(0.025, cdf, x)), 'high': float(np.interp(0.975, cdf, x)),
+            'outer_low': float(np.interp(0.0005, cdf, x)),
+            'outer_high': float(np.interp(0.9995, cdf, x))}
 
 
 def validation_runs(program, prior, runs, batches, seed, **options):
@@ -163,6 +165,29 @@ def test_one_huge_batch_is_resolved_on_a_refined_grid():
     assert got.std_k < 5e-4
     assert abs(got.mean_k - ref['mean']) < 2e-3 * ref['std']
     assert abs(got.std_k - ref['std']) < 2e-3 * ref['std']
+
+
+def test_the_outer_interval_holds_all_but_a_thousandth_of_a_skewed_posterior():
+    # Far from T_c (296 K: kappa small, the window lopsided) a short Ramsey leaves a skewed
+    # posterior cut by the prior's edge: its 99.9 % interval is the exact quantiles, not a
+    # Gaussian widening of the 95 % one (which would reach below the prior here).
+    temp = 296.0
+    program = optimize_readout_phase(ramsey(4e-7, operating_temperature_k=temp)).program
+    program = program.replace(shots=2000)
+    s = sensor(program, 21, make_trajectory('constant', temperature_k=temp))
+    histograms = [s.run().histogram for _ in range(10)]
+    filt = TemperatureFilter(295.0, 315.0)
+    for h in histograms:
+        filt.update(program, h)
+    got, ref = filt.summary(), brute_force(program, histograms, (295.0, 315.0), 400_001)
+    assert got.outer_low_k < got.credible_low_k < got.credible_high_k < got.outer_high_k
+    for name in ('outer_low', 'outer_high'):
+        assert abs(getattr(got, name + '_k') - ref[name]) < 2e-3 * ref['std'], name
+    centre = 0.5 * (got.credible_low_k + got.credible_high_k)
+    widened = 1.68 * 0.5 * (got.credible_high_k - got.credible_low_k)
+    assert centre - widened < 295.0 < got.outer_low_k      # the Gaussian reach is wrong
+    x, masses = filt.masses()
+    assert float(masses[x < got.outer_low_k].sum()) < 1e-3
 
 
 def test_a_wide_prior_gives_a_multimodal_posterior_reported_in_full():

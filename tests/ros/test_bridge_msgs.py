@@ -65,8 +65,8 @@ def _estimate_msg():
     return _stamp(TemperatureEstimate(
         mean_k=305.01, std_k=0.02, mode_k=305.0, modes=2, main_mode_probability=0.75,
         credible_level=0.95, credible_low_k=304.97,
-        credible_high_k=305.05, shots_used=123456, lab_time_used_s=0.5,
-        content_hash='ab' * 32))
+        credible_high_k=305.05, outer_low_k=304.93, outer_high_k=305.09, shots_used=123456,
+        lab_time_used_s=0.5, content_hash='ab' * 32))
 
 
 def _fisher_msg():
@@ -180,6 +180,14 @@ class TestErrors:
         with pytest.raises(ConversionError) as info:
             msg_to_dict(from_msg.TEMPERATURE_ESTIMATE, duck)
         assert info.value.field == 'mode_k'
+
+    def test_estimate_of_an_older_schema_reads_nan_for_the_added_fields(self):
+        # A recording made before outer_low_k / outer_high_k existed decodes without them.
+        duck = _duck(_estimate_msg())
+        del duck.outer_low_k, duck.outer_high_k
+        record = msg_to_dict(from_msg.TEMPERATURE_ESTIMATE, duck)
+        assert np.isnan(record['outer_low_k']) and np.isnan(record['outer_high_k'])
+        assert record['credible_low_k'] == 304.97 and record['mean_k'] == 305.01
 
     @pytest.mark.parametrize('type_name, make, field, value', [
         pytest.param(from_msg.TEMPERATURE_ESTIMATE, _estimate_msg, 'modes', 2 ** 32,

@@ -43,6 +43,7 @@ the first field named is the first one the sender got wrong.
 """
 
 import array
+import math
 import numbers
 from typing import Any, Callable, Dict, List, NamedTuple, Tuple
 
@@ -89,8 +90,8 @@ MESSAGE_FIELDS: Dict[str, Tuple[Tuple[str, str], ...]] = {
         ('header', 'std_msgs/Header'), ('mean_k', 'double'), ('std_k', 'double'),
         ('mode_k', 'double'), ('modes', 'uint32'), ('main_mode_probability', 'double'),
         ('credible_level', 'double'), ('credible_low_k', 'double'),
-        ('credible_high_k', 'double'), ('shots_used', 'uint64'),
-        ('lab_time_used_s', 'double'), ('content_hash', 'string')),
+        ('credible_high_k', 'double'), ('outer_low_k', 'double'), ('outer_high_k', 'double'),
+        ('shots_used', 'uint64'), ('lab_time_used_s', 'double'), ('content_hash', 'string')),
     FISHER_DIAGNOSTICS: (
         ('header', 'std_msgs/Header'), ('content_hash', 'string'), ('temperature_k', 'double'),
         ('info_binary_per_shot_k2', 'double'), ('info_photon_per_shot_k2', 'double'),
@@ -102,6 +103,12 @@ MESSAGE_FIELDS: Dict[str, Tuple[Tuple[str, str], ...]] = {
     PROGRAM_STATUS: (
         ('header', 'std_msgs/Header'), ('program_id', 'string'), ('content_hash', 'string'),
         ('accepted', 'boolean'), ('field', 'string'), ('reason', 'string')),
+}
+
+#: Fields added to a message after the first release, by type: a message decoded with an
+#: older recording's schema lacks them and reads as this value.
+ADDED_FIELDS: Dict[str, Dict[str, Any]] = {
+    TEMPERATURE_ESTIMATE: {'outer_low_k': math.nan, 'outer_high_k': math.nan},
 }
 
 #: Largest value of each unsigned integer type of the messages.
@@ -228,8 +235,12 @@ def header_to_dict(header: Any) -> Dict[str, Any]:
 def _fields_to_dict(msg: Any, type_name: str, error: type = ConversionError,
                     skip: Tuple[str, ...] = ()) -> Dict[str, Any]:
     result: Dict[str, Any] = {}
+    added = ADDED_FIELDS.get(type_name, {})
     for name, kind in MESSAGE_FIELDS[type_name]:
         if name in skip:
+            continue
+        if name in added and not hasattr(msg, name):
+            result[name] = added[name]
             continue
         value = _attribute(msg, name, error)
         if kind == 'std_msgs/Header':

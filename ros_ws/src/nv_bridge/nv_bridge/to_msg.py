@@ -297,8 +297,8 @@ def photon_counts_to_msg(program: PulseProgram, histogram: Any, *, batch_seq: in
 
 #: The fields of a ``TemperatureEstimate`` taken from a posterior summary, by name.
 ESTIMATE_FIELDS = ('mean_k', 'std_k', 'mode_k', 'modes', 'main_mode_probability',
-                   'credible_level', 'credible_low_k', 'credible_high_k', 'shots_used',
-                   'lab_time_used_s', 'content_hash')
+                   'credible_level', 'credible_low_k', 'credible_high_k', 'outer_low_k',
+                   'outer_high_k', 'shots_used', 'lab_time_used_s', 'content_hash')
 
 
 def estimate_to_msg(summary: Any, msg: Optional[TemperatureEstimate] = None

@@ -22,6 +22,13 @@ float64 credible_level
 float64 credible_low_k
 # Upper bound of the credible interval, in kelvin.
 float64 credible_high_k
+# Lower bound of the outer credible interval (equal-tailed, probability 0.999), in kelvin:
+# where the temperature lies but for 1e-3; the sequencer hands over to its target only when
+# the target's fringe window holds it. Added after the first release: NaN in estimates read
+# from older recordings.
+float64 outer_low_k
+# Upper bound of the outer credible interval (probability 0.999), in kelvin.
+float64 outer_high_k
 # Number of shots used by the estimate since the filter was (re)started.
 uint64 shots_used
 # Lab time covered by those shots, in seconds.

@@ -38,9 +38,10 @@ Topics (relative to the node's namespace, default ``/nv``):
   :func:`nv_bridge.program_sources.played_from`) means that somebody else's program runs: it
   is counted, logged at WARN once per episode, and the current program is published again
   (``reassert/<n>``, at most once per :data:`REASSERT_INTERVAL_S`)
-- publishes ``/diagnostics`` every ``period_s``: state, stage, running program, retunes, the
-  age of the last estimate (``silent`` at WARN after ``silence_timeout_s`` without one: the
-  last program keeps running), rejections, batches of programs it did not issue (WARN for
+- publishes ``/diagnostics`` every ``period_s``: state, stage, running program, retunes,
+  hand-overs and lost locks (``handovers``, ``lost_locks``), the age of the last estimate
+  (``silent`` at WARN after ``silence_timeout_s`` without one: the last program keeps
+  running), rejections, batches of programs it did not issue (WARN for
   :data:`FOREIGN_WARN_S` after the last one)
 
 Parameters (``--help`` lists them with their ranges): the target program (``protocol``
@@ -452,6 +453,8 @@ class SequencerNode(Node):
                   'program_id': self._current[0] if self._current else '',
                   'programs_published': str(self._published),
                   'retunes': str(ctl.retunes if ctl else 0),
+                  'handovers': str(ctl.handovers if ctl else 0),
+                  'lost_locks': str(ctl.lost_locks if ctl else 0),
                   'estimates': str(self._estimates),
                   'estimate_age_s': '' if age is None else f'{age:.3f}',
                   'foreign_batches': str(self._foreign_batches),

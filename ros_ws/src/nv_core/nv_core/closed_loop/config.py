@@ -147,11 +147,14 @@ class LoopConfig:
         (default 0.999: a hand-over with a second mode above 1e-3 is a hand-over to an
         alias).
     handover_margin
-        The credible interval, widened about its centre by this factor, must lie inside the
-        target's window for the hand-over (default 1.68: the 95 % interval of a Gaussian
-        becomes its 99.9 % one). Without it a hand-over near an edge of the window (far from
-        T_c the window of the target retuned at the mean is lopsided) put the truth beyond
-        the edge in 2 of 1000 seeded truths: the 5 % the 95 % interval misses.
+        For an estimate without the outer (99.9 %) interval (``outer_low_k``,
+        ``outer_high_k``; a message from an older estimator): the credible interval, widened
+        about its centre by this factor, must lie inside the target's window for the
+        hand-over (default 1.68: the 95 % interval of a Gaussian becomes its 99.9 % one).
+        Without any margin a hand-over near an edge of the window (far from T_c the window
+        of the target retuned at the mean is lopsided) put the truth beyond the edge in 2 of
+        1000 seeded truths: the 5 % the 95 % interval misses; the outer interval is exact
+        where the posterior is skewed and the widening is not.
     first_stage_advance_probability
         Main-mode probability at which the ladder's stage 0 advances although the posterior is
         not unimodal (default 0.99): a second mode at stage 0 was not made by its own data

@@ -32,7 +32,10 @@ With the target program centred at T_0 and the estimate's posterior mean m:
   direction (a return half-way back does not re-trigger);
 * **rate limit**: at most one new program per ``min_retune_interval_s`` (default 0.2 s) of
   the passed-in time; a retune that is due but too early is made at the first estimate after
-  the interval (the reason says so).
+  the interval (the reason says so);
+* **off the mean**: a retune goes to the working point of :meth:`LoopController.working_point`
+  (m itself once the window at m holds the estimate's reach; until then, after a hand-over
+  off the mean, the running point is kept, and looked at again one interval later).
 
 Lost lock
 ---------
@@ -48,17 +51,24 @@ On each estimate that the rate limit lets through, with w the width of its credi
 interval:
 
 1. **hand-over**: if the posterior is unimodal (``modes`` == 1 or main-mode probability >=
-   ``unimodal_probability``, 0.999: no second mode above 1e-3) and w < ``handover_fraction``
-   (0.75) x W_target (W of the target retuned at the estimate) and, widened about its
-   centre by ``handover_margin`` (1.68: a Gaussian's 95 % interval becomes its 99.9 %
-   one), lies inside that window (near the ends of the range, where kappa(T) changes,
-   the window of the target retuned at the mean can end close to it: a hand-over with the
-   truth beyond that edge, seen at 313.6 K, tracks the wrong side of a fringe), and, when
-   the posterior is
-   passed in, at most ``handover_alias_probability`` (1e-6) of it lies farther than
-   W_target from the estimate (beyond the target's neighbouring half fringes, where its
-   aliases lie), switch to the target program retuned at the estimate (state
-   ``tracking``), from any program;
+   ``unimodal_probability``, 0.999: no second mode above 1e-3), w < ``handover_fraction``
+   (0.75) x W_target, and the estimate's **reach** lies inside the target's window: the
+   reach is the outer (99.9 %) interval of the estimate (``outer_low_k``,
+   ``outer_high_k`` of :class:`~nv_core.inference.PosteriorSummary` and of the
+   ``TemperatureEstimate`` message: where the truth lies but for 1e-3), or, for an
+   estimate without it, the credible interval widened about its centre by
+   ``handover_margin`` (1.68: a Gaussian's 95 % interval becomes its 99.9 % one) and
+   clipped to the search range. Far from T_c the posterior is skewed (kappa(T) changes
+   fast and the prior's edge cuts it), and the Gaussian widening misses its tail: in 60
+   seeded truths at 295-298 K it handed over once with the truth beyond the window. The
+   target is retuned at the estimate's mean if that window holds the reach, else at a
+   working point off the mean whose window does (:meth:`LoopController.working_point`:
+   far from T_c the window of the target retuned at T is lopsided about T, [T - 1.2,
+   T + 2.5] K at 296 K, so a reach centred on T fits only once it is narrow: the lock
+   at 295-297 K took 2.5-5 s before). When the posterior is passed in, at most
+   ``handover_alias_probability`` (1e-6) of it may lie farther than W_target from the
+   window's centre (beyond the target's neighbouring half fringes, where its aliases
+   lie). Then switch to that target program (state ``tracking``), from any program;
 2. **experiment design** (``localisation='design'`` and the posterior passed in,
    ``on_estimate(..., posterior=(x, mass))``): else run the candidate of most expected
    information per lab second (:func:`nv_core.closed_loop.design.choose_program`): Ramsey at
@@ -82,7 +92,10 @@ interval:
    centred at the current estimate):
 
    a. **advance**: if unimodal and w < ``advance_fraction`` (0.5) x W of a longer stage
-      (centred at the estimate), go to the longest such stage (stages may be skipped); at
+      (centred at the estimate) whose window holds the credible interval (far from T_c a
+      stage's window is lopsided too: at 296.6 K stage 6's spans [T - 20, T + 2.1] K, and
+      the part of the posterior beyond it becomes an alias of that stage), go to the
+      longest such stage (stages may be skipped); at
       stage 0 main-mode probability >= ``first_stage_advance_probability`` (0.99) will do:
       its window spans the range, so a second mode there is inherited (after a lost lock
       or a restarted estimator: an alias of the target), and stage 0, the least
@@ -95,8 +108,10 @@ interval:
       ladder livelocked: a stage that inherits a second mode at one of its aliases (2 % in
       the runs of issue 19) keeps it for ever, and no rule left the stage;
    c. **recentre**: else, if the estimate has left the stage's centre by more than
-      ``retune_fraction`` x W_stage, rebuild the stage centred at the estimate (the retune
-      rule);
+      ``retune_fraction`` x W_stage, or the credible interval reaches beyond the stage's
+      window (a lopsided window far from T_c: at 314.3 K stage 5's spans [T - 1.4, T +
+      20] K, and a posterior moved 1.4 K down sat on its edge, where the stage learns
+      nothing, for 8 s), rebuild the stage centred at the estimate (the retune rule);
    d. otherwise keep the stage running.
 
 After a lost lock the localisation is re-entered at once: by the design's choice when the
@@ -117,6 +132,7 @@ which is why the hand-over fraction is 0.75 and not smaller.
 """
 
 import bisect
+import math
 from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
@@ -132,6 +148,8 @@ from nv_core.programs import PulseProgram, ramsey, resonant_frequency_hz
 STATES = ('idle', 'localising', 'tracking')
 #: Programs whose fringe windows are cached by a controller.
 _WINDOW_CACHE = 64
+#: Fixed-point steps of :meth:`LoopController.working_point` off the mean.
+_WORKING_POINT_STEPS = 3
 
 
 def _number(name: str, value: Any) -> float:
@@ -143,8 +161,16 @@ _ESTIMATE_FIELDS = ('mean_k', 'credible_low_k', 'credible_high_k', 'modes',
                     'main_mode_probability')
 
 
+_OUTER_FIELDS = ('outer_low_k', 'outer_high_k')
+
+
 def _estimate(obj: Any) -> Dict[str, float]:
     out = {}
+    for name in _OUTER_FIELDS:              # optional: NaN if absent or NaN
+        value = obj.get(name) if isinstance(obj, dict) else getattr(obj, name, None)
+        out[name] = math.nan if value is None or (
+            isinstance(value, float) and math.isnan(value)) else _number(
+                f'estimate.{name}', value)
     for name in _ESTIMATE_FIELDS:
         if isinstance(obj, dict):
             if name not in obj:
@@ -182,8 +208,10 @@ class LoopController:
     Call :meth:`start` once, then :meth:`on_estimate` for every estimate; publish each
     program they return. ``state`` is ``'idle'``, ``'localising'`` or ``'tracking'``,
     ``stage`` the index of the running ladder stage (``None`` while tracking), ``program``
-    the program last returned, ``reason`` why the last decision was taken (for the log) and
-    ``retunes`` the number of programs returned after the first. With the design, ``stage``
+    the program last returned, ``reason`` why the last decision was taken (for the log),
+    ``retunes`` the number of programs returned after the first, and ``handovers`` and
+    ``lost_locks`` the hand-overs to tracking and the lost locks (tracking -> localising)
+    since construction. With the design, ``stage``
     is the ladder stage of the longest ladder tau <= the running Ramsey's (the last stage
     while the target runs as a localisation program) and ``design`` the last
     :class:`~nv_core.closed_loop.design.DesignChoice` (``None`` before the first).
@@ -202,6 +230,8 @@ class LoopController:
         self.program: Optional[PulseProgram] = None
         self.reason = 'not started'
         self.retunes = 0
+        self.handovers = 0
+        self.lost_locks = 0
         self._last_change_s: Optional[float] = None
         self._windows: Dict[str, Tuple[float, float]] = {}
 
@@ -342,6 +372,7 @@ class LoopController:
         elif not low <= mean <= high:
             lost = f'estimate {mean:.4f} K outside the fringe window [{low:.4f}, {high:.4f}] K'
         if lost is not None:
+            self.lost_locks += 1
             self._localise(est, f'lost lock ({lost})', post)
             self.retunes += 1
             self._last_change_s = now
@@ -356,7 +387,16 @@ class LoopController:
             self.reason = (f'tracking: retune due (offset {offset:+.4g} K) but rate-limited '
                            f'for {wait:.3g} s')
             return None
-        new = self.target_at(mean)
+        new, _ = self.working_point(est)
+        moved = new.operating_temperature_k - prog.operating_temperature_k
+        if abs(moved) <= threshold:
+            # Off the mean on purpose (the window of the target at the mean would not hold
+            # the credible interval yet): kept, and looked at again after the interval.
+            self._last_change_s = now
+            self.reason = (f'tracking: offset {offset:+.4g} K, working point '
+                           f'{prog.operating_temperature_k:.4f} K kept (its window holds '
+                           'the credible interval, the one at the mean would not)')
+            return None
         return self._publish(new, now, f'retune: offset {offset:+.4g} K > {threshold:.4g} K '
                              f'({cfg.retune_fraction} x window {width:.4g} K); working point '
                              f'{prog.operating_temperature_k:.4f} -> '
@@ -366,11 +406,16 @@ class LoopController:
                        above: int) -> Optional[Tuple[int, PulseProgram]]:
         # The longest stage > above whose window (centred at the estimate) the credible
         # interval fits into (width < advance_fraction x W); windows shrink with the stage.
+        # The window must also hold the interval: far from T_c a stage's window is lopsided
+        # about its centre (at 296.6 K stage 6's spans [T - 20, T + 2.1] K), and a stage
+        # whose window misses part of the posterior makes an alias of its own there.
         credible = est['credible_high_k'] - est['credible_low_k']
         found = None
         for k in range(above + 1, len(self.taus)):
             prog = self.stage_at(k, est['mean_k'])
-            if credible < self.config.advance_fraction * self.width(prog):
+            low, high = self.window(prog)
+            if (credible < self.config.advance_fraction * (high - low)
+                    and low < est['credible_low_k'] and est['credible_high_k'] < high):
                 found = (k, prog)
             else:
                 break
@@ -463,17 +508,57 @@ class LoopController:
         return abs(offset) <= self.config.retune_fraction * self.width(old)
 
     # ----------------------------------------------------------------- hand-over
+    def _reach(self, est: Dict[str, float]) -> Tuple[float, float]:
+        # Where the truth may lie but for 1e-3: the outer (99.9 %) interval if the estimate
+        # has it (and it holds the credible interval: not a message's default zeros), else
+        # the credible interval widened by handover_margin about its centre and clipped to
+        # the search range (the prior: no probability lies beyond it).
+        if est['outer_low_k'] <= est['credible_low_k'] and (
+                est['credible_high_k'] <= est['outer_high_k']):   # False for NaN
+            return est['outer_low_k'], est['outer_high_k']
+        cfg = self.config
+        centre = 0.5 * (est['credible_high_k'] + est['credible_low_k'])
+        reach = 0.5 * cfg.handover_margin * (est['credible_high_k'] - est['credible_low_k'])
+        return max(centre - reach, cfg.search_low_k), min(centre + reach, cfg.search_high_k)
+
     def _fits_target(self, est: Dict[str, float], target: PulseProgram) -> bool:
-        # The credible interval is narrower than handover_fraction x W and, widened by
-        # handover_margin about its centre, inside the target's window (retuned at the mean,
-        # the window need not be centred on it: near the ends of the range kappa(T) changes
-        # and an extremum can lie close to the mean).
+        # The credible interval is narrower than handover_fraction x W and the reach of the
+        # estimate (:meth:`_reach`) inside the target's window (which need not be centred
+        # on its working point: near the ends of the range kappa(T) changes and an extremum
+        # can lie close to it).
         low, high = self.window(target)
         credible = est['credible_high_k'] - est['credible_low_k']
-        centre = 0.5 * (est['credible_high_k'] + est['credible_low_k'])
-        reach = 0.5 * self.config.handover_margin * credible
+        reach_low, reach_high = self._reach(est)
         return (credible < self.config.handover_fraction * (high - low)
-                and low < centre - reach and centre + reach < high)
+                and low < reach_low and reach_high < high)
+
+    def working_point(self, est: Any) -> Tuple[PulseProgram, bool]:
+        """
+        Return the target for the estimate ``est`` and whether its window holds the estimate.
+
+        The target retuned at the estimate's mean if its fringe window holds the credible
+        interval widened by ``handover_margin`` (:meth:`_fits_target`); else the target
+        retuned at a working point T_0 off the mean whose window is centred on that
+        interval (far from T_c the window of the target retuned at T is lopsided about T:
+        at 296 K it spans [T - 1.2, T + 2.5] K), found by the fixed point T_0 <- c - a(T_0),
+        c the interval's centre and a(T_0) the window centre's offset from T_0, at most
+        ``_WORKING_POINT_STEPS`` steps, the first that fits; failing all, the target at the
+        mean (False).
+        """
+        est = est if isinstance(est, dict) else _estimate(est)
+        mean = est['mean_k']
+        target = self.target_at(mean)
+        if self._fits_target(est, target):
+            return target, True
+        centre = 0.5 * sum(self._reach(est))
+        point, program = mean, target
+        for _ in range(_WORKING_POINT_STEPS):
+            low, high = self.window(program)
+            point = self.config.clip(centre - (0.5 * (low + high) - point))
+            program = self.target_at(point)
+            if self._fits_target(est, program):
+                return program, True
+        return target, False
 
     def _alias_mass(self, post: Tuple[np.ndarray, np.ndarray], mean: float,
                     w_target: float) -> float:
@@ -491,11 +576,14 @@ class LoopController:
             self.reason = f'localising: stage {self.stage}, rate-limited'
             return None
         if unimodal:
-            target = self.target_at(est['mean_k'])
+            target, fits = self.working_point(est)
             w_target = self.width(target)
-            alias = 0.0 if post is None else self._alias_mass(post, est['mean_k'], w_target)
-            if self._fits_target(est, target) and alias <= cfg.handover_alias_probability:
+            low, high = self.window(target)
+            alias = 0.0 if post is None else self._alias_mass(
+                post, 0.5 * (low + high), w_target)
+            if fits and alias <= cfg.handover_alias_probability:
                 self.state, self.stage = 'tracking', None
+                self.handovers += 1
                 return self._publish(
                     target, now, f'fringe localised: credible width {credible:.4g} K < '
                     f'{cfg.handover_fraction} x target window {w_target:.4g} K'
@@ -525,14 +613,16 @@ class LoopController:
                 f'{est["main_mode_probability"]:.4f} < {cfg.unimodal_probability}: down to '
                 f'stage {self.stage} (Ramsey tau {self.taus[self.stage]:.3g} s, window '
                 f'{self.width(prog):.4g} K) at {prog.operating_temperature_k:.4f} K')
-        width = self.width(self.program)
+        low, high = self.window(self.program)
         offset = est['mean_k'] - self.program.operating_temperature_k
-        if abs(offset) > cfg.retune_fraction * width:
+        outside = not low < est['credible_low_k'] < est['credible_high_k'] < high
+        if abs(offset) > cfg.retune_fraction * (high - low) or outside:
             prog = self.stage_at(self.stage, est['mean_k'])
             if prog.content_hash() != self.program.content_hash():
                 return self._publish(
                     prog, now, f'localising: stage {self.stage} recentred at '
-                    f'{prog.operating_temperature_k:.4f} K (offset {offset:+.4g} K)')
+                    f'{prog.operating_temperature_k:.4f} K (offset {offset:+.4g} K'
+                    + (', the credible interval beyond its window' if outside else '') + ')')
         self.reason = (f'localising: stage {self.stage}, credible width {credible:.4g} K, '
                        f'{int(est["modes"])} mode(s)')
         return None

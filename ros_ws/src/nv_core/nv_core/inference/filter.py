@@ -60,7 +60,8 @@ from nv_core.inference.drift import (diffuse, faded_information, FISHER_MEMO_SIZ
 from nv_core.inference.grid import (cell_masses, Cluster, find_clusters, Grid, ideal_layout,
                                     interpolate, LOG_TAIL, too_coarse, touches_edge)
 from nv_core.inference.jump import DEFAULT_LOG_BAYES_FACTOR, JumpCheck, predictive_z
-from nv_core.inference.summary import count_modes, mode, PosteriorSummary, quantile
+from nv_core.inference.summary import (count_modes, mode, OUTER_LEVEL, PosteriorSummary,
+                                       quantile)
 from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
 from nv_core.photons import (fisher_photon_exact, log_count_probabilities, mean_photons,
                              photon_cutoff, validate_histogram)
@@ -483,6 +484,7 @@ class TemperatureFilter:
         var = float(np.dot(m, (g.x - mean) ** 2))
         tail = 0.5 * (1.0 - self.credible_level)
         low, high = quantile(g, m, tail), quantile(g, m, 1.0 - tail)
+        outer = 0.5 * (1.0 - OUTER_LEVEL)
         modes, main = count_modes(g, m)
         if self.drift_k2_per_s > 0.0:
             fisher = self._drift_information
@@ -500,7 +502,8 @@ class TemperatureFilter:
             main_mode_probability=main, shots_used=self._shots, batches_used=self._batches,
             lab_time_used_s=self._lab_used, fisher_information_k2=fisher,
             cramer_rao_variance_k2=crv, posterior_variance_k2=var, efficiency=eff,
-            content_hash=self._last_hash)
+            content_hash=self._last_hash, outer_low_k=quantile(g, m, outer),
+            outer_high_k=quantile(g, m, 1.0 - outer))
 
 
 def _log_evidence(w: np.ndarray, before: np.ndarray, after: np.ndarray) -> float:

@@ -21,7 +21,8 @@ masses m_i on cells [x_i - w_i / 2, x_i + w_i / 2], the density uniform within a
 - mean and variance: sum_i m_i x_i and sum_i m_i (x_i - mean)^2;
 - the equal-tailed credible interval of level 1 - alpha: [Q(alpha / 2), Q(1 - alpha / 2)],
   the quantile Q(q) in the cell i where the cumulative mass reaches q, at
-  x_i - w_i / 2 + w_i (q - sum_{j<i} m_j) / m_i (:func:`quantile`);
+  x_i - w_i / 2 + w_i (q - sum_{j<i} m_j) / m_i (:func:`quantile`); the same at level
+  :data:`OUTER_LEVEL` (0.999) is the outer interval;
 - the mode: the grid maximum i of log p refined by the parabola through its neighbours,
   x_i + (h / 2) (a - c) / (a - 2 b + c), (a, b, c) = log p at (i - 1, i, i + 1) of one
   segment of spacing h, where that curvature is negative (:func:`mode`);
@@ -39,6 +40,8 @@ from nv_core.inference.grid import Grid
 
 #: HPD level whose connected components are the modes of the posterior.
 MODE_LEVEL = 0.999
+#: Level of the outer equal-tailed credible interval (:attr:`PosteriorSummary.outer_low_k`).
+OUTER_LEVEL = 0.999
 
 
 @dataclass(frozen=True)
@@ -61,6 +64,12 @@ class PosteriorSummary:
     posterior_variance_k2: float
     efficiency: float
     content_hash: str
+    #: The equal-tailed interval of level :data:`OUTER_LEVEL` (0.999) [K]: the reach of the
+    #: posterior for decisions that may be wrong only at 1e-3 (the closed loop's hand-over
+    #: to its target), exact where a Gaussian widening of the credible interval is not (a
+    #: skewed posterior far from T_c). NaN where not computed.
+    outer_low_k: float = float('nan')
+    outer_high_k: float = float('nan')
 
     def as_dict(self) -> Dict[str, object]:
         """Return the fields as a plain dict (JSON-able)."""
