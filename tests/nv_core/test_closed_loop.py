@@ -656,13 +656,16 @@ class TestDesignLocalisation:
         assert ctrl.on_estimate(estimate(302.0, 3.9), 2.0, posterior=(x, mass)) is None
         assert 'keeping the running program' in ctrl.reason
 
-    @pytest.mark.parametrize('alias', [pytest.param(1e-4, id='1e-4'),
-                                       pytest.param(2e-3, id='2e-3')])
-    def test_no_handover_to_an_alias(self, alias):
+    @pytest.mark.parametrize('alias, limit', [
+        pytest.param(1e-4, 1e-5, id='1e-4-limit-1e-5'),
+        pytest.param(2e-3, LoopConfig.handover_alias_probability, id='2e-3-default')])
+    def test_no_handover_to_an_alias(self, alias, limit):
         # The main mode is narrow enough for the target, but a mode one fringe period of
-        # ladder stage 3 away holds ``alias``: no hand-over; the design asks which fringe
-        # holds T, with a tau that sees the two modes differently.
-        ctrl = LoopController(LoopConfig(target=target_d10(), localisation='design'))
+        # ladder stage 3 away holds ``alias`` (above the limit, default 1e-3): no
+        # hand-over; the design asks which fringe holds T, with a tau that sees the two
+        # modes differently.
+        ctrl = LoopController(LoopConfig(target=target_d10(), localisation='design',
+                                         handover_alias_probability=limit))
         ctrl.start(0.0)
         period = 2.0 * ctrl.width(ctrl.stage_at(3, 305.0))
         post = gaussian_posterior([(305.0, 1.0 - alias), (305.0 + period, alias)])

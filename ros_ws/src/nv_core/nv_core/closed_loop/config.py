@@ -163,8 +163,11 @@ class LoopConfig:
         the target's, tells them apart far faster than stage 0 does.
     handover_alias_probability
         With the posterior passed in, the most of it that may lie farther than W_target
-        from the estimate at a hand-over (default 1e-6: the posterior is calibrated, so
-        this bounds the rate of hand-overs to a fringe without the truth).
+        from the target window's centre at a hand-over (default 1e-3, the alias bound of
+        the main mode: the posterior is calibrated, so this bounds the rate of hand-overs
+        to a fringe without the truth; 1e-6 before, which the outer interval made
+        redundant, kept the design localising on skewed tails at the cold end: 4
+        livelocks in 1000 truths).
     lost_width_fraction, lost_main_mode_probability
         Lost lock: credible width above this fraction of W, or a main mode below this
         probability (with modes > 1).
@@ -199,7 +202,7 @@ class LoopConfig:
     handover_margin: float = 1.68
     lost_width_fraction: float = 1.25
     lost_main_mode_probability: float = 0.9
-    handover_alias_probability: float = 1e-6
+    handover_alias_probability: float = 1e-3
     localisation: str = 'ladder'
     design_horizon_s: Optional[float] = None
     params: NVParameters = DEFAULT_PARAMETERS

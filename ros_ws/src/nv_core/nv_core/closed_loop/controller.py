@@ -66,7 +66,7 @@ interval:
    far from T_c the window of the target retuned at T is lopsided about T, [T - 1.2,
    T + 2.5] K at 296 K, so a reach centred on T fits only once it is narrow: the lock
    at 295-297 K took 2.5-5 s before). When the posterior is passed in, at most
-   ``handover_alias_probability`` (1e-6) of it may lie farther than W_target from the
+   ``handover_alias_probability`` (1e-3) of it may lie farther than W_target from the
    window's centre (beyond the target's neighbouring half fringes, where its aliases
    lie). Then switch to that target program (state ``tracking``), from any program;
 2. **experiment design** (``localisation='design'`` and the posterior passed in,
@@ -471,10 +471,14 @@ class LoopController:
         # Narrow enough for the target but not alias-free: weigh the information about
         # which fringe holds T (within one target window of the centre, or beyond), the
         # question the hand-over waits for, not about T within the main mode.
+        # Narrow enough: the credible width would do; blocked: a second mode, the reach
+        # (the outer interval holds a remote mode or a long tail) or the mass beyond one
+        # target window.
         w_target = self.width(candidates[-1])
-        fringe = self._fits_target(est, candidates[-1]) and (
-            not self._unimodal(est) or self._alias_mass(post, centre, w_target)
-            > cfg.handover_alias_probability)
+        credible = est['credible_high_k'] - est['credible_low_k']
+        fringe = credible < cfg.handover_fraction * w_target and not (
+            self._unimodal(est) and self._fits_target(est, candidates[-1])
+            and self._alias_mass(post, centre, w_target) <= cfg.handover_alias_probability)
         goal = 'the fringe' if fringe else 'T'
 
         def beyond(points: np.ndarray) -> np.ndarray:
