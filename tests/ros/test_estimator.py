@@ -120,7 +120,14 @@ def _send_program(ros_probe, program):
 
 
 def _assert_converged(estimate, outputs):
-    assert estimate.credible_low_k <= TRUE_K <= estimate.credible_high_k, estimate
+    # The truth within 5 posterior sd of the mean (a calibrated posterior misses it once in
+    # ~1.7e6 runs); the message's outer (99.9 %) interval holds the 95 % one. Not the truth
+    # inside the 95 % interval: which
+    # batches an estimator gets depends on when it matched the backend, so the data differ
+    # from run to run, and that check failed one run in 20 by construction (seen in CI).
+    assert abs(estimate.mean_k - TRUE_K) < 5.0 * estimate.std_k, estimate
+    assert estimate.outer_low_k <= estimate.credible_low_k <= estimate.credible_high_k \
+        <= estimate.outer_high_k, estimate
     assert estimate.modes == 1
     assert estimate.main_mode_probability > 0.99
     assert estimate.std_k < 0.05
