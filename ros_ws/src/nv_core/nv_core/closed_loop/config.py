@@ -43,13 +43,13 @@ sqrt(rho): taus that are not powers of rho of each other tell apart the aliases 
 another) and the target, each centred at the posterior's centre, weighed over the block that
 runs until the next decision (``design_horizon_s``, default ``min_retune_interval_s``).
 ``localisation='ladder'`` (the default; also 'design' without a posterior) keeps the ladder
-above. The default is the bench's verdict (bench/bench_localisation.py, 200 seeded truths
+above. The default is the bench's verdict (bench/bench_localisation.py, 1000 seeded truths
 over [295, 315] K, the sequencer's ``auto`` target, 1000 shots, 0.2 s rate limit): the
-ladder locked 200 of 200 (median 1.005 s, p99 1.63 s, max 2.17 s, no alias hand-over), the
-design 199 (median 1.006 s, p99 1.58 s, max 2.11 s, no alias hand-over, 3 % fewer shots)
-and livelocked once at 296.8 K: at the low end, where kappa(T) is small, its greedy choice
-can keep a stage that removes the last alias too slowly. The decision cadence (one program
-per 0.2 s) fixes the median of both at five decisions.
+ladder locked 1000 of 1000 (median 1.206 s, p99 1.61 s, max 2.6 s, no alias hand-over, no
+lost lock), the design 999 (median 1.005 s, p99 2.01 s, max 6.2 s, no alias hand-over, 17 %
+fewer shots at the median) with 1 livelock at 295.2 K and 2 lost locks: at the low end,
+where kappa(T) is small and the posterior skewed, its greedy choice can keep a program that
+removes the last remote alias too slowly.
 """
 
 from dataclasses import dataclass
