@@ -16,9 +16,8 @@
 The packages' import rules, read from their source (ast), so that nodes meet only on topics.
 
 - No node package (nv_sequencer, nv_sim_backend, nv_estimator, nv_recording, nv_pulse_streamer)
-  imports another node package: what they share lives in nv_bridge. The one exception is
-  nv_recording's use of the estimator's ROS-free settings, ``nv_estimator.streams`` (replay
-  treats a recorded stream as the node treats a live one); nothing else of nv_estimator.
+  imports another node package: what they share lives in nv_bridge (the estimator's ROS-free
+  settings and stream rules, ``nv_bridge.streams``, used by nv_recording's replay too).
 - nv_bringup starts every node (it is the only package whose package.xml depends on all of
   them) and imports none of them.
 - nv_bridge imports no node package; its ``from_msg`` (MCAP replay) and ``program_sources``
@@ -39,8 +38,8 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / 'ros_ws' / 'src'
 NODE_PACKAGES = ('nv_sequencer', 'nv_sim_backend', 'nv_estimator', 'nv_recording',
                  'nv_pulse_streamer')
-#: The one allowed import between node packages: (importer, module).
-ALLOWED = {('nv_recording', 'nv_estimator.streams')}
+#: Allowed imports between node packages: (importer, module); none.
+ALLOWED: Set[Tuple[str, str]] = set()
 #: What nv_core must never import (nothing of ROS).
 ROS_MODULES = ('rclpy', 'nv_msgs_py', 'nv_bridge', 'rosidl_runtime_py', 'rcl_interfaces',
                'std_msgs', 'diagnostic_msgs', 'sensor_msgs', 'builtin_interfaces', 'launch',
@@ -114,12 +113,6 @@ class TestThePackages:
         modules = {module for path in python_files(package)
                    for _, module in imported_modules(path.read_text(encoding='utf-8'))}
         assert 'nv_bridge' in modules
-
-    def test_recording_uses_only_the_estimators_ros_free_settings(self):
-        names = {name for path in python_files('nv_recording')
-                 for _, name in imported_names(path.read_text(encoding='utf-8'))
-                 if name.split('.')[0] == 'nv_estimator'}
-        assert names == {'nv_estimator.streams'}
 
     def test_bringup_imports_no_node_package(self):
         assert python_files('nv_bringup')

@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-``nv_estimator.streams``: the stream rules the estimator node and the replay share, ROS-free.
+``nv_bridge.streams``: the stream rules the estimator node and the replay share, ROS-free.
 
 (That the node uses these very definitions is checked where rclpy is:
 ``tests/ros/test_estimator_streams.py``.)
@@ -24,9 +24,9 @@ import os
 import subprocess
 import sys
 
+from nv_bridge import streams
 from nv_core.errors import FieldError
 from nv_core.inference import TemperatureFilter
-from nv_estimator import streams
 from nv_recording import replay
 import pytest
 
@@ -107,13 +107,14 @@ class TestSettings:
         assert replay.FILTER_DEFAULTS is streams.FILTER_DEFAULTS
 
     def test_importing_streams_needs_no_ros(self):
-        code = ('import sys; import nv_estimator.streams; '
+        code = ('import sys; import nv_bridge.streams; '
                 "print(sorted(m for m in sys.modules if m.split('.')[0] in "
                 "('rclpy', 'nv_msgs_py', 'nv_bridge')))")
         proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                               timeout=60, env=_env())
         assert proc.returncode == 0, proc.stderr
-        assert proc.stdout.strip() == '[]'
+        # Nothing of ROS, and nothing of the bridge but the package and the module itself.
+        assert proc.stdout.strip() == "['nv_bridge', 'nv_bridge.streams']"
 
 
 class TestSettingsErrors:

@@ -15,14 +15,15 @@
 """
 The estimator node and the ROS-free replay share one set of settings and stream rules.
 
-``nv_estimator.streams`` defines them without ROS; the node (which imports rclpy) declares
+``nv_bridge.streams`` defines them without ROS; the node (which imports rclpy) declares
 its parameters from them, and ``nv-replay`` resolves its settings from them: the defaults,
 descriptions and ranges must be the same (the node may have more parameters of its own), and
 the node's stream tracker must treat a stream of batches as the shared one does.
 """
 
+from nv_bridge import streams
 from nv_core.errors import FieldError
-from nv_estimator import estimator_node, streams
+from nv_estimator import estimator_node
 from nv_recording import replay
 import pytest
 

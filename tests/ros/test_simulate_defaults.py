@@ -21,13 +21,13 @@ it holds their defaults itself: the estimator's filter settings, the sequencer's
 backend's limits. They must stay those of the nodes' parameters.
 """
 
+from nv_bridge import streams
 from nv_bridge.backend_parameters import build_limits, LIMIT_PARAMETERS
 from nv_core.closed_loop import LoopConfig
 from nv_core.closed_loop.simulate import default_target, ESTIMATOR_DEFAULTS
 from nv_core.library import split_overhead
 from nv_core.parameters import DEFAULT_OVERHEAD_S
 from nv_core.simulation import BackendLimits
-from nv_estimator import streams
 from nv_sequencer import sequencer_node
 
 

@@ -16,8 +16,6 @@
   <exec_depend>nv_bridge</exec_depend>
   <exec_depend>nv_core</exec_depend>
   <exec_depend>nv_msgs_py</exec_depend>
-  <!-- nv-replay re-estimates with the estimator's ROS-free settings (nv_estimator.streams). -->
-  <exec_depend>nv_estimator</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

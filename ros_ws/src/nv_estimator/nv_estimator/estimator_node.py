@@ -79,9 +79,9 @@ when batches come again (from the same backend or a restarted one) the node logs
 status goes back to OK. The posterior is kept over a silence.
 
 The settings shared with the replay (the filter's parameters and ``publish_period_s``), the
-stream rules (:class:`~nv_estimator.streams.StreamTracker`, the lab-time span check, the
+stream rules (:class:`~nv_bridge.streams.StreamTracker`, the lab-time span check, the
 publication rule) and the filter's construction live in the ROS-free
-:mod:`nv_estimator.streams`, so that ``nv-replay`` treats a recording as this node does.
+:mod:`nv_bridge.streams`, so that ``nv-replay`` treats a recording as this node does.
 """
 
 import sys
@@ -93,14 +93,14 @@ from nv_bridge.from_msg import photon_counts_from_msg
 from nv_bridge.node_runtime import declare_parameters, health, parameter_values, \
     ParameterSpec, run_node
 from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, RESULTS_QOS
+# The stream rules and settings, shared with the ROS-free replay.
+from nv_bridge.streams import BatchRejected  # noqa: F401  (re-exported)
+from nv_bridge.streams import build_filter, check_settings, ESTIMATOR_SETTINGS, \
+    FILTER_PARAMETERS, lab_span, publication_due, StreamTracker
 from nv_bridge.to_msg import estimate_to_msg, lab_time_msg
 from nv_core.errors import NVCoreError
 from nv_core.inference.diagnostics import fisher_diagnostics, fisher_record
 from nv_core.parameters import ZERO_CELSIUS_K
-# The stream rules and settings, shared with the ROS-free replay.
-from nv_estimator.streams import BatchRejected  # noqa: F401  (re-exported)
-from nv_estimator.streams import build_filter, check_settings, ESTIMATOR_SETTINGS, \
-    FILTER_PARAMETERS, lab_span, publication_due, StreamTracker
 from nv_msgs_py.msg import FisherDiagnostics, PhotonCounts, TemperatureEstimate
 from rclpy.node import Node
 from sensor_msgs.msg import Temperature
@@ -113,7 +113,7 @@ DESCRIPTION = 'NV thermometry estimator node: <ns>/counts in, <ns>/estimate out.
 DIAGNOSTICS_PERIOD_S = 1.0
 
 #: Parameters of the node: the estimator settings shared with the replay
-#: (:data:`nv_estimator.streams.ESTIMATOR_SETTINGS`; a change of any but ``publish_period_s``
+#: (:data:`nv_bridge.streams.ESTIMATOR_SETTINGS`; a change of any but ``publish_period_s``
 #: restarts the filter) and the node's own.
 PARAMETERS = {
     **{name: ParameterSpec(*setting) for name, setting in ESTIMATOR_SETTINGS.items()},

@@ -83,7 +83,7 @@ __all__ = ['ALIAS_SECOND_MODE', 'default_target', 'DEFAULT_LAB_S', 'ESTIMATOR_DE
            'FINAL_KEYS', 'HandOver', 'LoopRun', 'LoopStep', 'ROW_FIELDS', 'RUN_KEYS',
            'simulate_loop']
 
-#: The estimator node's filter defaults (``nv_estimator.streams.FILTER_DEFAULTS``; a test
+#: The estimator node's filter defaults (``nv_bridge.streams.FILTER_DEFAULTS``; a test
 #: keeps them equal).
 ESTIMATOR_DEFAULTS: Dict[str, Any] = {
     'prior_low_k': 295.0, 'prior_high_k': 315.0, 'grid_points': DEFAULT_GRID_POINTS,

@@ -18,7 +18,7 @@ The re-estimation of ``nv-replay estimate``: the estimator node's treatment of r
 :func:`resolve_settings` takes the filter settings from the flags, else the recording's run
 metadata (the estimator's parameters), else the node's defaults; :class:`Replay` runs
 :class:`nv_core.inference.TemperatureFilter` over the recorded counts in their recorded order
-exactly as the estimator node does (:mod:`nv_estimator.streams`: the validation,
+exactly as the estimator node does (:mod:`nv_bridge.streams`: the validation,
 :func:`nv_bridge.from_msg.photon_counts_from_msg`, the stream rule on ``batch_seq``, the
 ``update(program, histogram, lab_time_end_s=, lab_span_s=)``, a summary where the node
 publishes one: every batch, or at ``publish_period_s`` of lab time).
@@ -31,12 +31,12 @@ import array
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
+from nv_bridge import streams
 from nv_bridge.from_msg import photon_counts_from_msg
+from nv_bridge.streams import check_settings, FILTER_DEFAULTS, lab_span, publication_due, \
+    StreamTracker
 from nv_core.errors import FieldError, NVCoreError
 from nv_core.inference import TemperatureFilter
-from nv_estimator import streams
-from nv_estimator.streams import check_settings, FILTER_DEFAULTS, lab_span, publication_due, \
-    StreamTracker
 from nv_recording.replay.errors import ReplayError
 from nv_recording.replay.reader import lab_ns
 from nv_recording.replay.table import MultiMap, Table
@@ -75,7 +75,7 @@ def resolve_settings(run: Dict[str, Any], flags: Dict[str, Any]
     Return the filter settings and where each came from (flag, recording, default).
 
     The settings and their defaults are the estimator node's
-    (:data:`nv_estimator.streams.ESTIMATOR_SETTINGS`), checked as the node checks them.
+    (:data:`nv_bridge.streams.ESTIMATOR_SETTINGS`), checked as the node checks them.
     """
     recorded = _find_estimator_parameters(run) or {}
     settings, sources = {}, {}
@@ -99,7 +99,7 @@ def resolve_settings(run: Dict[str, Any], flags: Dict[str, Any]
 
 
 def build_filter(settings: Dict[str, Any]) -> TemperatureFilter:
-    """Return a new filter for ``settings`` (:func:`nv_estimator.streams.build_filter`)."""
+    """Return a new filter for ``settings`` (:func:`nv_bridge.streams.build_filter`)."""
     try:
         return streams.build_filter(settings)
     except NVCoreError as error:
@@ -111,7 +111,7 @@ class Replay:
     The estimator node's treatment of the recorded counts, with ``settings``.
 
     Fed batch by batch during the pass over the recording (:meth:`feed`), with the node's
-    rules from :mod:`nv_estimator.streams`: the validation, the stream tracker, the lab
+    rules from :mod:`nv_bridge.streams`: the validation, the stream tracker, the lab
     span, the filter update and the publication schedule. :attr:`rows` has one row per batch
     used; :meth:`finish` adds the truth of each.
     """
