@@ -31,15 +31,28 @@ profile ``ros2``, ``ros2msg`` schemas with the full dependency text, ``cdr`` cha
 time of a message is its reception time and the publish time its source time (system clock,
 ns since the epoch).
 
+Splits follow rosbag2: a new file once the current one holds ``split_size_bytes`` or more, or
+when a message arrives whose log time is ``split_duration_s`` or more after the log time of
+the file's first message (a file of a split every 0.4 s spans 0.4 s of arrivals, whatever the
+machine's load). Every file is complete in itself (schemas, channels, run metadata, summary,
+rosbag2's own metadata record). There is no limit on the number of files or the bag's
+duration (rosbag2's ``max_bagfile_*`` are the split sizes; nothing is ever deleted): a split
+bag grows until the recorder stops. The files are written by a thread of their own
+(:class:`BackgroundWriter`): the callbacks only queue, so closing a file and opening the next
+never holds up the subscriptions (nothing is lost at a split).
+
 Run metadata: the parameters of every node under the namespace (through its
 ``list_parameters`` / ``get_parameters`` services, at start and whenever a node appears),
 the seeds among them (``seed``, ``*_seed``), package versions and the git commit of the
 source tree when known go into an MCAP metadata record ``nv_run`` (written again whenever it
 changes; the last one holds everything) and into ``metadata.yaml``'s ``custom_data``.
 
-Crash safety. SIGINT and SIGTERM finish the file (last chunk, summary, indexes) and write
-``metadata.yaml``; the writes are never interrupted half-way (the signals are held during a
-write). After a SIGKILL the file holds every chunk written so far: a chunk is written when it
+Stop and crash safety. On SIGINT or SIGTERM the recorder first takes what its
+subscriptions still hold (until none has come for :data:`DRAIN_IDLE_S`, at most
+:data:`DRAIN_S`: the last messages of publishers that stopped just before it), then the
+writer thread writes everything queued and finishes the file (last chunk, summary, indexes)
+and ``metadata.yaml``; a write is never interrupted half-way (the signals are blocked in that
+thread). After a SIGKILL the file holds every chunk written so far: a chunk is written when it
 reaches ``chunk_size_bytes`` (uncompressed) or when ``flush_period_s`` has passed, so at most
 the last ``flush_period_s`` (or one chunk) of messages are lost, and the file reads with an
 MCAP stream reader up to its last complete chunk; ``nv-replay repair`` (or
@@ -48,26 +61,30 @@ Data is handed to the operating system at each chunk (it survives the process, n
 cut: no fsync).
 
 ``/diagnostics`` (once a second): the file, topics recorded, messages, bytes, messages lost
-(the middleware's message-lost events, where supported), and the same as key/values.
+(the middleware's message-lost events, where supported), the writer's backlog (messages
+queued for the disk, and its peak), and the same as key/values (``files``, ``backlog``,
+``peak_backlog``, ``count <topic>``, ...); ERROR if the bag cannot be written (a full disk).
 """
 
-import contextlib
+import collections
 import datetime
 import importlib
 from pathlib import Path
 import signal
 import sys
+import threading
 import time
-from typing import Any, Dict, Iterator, List, Optional, Set
+from typing import Any, Deque, Dict, List, Optional, Set, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from mcap.writer import CompressionType, Writer
 from nv_bridge.node_runtime import (declare_parameters, health, InvalidParameterError,
-                                    parameter_values, ParameterSpec, run_node)
+                                    parameter_values, ParameterSpec, run_node, SPIN_PERIOD_S)
 from nv_bridge.qos import DEFAULT_QOS
 from nv_core.errors import FieldError
 from nv_recording import bag
 from rcl_interfaces.srv import GetParameters, ListParameters
+import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
@@ -94,6 +111,10 @@ COMPRESSIONS = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
 INFINITE_NS = 2 ** 31 * 10 ** 9 - 10 ** 9
 #: Signals held during a write, so that a stop never leaves half a record.
 HELD_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+#: After the stop, the longest the recorder goes on taking messages [s] ...
+DRAIN_S = 2.0
+#: ... and how long it waits without one before it ends the bag [s].
+DRAIN_IDLE_S = 0.2
 
 #: Parameters of the node.
 PARAMETERS = {
@@ -179,16 +200,6 @@ def message_class(type_name: str) -> Any:
     return getattr(importlib.import_module(f'{package}.msg'), name)
 
 
-@contextlib.contextmanager
-def signals_held() -> Iterator[None]:
-    """Hold SIGINT and SIGTERM for the block (delivered right after it)."""
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
-
-
 class _Topic:
     """A recorded topic: its type, schema text, channel metadata, counters."""
 
@@ -199,7 +210,6 @@ class _Topic:
         self.definition = definition
         self.metadata = metadata
         self.count = 0
-        self.lost = 0
 
 
 class BagWriter:
@@ -239,6 +249,11 @@ class BagWriter:
         """Return the MCAP file being written."""
         return self.bag_dir / self._file['path']
 
+    @property
+    def file_count(self) -> int:
+        """Return the number of MCAP files begun (finished ones and the current one)."""
+        return len(self.files) + (0 if self.closed else 1)
+
     def _open(self, index: int) -> None:
         name = bag.split_file_name(self.bag_dir, index)
         self._stream = (self.bag_dir / name).open('wb')
@@ -246,8 +261,8 @@ class BagWriter:
                               compression=self._compression)
         self._writer.start(profile=bag.PROFILE, library=self._library)
         self._schemas, self._channels = {}, {}
-        self._file = {'path': name, 'index': index, 'first': None, 'last': None,
-                      'counts': {}}
+        self._file = {'path': name, 'index': index, 'start': None, 'first': None,
+                      'last': None, 'counts': {}}
         for topic in self.topics.values():
             self._register(topic)
         if self.run:
@@ -269,13 +284,22 @@ class BagWriter:
         self._register(topic)
 
     def write(self, name: str, data: bytes, log_time_ns: int, publish_time_ns: int) -> None:
-        """Write one message of topic ``name`` (registered); split first if due."""
-        first = self._file['first']
-        if (self._split_duration and first is not None
-                and log_time_ns - first >= self._split_duration):
-            self._split()
-            first = self._file['first']         # the new file's (none yet)
+        """
+        Write one message of topic ``name`` (registered); split first if due.
+
+        By duration: a new file when the current file's first message (the first written, by
+        its log time) is ``split_duration_ns`` or more older than this one (rosbag2's rule).
+        Log times of different topics may arrive out of order (each is its reception time),
+        so a file can hold a message older than its first one; that does not move its start.
+        """
         topic = self.topics[name]
+        start = self._file['start']
+        if (self._split_duration and start is not None
+                and log_time_ns - start >= self._split_duration):
+            self._split()
+        first = self._file['first']
+        if self._file['start'] is None:
+            self._file['start'] = log_time_ns
         topic.count += 1
         self._writer.add_message(self._channels[name], log_time_ns, data, publish_time_ns,
                                  topic.count & 0xFFFFFFFF)
@@ -344,12 +368,84 @@ class BagWriter:
                                   end - start if timed else 0, self.run)
 
 
+class BackgroundWriter:
+    """
+    A :class:`BagWriter` driven by a thread of its own: the node's callbacks only queue.
+
+    Every call (:meth:`submit` of a ``BagWriter`` method name and its arguments) is run in
+    order by the thread ``bag-writer``, so that the compression of chunks, the end of a split
+    file (its last chunk, summary and indexes) and the opening of the next never hold up the
+    executor, which meanwhile takes the messages that arrive (the subscriptions' queues do not
+    overflow while a file is closed). The queue has no bound: it holds what the disk has not
+    yet taken (its longest length is ``peak_backlog``). SIGINT and SIGTERM are blocked in the
+    thread (delivered to the main thread), so a write is never interrupted half-way. The first
+    error of a call (a full disk) is kept in ``error`` and every later call is skipped but the
+    ``close``, which is still tried (what was written before stays readable).
+    """
+
+    #: Longest wait of :meth:`close` for the thread to finish the bag [s].
+    CLOSE_TIMEOUT_S = 60.0
+
+    def __init__(self, writer: BagWriter) -> None:
+        self.writer = writer
+        self.error: Optional[str] = None
+        self.peak_backlog = 0
+        self._queue: Deque[Tuple[Optional[str], Tuple[Any, ...]]] = collections.deque()
+        self._wake = threading.Condition()
+        self._thread = threading.Thread(target=self._run, name='bag-writer', daemon=True)
+        self._thread.start()
+
+    @property
+    def backlog(self) -> int:
+        """Return the number of calls queued and not yet run."""
+        return len(self._queue)
+
+    def submit(self, method: str, *args: Any) -> None:
+        """Queue ``writer.<method>(*args)``."""
+        with self._wake:
+            self._queue.append((method, args))
+            self.peak_backlog = max(self.peak_backlog, len(self._queue))
+            self._wake.notify()
+
+    def _run(self) -> None:
+        signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS)
+        while True:
+            with self._wake:
+                while not self._queue:
+                    self._wake.wait()
+                calls = list(self._queue)
+                self._queue.clear()
+            for method, args in calls:
+                if method is None:
+                    return
+                if self.error is not None and method != 'close':
+                    continue
+                try:
+                    getattr(self.writer, method)(*args)
+                except Exception as error:      # noqa: B902 (kept, reported; the node runs on)
+                    self.error = self.error or f'{method}: {type(error).__name__}: {error}'
+
+    def close(self) -> bool:
+        """Queue the bag's end, wait for the thread; return whether it finished in time."""
+        self.submit('close')
+        with self._wake:
+            self._queue.append((None, ()))
+            self._wake.notify()
+        self._thread.join(self.CLOSE_TIMEOUT_S)
+        return not self._thread.is_alive()
+
+
 class RecorderNode(Node):
     """Subscribes to every topic of the namespace and writes them to a bag."""
 
     def __init__(self, **node_options: Any) -> None:
         super().__init__('nv_recorder', namespace='nv', **node_options)
         self._bag: Optional[BagWriter] = None
+        self._writer: Optional[BackgroundWriter] = None
+        self._recording = False                  # messages are queued for the bag
+        self._received = 0                       # messages taken from the subscriptions
+        self._lost: Dict[str, int] = {}
+        self._error_logged = False
         values = declare_parameters(self, PARAMETERS, check=check_parameters)
         self._namespace = (values['namespace_filter'] or self.get_namespace()).rstrip('/')
         output = Path(values['output'] or default_output())
@@ -372,6 +468,8 @@ class RecorderNode(Node):
             self.destroy_node()
             raise InvalidParameterError('output', f'cannot create {str(output)!r}: '
                                         f'{error}') from None
+        self._writer = BackgroundWriter(self._bag)
+        self._recording = True
         self._node_parameters[self.get_fully_qualified_name()] = parameter_values(self, PARAMETERS)
         self._write_run_metadata()
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
@@ -392,7 +490,7 @@ class RecorderNode(Node):
         return topic in EXTRA_TOPICS or topic.startswith(self._namespace + '/')
 
     def _discover(self) -> None:
-        if self._bag is None or self._bag.closed:
+        if not self._recording:
             return
         for topic, types in self.get_topic_names_and_types():
             if topic in self._recorded or not self._wanted(topic):
@@ -418,9 +516,9 @@ class RecorderNode(Node):
             return
         offered = [p.qos_profile for p in publishers]
         type_hash = bag.type_description_hash(type_name) or _hash_text(publishers)
-        with signals_held():
-            self._bag.add_topic(topic, type_name, definition, bag.channel_metadata(
-                [qos_to_dict(q) for q in offered], type_hash))
+        # Queued before the subscription exists: registered before its first message.
+        self._writer.submit('add_topic', topic, type_name, definition, bag.channel_metadata(
+            [qos_to_dict(q) for q in offered], type_hash))
         qos = subscription_qos(offered)
         callbacks = SubscriptionEventCallbacks(
             message_lost=lambda info, name=topic: self._on_lost(name, info),
@@ -473,7 +571,7 @@ class RecorderNode(Node):
         values = [parameter_value_to_python(v) for v in future.result().values]
         self._node_parameters[full] = dict(zip(names, values))
         self._drop_pending(full)
-        if self._bag is not None and not self._bag.closed:
+        if self._recording:
             self._write_run_metadata()
             self.get_logger().info(f'parameters of {full} recorded ({len(names)})')
 
@@ -493,22 +591,21 @@ class RecorderNode(Node):
             namespace=self._namespace, started_utc=self._started_utc)
 
     def _write_run_metadata(self) -> None:
-        with signals_held():
-            self._bag.set_run_metadata(self.run_metadata())
+        self._writer.submit('set_run_metadata', self.run_metadata())
 
     # -- recording ------------------------------------------------------------------------
 
     def _on_message(self, topic: str, data: bytes, info: Any) -> None:
-        if self._bag is None or self._bag.closed:
+        if not self._recording:
             return
+        self._received += 1
         received = _info_time(info, 'received_timestamp') or time.time_ns()
         source = _info_time(info, 'source_timestamp') or received
-        with signals_held():
-            self._bag.write(topic, data, received, source)
+        self._writer.submit('write', topic, data, received, source)
 
     def _on_lost(self, topic: str, info: Any) -> None:
-        if self._bag is not None and topic in self._bag.topics:
-            self._bag.topics[topic].lost += int(getattr(info, 'total_count_change', 0))
+        self._lost[topic] = self._lost.get(topic, 0) + int(getattr(info, 'total_count_change',
+                                                                   0))
 
     def _on_matched(self, topic: str, info: Any) -> None:
         # From here on the publishers' messages reach the bag (a test's barrier, too).
@@ -516,35 +613,70 @@ class RecorderNode(Node):
             self.get_logger().info(f'matched {topic} ({info.current_count} publishers)')
 
     def _flush(self) -> None:
-        if self._bag is not None and not self._bag.closed:
-            with signals_held():
-                self._bag.flush()
+        if self._recording:
+            self._writer.submit('flush')
 
     def _publish_diagnostics(self) -> None:
-        if self._bag is None or self._bag.closed:
+        if not self._recording:
             return
-        lost = sum(t.lost for t in self._bag.topics.values())
-        text = (f'recording to {self._bag.path}: {len(self._bag.topics)} topics, '
+        error = self._writer.error
+        if error is not None and not self._error_logged:
+            self._error_logged = True
+            self.get_logger().error(f'the bag cannot be written ({error}): nothing more is '
+                                    f'recorded')
+        topics = list(self._bag.topics.values())
+        lost = sum(self._lost.values())
+        text = (f'recording to {self._bag.path}: {len(topics)} topics, '
                 f'{self._bag.messages} messages, {self._bag.bytes} bytes'
-                + (f', {lost} messages lost' if lost else ''))
-        array = health(self, DiagnosticStatus.WARN if lost else DiagnosticStatus.OK, text,
-                       'nv_recorder')
-        values = {'file': str(self._bag.path), 'topics': len(self._bag.topics),
-                  'messages': self._bag.messages, 'bytes': self._bag.bytes, 'lost': lost}
-        values.update({f'count {t.name}': t.count for t in self._bag.topics.values()})
-        values.update({f'lost {t.name}': t.lost for t in self._bag.topics.values() if t.lost})
+                + (f', {lost} messages lost' if lost else '')
+                + (f', {self._writer.backlog} waiting for the disk' if self._writer.backlog
+                   else ''))
+        level = DiagnosticStatus.WARN if lost else DiagnosticStatus.OK
+        if error is not None:
+            level, text = DiagnosticStatus.ERROR, f'not recording: {error}; {text}'
+        array = health(self, level, text, 'nv_recorder')
+        values = {'file': str(self._bag.path), 'files': self._bag.file_count,
+                  'topics': len(topics), 'messages': self._bag.messages,
+                  'bytes': self._bag.bytes, 'lost': lost, 'backlog': self._writer.backlog,
+                  'peak_backlog': self._writer.peak_backlog}
+        values.update({f'count {t.name}': t.count for t in topics})
+        values.update({f'lost {name}': n for name, n in self._lost.items() if n})
         array.status[0].values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         self._diagnostics_pub.publish(array)
 
+    def drain(self, executor: Any, stop_after_s: float = DRAIN_S) -> int:
+        """
+        Take what the subscriptions still hold (after the stop); return the messages taken.
+
+        Spins ``executor`` until no message has come for :data:`DRAIN_IDLE_S`, at most
+        ``stop_after_s``: the publishers' last messages (a stopping node flushes them to its
+        subscribers before it exits) reach the bag even when the stop came first.
+        """
+        start, deadline = self._received, time.monotonic() + stop_after_s
+        idle_since = time.monotonic()
+        while self._recording and time.monotonic() < deadline:
+            before = self._received
+            executor.spin_once(timeout_sec=DRAIN_IDLE_S / 4)
+            if self._received != before:
+                idle_since = time.monotonic()
+            elif time.monotonic() - idle_since >= DRAIN_IDLE_S:
+                break
+        return self._received - start
+
     def close(self) -> Optional[Path]:
-        """Finish the bag (idempotent); return the path of ``metadata.yaml``."""
-        if self._bag is None or self._bag.closed:
+        """Finish the bag (idempotent): the thread writes what is queued, then the end."""
+        if not self._recording:
             return None
-        with signals_held():
-            path = self._bag.close()
+        self._recording = False
+        if not self._writer.close():
+            self.get_logger().error(f'the bag writer did not finish within '
+                                    f'{BackgroundWriter.CLOSE_TIMEOUT_S} s')
+            return None
+        if self._writer.error is not None:
+            self.get_logger().error(f'the bag could not be written: {self._writer.error}')
         self.get_logger().info(f'recorded {self._bag.messages} messages on '
                                f'{len(self._bag.topics)} topics to {self._bag.bag_dir}')
-        return path
+        return self._bag.bag_dir / bag.METADATA_FILE
 
     def destroy_node(self) -> None:
         """Finish the bag, then destroy the node."""
@@ -566,10 +698,17 @@ def _hash_text(publishers: List[Any]) -> str:
     return ''
 
 
+def _spin(node: RecorderNode, executor: Any, stop: threading.Event) -> None:
+    # run_node's loop, then the drain of what the subscriptions still hold.
+    while rclpy.ok() and not stop.is_set():
+        executor.spin_once(timeout_sec=SPIN_PERIOD_S)
+    node.drain(executor)
+
+
 def main(args: Optional[List[str]] = None) -> int:
     """Entry point of ``ros2 run nv_recording nv-recorder``."""
     return run_node(RecorderNode, program=PROGRAM, description=DESCRIPTION,
-                    parameters=PARAMETERS, args=args)
+                    parameters=PARAMETERS, args=args, body=_spin)
 
 
 if __name__ == '__main__':
