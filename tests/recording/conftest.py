@@ -33,6 +33,7 @@ import dataclasses
 from pathlib import Path
 import shutil
 import sys
+import types
 from typing import Any, Dict, List
 
 from mcap.writer import CompressionType, Writer
@@ -326,3 +327,10 @@ def recorded_copy(tmp_path, recorded) -> RecordedRun:
     path = tmp_path / recorded.path.name
     shutil.copytree(recorded.path, path)
     return dataclasses.replace(recorded, path=path)
+
+
+@pytest.fixture(scope='session')
+def writing():
+    """Return the writer of these recordings and its helpers (for tests that write bags)."""
+    return types.SimpleNamespace(BagWriter=BagWriter, header=header, program_msg=program_msg,
+                                 START_NS=START_NS, TYPES=TYPES)

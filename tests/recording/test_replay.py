@@ -302,7 +302,6 @@ def bad_yaml(recorded_copy):
                  id='missing-dir'),
     pytest.param(empty_dir, ['info'], 'not a bag', id='empty-dir'),
     pytest.param(not_mcap, ['info'], 'not an MCAP file', id='not-mcap'),
-    pytest.param(truncated, ['estimate'], 'repair', id='truncated'),
     pytest.param(bad_yaml, ['export', '--out', 'x'], 'metadata.yaml', id='bad-yaml'),
     pytest.param(lambda r: r.path, ['estimate', '--grid-points', '3'], 'grid_points',
                  id='bad-option'),

@@ -19,6 +19,15 @@ Each verb prints JSON on stdout. A bad input (no such path, not a bag, a corrupt
 option) prints one line ``error: ...`` on stderr and exits with code 2. A progress bar goes to
 stderr while reading when stderr is a terminal or ``--progress`` asks for it (``--quiet``
 turns it off).
+
+What the recording holds is analysed as far as it goes: the invalid messages (see
+:mod:`nv_recording.replay.reader`) are left out, counted and listed in the JSON
+(``invalid_messages``: ``count``, ``per_topic``, the first 100 ``listed``), in
+``invalid_messages.csv`` (``export``, ``report``) and in ``summary.md``; files not read whole
+(an unfinished recording) are named in ``warnings``. Both also go to stderr as ``warning:``
+lines, and the exit code stays 0, unless ``--strict``: then, after the output, one line
+``error: done with N invalid messages and M files not read whole`` and exit code
+:data:`EXIT_INCOMPLETE` (3).
 """
 
 import argparse
@@ -37,6 +46,31 @@ from nv_recording.replay.estimation import compare_with_recorded, FILTER_DEFAULT
 from nv_recording.replay.reader import Bag, NS_PER_S, recorded_with_truth, Recording
 from nv_recording.replay.report import REPORT_FIGURES, summarise, summary_markdown, \
     write_figures
+
+#: Exit code of ``--strict`` when a message was invalid or a file was not read whole.
+EXIT_INCOMPLETE = 3
+
+
+def _finish(args, bag: Bag, rec: Recording, result: dict) -> int:
+    """Print ``result`` (with the warnings and invalid messages) as JSON; return the code."""
+    invalid = rec.invalid_summary()
+    result['warnings'] = list(bag.warnings)
+    result['invalid_messages'] = invalid
+    json.dump(result, sys.stdout, indent=1, default=str)
+    sys.stdout.write('\n')
+    sys.stdout.flush()
+    for line in bag.warnings:
+        print(f'warning: {line}', file=sys.stderr)
+    if invalid['count']:
+        topics = ', '.join(f'{t}: {n}' for t, n in sorted(invalid['per_topic'].items()))
+        print(f'warning: {invalid["count"]} invalid messages not analysed ({topics}); listed '
+              f'in invalid_messages', file=sys.stderr)
+    partial = len(bag.unfinished) + sum('empty' in line for line in bag.warnings)
+    if args.strict and (invalid['count'] or partial):
+        print(f'error: done with {invalid["count"]} invalid messages and {partial} files not '
+              f'read whole (--strict)', file=sys.stderr)
+        return EXIT_INCOMPLETE
+    return 0
 
 
 def _info(args) -> int:
@@ -57,6 +91,7 @@ def _info(args) -> int:
                              'content_hash': c['content_hash']}
                             for c in rec.program_changes()[1:]],
         'run': bag.run,
+        'topics_not_analysed': rec.topics_not_analysed(),
     }
     if bag.metadata is not None:
         declared = {t['topic_metadata']['name']: t['message_count']
@@ -65,9 +100,7 @@ def _info(args) -> int:
         info['metadata_message_count'] = bag.metadata.get('message_count')
         info['metadata_topic_counts_agree'] = all(
             declared.get(name) == entry['count'] for name, entry in rec.topics.items())
-    json.dump(info, sys.stdout, indent=1, default=str)
-    sys.stdout.write('\n')
-    return 0
+    return _finish(args, bag, rec, info)
 
 
 def _estimate(args) -> int:
@@ -107,9 +140,7 @@ def _estimate(args) -> int:
                 recorded_mean[row], recorded_std[row] = mean[other], std[other]
         write_csv(out, replay.rows.with_columns({'recorded_mean_k': recorded_mean,
                                                  'recorded_std_k': recorded_std}))
-    json.dump(result, sys.stdout, indent=1)
-    sys.stdout.write('\n')
-    return 0
+    return _finish(args, bag, rec, result)
 
 
 def _export(args) -> int:
@@ -117,9 +148,7 @@ def _export(args) -> int:
     out = _out_dir(args.out)
     rec = Recording(bag, args.quiet, keep_counts=True, progress=args.progress)
     rows = export(rec, out)
-    json.dump({'out': str(out), 'rows': rows}, sys.stdout, indent=1)
-    sys.stdout.write('\n')
-    return 0
+    return _finish(args, bag, rec, {'out': str(out), 'rows': rows})
 
 
 def _report(args) -> int:
@@ -144,12 +173,13 @@ def _report(args) -> int:
     export(rec, out)
     write_figures(rec, estimates, fisher, out)
     summary = summarise(rec, fisher, estimates)
+    summary['invalid_messages'] = rec.invalid_summary()
+    summary['warnings'] = list(bag.warnings)
     (out / 'summary.md').write_text(summary_markdown(bag, summary, source), encoding='utf-8')
-    (out / 'summary.json').write_text(json.dumps(summary, indent=1) + '\n', encoding='utf-8')
-    json.dump({'out': str(out), 'figures': list(REPORT_FIGURES), 'summary': summary},
-              sys.stdout, indent=1)
-    sys.stdout.write('\n')
-    return 0
+    (out / 'summary.json').write_text(json.dumps(summary, indent=1, default=str) + '\n',
+                                      encoding='utf-8')
+    return _finish(args, bag, rec, {'out': str(out), 'figures': list(REPORT_FIGURES),
+                                    'summary': summary})
 
 
 def _repair(args) -> int:
@@ -190,6 +220,9 @@ def build_parser() -> argparse.ArgumentParser:
     bar.add_argument('--quiet', action='store_true', help='no progress bar')
     bar.add_argument('--progress', action='store_true',
                      help='a progress bar on stderr even when it is not a terminal')
+    common.add_argument('--strict', action='store_true',
+                        help=f'exit code {EXIT_INCOMPLETE} after the output if a message was '
+                        'invalid or a file was not read whole (an unfinished recording)')
     parser = _Parser(prog=PROGRAM, description='Analysis of a recording of the NV '
                      'thermometry suite, without ROS.')
     sub = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)
@@ -218,7 +251,7 @@ COMMANDS = {'info': _info, 'estimate': _estimate, 'export': _export, 'report': _
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Run ``nv-replay``; return the exit code (0, or 2 after a one-line error on stderr)."""
+    """Run ``nv-replay``; return the exit code (0; 2 after a one-line error; 3: ``--strict``)."""
     limit_blas_threads()
     try:
         args = build_parser().parse_args(argv)

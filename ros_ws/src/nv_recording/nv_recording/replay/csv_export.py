@@ -17,8 +17,9 @@ The export of ``nv-replay export``: CSV files of a recording (see :data:`EXPORT_
 
 The estimates (each with the truth of the batch it ends), Fisher diagnostics, programs (sent
 and run), program status, ground truth, counts (one line per batch), the estimator's
-temperature and ``/diagnostics``; floats written in full (``repr``), structured values as
-JSON text.
+temperature, ``/diagnostics`` and the invalid messages (topic, log time, type, reason:
+:attr:`nv_recording.replay.reader.Recording.invalid`); floats written in full (``repr``),
+structured values as JSON text.
 """
 
 import csv
@@ -32,7 +33,9 @@ from nv_recording.replay.table import Table
 #: Files written by ``export``.
 EXPORT_FILES = ('estimates.csv', 'fisher.csv', 'programs.csv', 'programs_used.csv',
                 'program_status.csv', 'truth.csv', 'counts.csv', 'temperature.csv',
-                'diagnostics.csv')
+                'diagnostics.csv', 'invalid_messages.csv')
+#: The columns of ``invalid_messages.csv`` (written even when there is none).
+INVALID_COLUMNS = ('log_time_ns', 'topic', 'type', 'reason')
 
 
 def _cell(value: Any) -> Any:
@@ -76,8 +79,9 @@ def export(recording: Recording, out: Path) -> Dict[str, int]:
         'counts.csv': recording.counts,
         'temperature.csv': recording.temperature,
         'diagnostics.csv': recording.diagnostics,
+        'invalid_messages.csv': recording.invalid,
     }
     out.mkdir(parents=True, exist_ok=True)
     for name, rows in tables.items():
-        write_csv(out / name, rows)
+        write_csv(out / name, rows, INVALID_COLUMNS if name == 'invalid_messages.csv' else None)
     return {name: len(rows) for name, rows in tables.items()}

@@ -20,6 +20,15 @@ bag helpers (:func:`nv_recording.bag.mcap_paths`), or one ``.mcap`` file. It is 
 ``mcap`` and ``mcap_ros2.decoder`` (no rclpy anywhere in the import chain), the messages turned
 into dicts by :mod:`nv_bridge.from_msg` (the nodes' own, duck-typed code).
 
+What the wire carried is read as it is. A message that does not decode (its CDR against the
+channel's schema), whose type has no decoder, that has another type than the replay expects on
+its topic, or that does not convert (a malformed program: ``nv_core``'s checks) is *invalid*:
+counted and listed (:attr:`Recording.invalid`: topic, log time, type, reason) and left out; the
+rest is analysed. An unfinished recording (the recorder was killed: a file without its
+summary, an empty last file) is read as it is, with a warning (:attr:`Bag.warnings`) naming
+``nv-replay repair``: every complete chunk of every file, in split order; an empty file is
+skipped.
+
 Memory. The recording is read once, in file order, with mcap's stream reader (one chunk at a
 time), and each message becomes at once a row of a compact column table
 (:class:`nv_recording.replay.table.Table`); a re-estimation runs during that pass. What is
@@ -37,12 +46,16 @@ from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple, TYPE_CH
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader, NonSeekingReader
+from mcap.records import Metadata
+from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 from nv_bridge.from_msg import FISHER_DIAGNOSTICS, header_to_dict, MSG_TO_DICT, PHOTON_COUNTS, \
-    PROGRAM_STATUS, PULSE_PROGRAM, pulse_program_msg_to_dict, TEMPERATURE_ESTIMATE
+    program_from_msg, PROGRAM_STATUS, PULSE_PROGRAM, pulse_program_msg_to_dict, \
+    TEMPERATURE_ESTIMATE
 from nv_core.errors import NVCoreError
 from nv_core.parameters import ZERO_CELSIUS_K
 from nv_recording import bag as bag_module
+from nv_recording.bag.recovery import is_complete
 from nv_recording.replay.errors import one_line, PROGRAM, ReplayError
 from nv_recording.replay.table import MultiMap, Table
 from tqdm import tqdm
@@ -63,6 +76,27 @@ NS_PER_S = 10 ** 9
 
 _READ_ERRORS = (McapError, OSError, EOFError, ValueError, struct.error, IndexError, KeyError,
                 UnicodeDecodeError, AssertionError, zstandard.ZstdError)
+#: What a malformed message raises while it is decoded or turned into a dict.
+_MESSAGE_ERRORS = (NVCoreError, ValueError, TypeError, KeyError, IndexError, AttributeError,
+                   OverflowError, struct.error, UnicodeDecodeError, AssertionError, EOFError)
+#: States of a file of a bag (:func:`file_state`).
+COMPLETE, UNFINISHED, EMPTY, NOT_MCAP = 'complete', 'unfinished', 'empty', 'not MCAP'
+
+
+def file_state(path: Path) -> str:
+    """
+    Return the state of an MCAP file: complete, unfinished, empty or not MCAP.
+
+    Empty: no byte past (a part of) the magic, as the recorder's last file after a SIGKILL.
+    Unfinished: the magic and records, but no footer or no readable summary.
+    """
+    with open(path, 'rb') as fh:
+        head = fh.read(len(MCAP_MAGIC) + 1)
+    if len(head) <= len(MCAP_MAGIC) and MCAP_MAGIC.startswith(head):
+        return EMPTY
+    if not head.startswith(MCAP_MAGIC):
+        return NOT_MCAP
+    return COMPLETE if is_complete(path) else UNFINISHED
 
 
 def lab_ns(lab_s: float) -> int:
@@ -96,7 +130,9 @@ class Bag:
 
     The files of a bag directory are in split order: ``metadata.yaml``'s
     ``relative_file_paths``, else the ``.mcap`` files by split index
-    (:func:`nv_recording.bag.mcap_paths`).
+    (:func:`nv_recording.bag.mcap_paths`). An empty file of a bag directory is skipped and an
+    unfinished one read up to its last complete chunk, each with a line in :attr:`warnings`;
+    a file that is not MCAP at all, or a bag without any readable file, is a bad input.
     """
 
     def __init__(self, path: str) -> None:
@@ -104,6 +140,10 @@ class Bag:
         if not self.path.exists():
             raise ReplayError(f'{path}: no such file or directory')
         self.metadata: Optional[Dict[str, Any]] = None
+        #: One line per file that is not read whole (empty, unfinished).
+        self.warnings: List[str] = []
+        #: The unfinished files (read with the stream reader up to their last complete chunk).
+        self.unfinished: List[Path] = []
         if self.path.is_dir():
             if (self.path / bag_module.METADATA_FILE).is_file():
                 try:
@@ -121,11 +161,26 @@ class Bag:
                                   f'{", ".join(missing)}')
         else:
             files = [self.path]
+        repair = (f'{PROGRAM} repair {self.path}' if self.path.is_dir()
+                  else f'{PROGRAM} repair <its bag directory>')
+        self.files: List[Path] = []
         for name in files:
-            with open(name, 'rb') as fh:
-                if fh.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-                    raise ReplayError(f'{name}: not an MCAP file')
-        self.files: List[Path] = files
+            state = file_state(name)
+            if state == NOT_MCAP:
+                raise ReplayError(f'{name}: not an MCAP file')
+            if state == EMPTY:
+                self.warnings.append(f'{name}: empty (the recorder stopped before writing it?):'
+                                     f' skipped; {repair} rebuilds the bag without it')
+                continue
+            if state == UNFINISHED:
+                self.unfinished.append(name)
+                self.warnings.append(f'{name}: unfinished (no summary: the recorder did not '
+                                     f'finish it); read up to its last complete chunk; '
+                                     f'{repair} completes it')
+            self.files.append(name)
+        if not self.files:
+            raise ReplayError(f'{path}: no MCAP file with anything in it; an unfinished '
+                              f'recording? {repair}')
         self.run = self._run_metadata()
 
     def _run_metadata(self) -> Dict[str, Any]:
@@ -135,14 +190,17 @@ class Bag:
         if self.metadata is not None:
             run.update(_decode_values(self.metadata.get('custom_data') or {}))
         for name in self.files:
-            with open(name, 'rb') as fh:
-                reader = make_reader(fh)
-                try:
-                    records = list(reader.iter_metadata())
-                except _READ_ERRORS as error:
-                    raise ReplayError(f'{name}: cannot read the file ({one_line(error)}); '
-                                      f'an unfinished recording? try: {PROGRAM} repair '
-                                      f'{self.path}') from None
+            if name in self.unfinished:
+                records = _stream_metadata(name)
+            else:
+                with open(name, 'rb') as fh:
+                    reader = make_reader(fh)
+                    try:
+                        records = list(reader.iter_metadata())
+                    except _READ_ERRORS as error:
+                        raise ReplayError(f'{name}: cannot read the file ({one_line(error)}); '
+                                          f'an unfinished recording? try: {PROGRAM} repair '
+                                          f'{self.path}') from None
             for record in records:
                 if record.name == RUN_METADATA:
                     run.update(_decode_values(record.metadata))
@@ -150,6 +208,8 @@ class Bag:
 
     def _summaries(self) -> Optional[List[Any]]:
         # The files' summaries (None if one has none, or cannot be read).
+        if self.unfinished:
+            return None
         summaries = []
         for name in self.files:
             with open(name, 'rb') as fh:
@@ -202,34 +262,87 @@ class Bag:
         return next((t for t in topics if t.endswith('/counts')), topics[0] if topics else None)
 
     def messages(self, quiet: bool = True, progress: bool = False
-                 ) -> Iterator[Tuple[str, str, int, Any]]:
+                 ) -> Iterator[Tuple[str, str, int, Any, str]]:
         """
-        Yield ``(topic, type name, log time [ns], decoded message)`` in file order.
+        Yield ``(topic, type name, log time [ns], decoded message, error)`` in file order.
 
-        A progress bar (tqdm, messages read of the summaries' count) goes to stderr when
-        stderr is a terminal or ``progress`` is set, unless ``quiet``.
+        ``error`` is '' for a decoded message; for one that does not decode (or whose type
+        has no decoder) the message is None and ``error`` says why. An unfinished file ends
+        at its last complete chunk (a line in :attr:`warnings` says how many messages it
+        gave). A progress bar (tqdm, messages read of the summaries' count) goes to stderr
+        when stderr is a terminal or ``progress`` is set, unless ``quiet``.
         """
         bar = tqdm(total=self.message_count(), unit='msg', file=sys.stderr, leave=False,
                    disable=quiet or not (progress or sys.stderr.isatty()),
                    desc=self.path.name, mininterval=0.5)
         try:
             for name in self.files:
+                read = 0
+                decoders = _Decoders()           # schema ids are those of one file
                 with open(name, 'rb') as fh:
                     # A stream reader: one chunk at a time, in file order (mcap's seeking
                     # reader, in file order, decompresses and queues the whole file first).
-                    reader = NonSeekingReader(fh, decoder_factories=[DecoderFactory()])
+                    reader = NonSeekingReader(fh)
                     try:
-                        for schema, channel, message, decoded in reader.iter_decoded_messages(
+                        for schema, channel, message in reader.iter_messages(
                                 log_time_order=False):
                             bar.update(1)
+                            read += 1
+                            decoded, error = decoders.decode(schema, channel, message.data)
                             yield (channel.topic, schema.name if schema else '',
-                                   message.log_time, decoded)
+                                   message.log_time, decoded, error)
                     except _READ_ERRORS as error:
-                        raise ReplayError(
-                            f'{name}: cannot read the file ({one_line(error)}); an unfinished '
-                            f'recording? try: {PROGRAM} repair {self.path}') from None
+                        if name not in self.unfinished:
+                            raise ReplayError(
+                                f'{name}: cannot read the file ({one_line(error)}); an '
+                                f'unfinished recording? try: {PROGRAM} repair '
+                                f'{self.path}') from None
+                        self.warnings.append(f'{name}: {read} messages read, up to its last '
+                                             f'complete chunk')
         finally:
             bar.close()
+
+
+class _Decoders:
+    """The CDR decoders of the channels (mcap_ros2), built once per schema; errors kept."""
+
+    def __init__(self) -> None:
+        self._factory = DecoderFactory()
+        self._by_schema: Dict[Tuple[int, str], Tuple[Any, str]] = {}
+
+    def decode(self, schema: Any, channel: Any, data: bytes) -> Tuple[Any, str]:
+        """Return ``(decoded, '')``, or ``(None, reason)`` for a message that does not decode."""
+        key = (schema.id if schema is not None else 0, channel.message_encoding)
+        entry = self._by_schema.get(key)
+        if entry is None:
+            try:
+                decoder = self._factory.decoder_for(channel.message_encoding, schema)
+                entry = (decoder, '' if decoder is not None else (
+                    f'no decoder for encoding {channel.message_encoding!r}'))
+            except Exception as error:          # noqa: B902 (a schema that does not parse)
+                entry = (None, f'no decoder for {schema.name if schema else "?"}: '
+                               f'{one_line(error)}')
+            self._by_schema[key] = entry
+        decoder, reason = entry
+        if decoder is None:
+            return None, reason
+        try:
+            return decoder(data), ''
+        except Exception as error:              # noqa: B902 (whatever the CDR makes it raise)
+            return None, f'does not decode: {one_line(error)}'
+
+
+def _stream_metadata(path: Path) -> List[Any]:
+    # The metadata records of an unfinished file, up to its last complete record.
+    records = []
+    with open(path, 'rb') as fh:
+        try:
+            for record in StreamReader(fh, emit_chunks=True).records:
+                if isinstance(record, Metadata):
+                    records.append(record)
+        except _READ_ERRORS:
+            pass
+    return records
 
 
 def _decode_values(values: Dict[str, Any]) -> Dict[str, Any]:
@@ -278,6 +391,8 @@ class Recording:
         self.truth = Table()
         self.temperature = Table()
         self.diagnostics = Table()
+        #: One row per invalid message: log time, topic, type, reason (see the module).
+        self.invalid = Table()
         self._replay = replay
         self._keep_counts = keep_counts
         self._batch_mid_ns = array.array('q')
@@ -303,24 +418,52 @@ class Recording:
             (TEMPERATURE, f'{ns}/sim/true_temperature'): self._on_temperature(self.truth),
             (TEMPERATURE, f'{ns}/temperature'): self._on_temperature(self.temperature),
         }
-        try:
-            for topic, type_name, log_ns, msg in bag.messages(quiet, progress):
-                entry = self.topics.get(topic)
-                if entry is None:
-                    entry = self.topics[topic] = {'type': type_name, 'count': 0}
-                entry['count'] += 1
-                if self.first_log_ns is None or log_ns < self.first_log_ns:
-                    self.first_log_ns = log_ns
-                if self.last_log_ns is None or log_ns > self.last_log_ns:
-                    self.last_log_ns = log_ns
-                handler = self._wanted.get((type_name, topic))
+        expected = {topic: type_name for type_name, topic in self._wanted}
+        for topic, type_name, log_ns, msg, error in bag.messages(quiet, progress):
+            entry = self.topics.get(topic)
+            if entry is None:
+                entry = self.topics[topic] = {'type': type_name, 'count': 0}
+            entry['count'] += 1
+            if self.first_log_ns is None or log_ns < self.first_log_ns:
+                self.first_log_ns = log_ns
+            if self.last_log_ns is None or log_ns > self.last_log_ns:
+                self.last_log_ns = log_ns
+            if error:
+                self._invalid(log_ns, topic, type_name, error)
+                continue
+            handler = self._wanted.get((type_name, topic))
+            try:
                 if handler is not None:
                     handler(log_ns, msg)
+                elif topic in expected:
+                    self._invalid(log_ns, topic, type_name,
+                                  f'type {type_name}, expected {expected[topic]}: not analysed')
                 elif type_name == DIAGNOSTIC_ARRAY:
-                    for row in _diagnostics_to_dicts(msg):
+                    rows = _diagnostics_to_dicts(msg)
+                    for row in rows:
                         self.diagnostics.append({'log_time_ns': log_ns, **row})
-        except NVCoreError as error:
-            raise ReplayError(f'{bag.path}: a message does not convert ({error})') from None
+            except _MESSAGE_ERRORS as failure:
+                self._invalid(log_ns, topic, type_name, f'does not convert: {one_line(failure)}'
+                              if not isinstance(failure, NVCoreError)
+                              else f'does not convert: {failure}')
+
+    def _invalid(self, log_ns: int, topic: str, type_name: str, reason: str) -> None:
+        self.invalid.append({'log_time_ns': log_ns, 'topic': topic, 'type': type_name,
+                             'reason': ' '.join(reason.split())})
+
+    def topics_not_analysed(self) -> List[str]:
+        """Return the recorded topics the replay has no use for (counted only)."""
+        used = {topic for _, topic in self._wanted}
+        return sorted(t for t, entry in self.topics.items()
+                      if t not in used and entry['type'] != DIAGNOSTIC_ARRAY)
+
+    def invalid_summary(self, limit: int = 100) -> Dict[str, Any]:
+        """Return the invalid messages: their count, per topic, and the first ``limit``."""
+        rows = list(self.invalid.rows())
+        per_topic: Dict[str, int] = {}
+        for row in rows:
+            per_topic[row['topic']] = per_topic.get(row['topic'], 0) + 1
+        return {'count': len(rows), 'per_topic': per_topic, 'listed': rows[:limit]}
 
     # ------------------------------------------------------------------ handlers
     def _on_counts(self, log_ns: int, msg: Any) -> None:
@@ -388,6 +531,9 @@ class Recording:
         return handler
 
     def _on_program(self, log_ns: int, msg: Any) -> None:
+        # A program on the topic is a request anyone may send: one that is not a valid
+        # program (what a backend rejects as malformed) is invalid, not a program sent.
+        program_from_msg(msg)
         record = pulse_program_msg_to_dict(msg)
         self.programs.append({'log_time_ns': log_ns, 'stamp_ns': record['header']['stamp_ns'],
                               'program_id': record['program_id'],

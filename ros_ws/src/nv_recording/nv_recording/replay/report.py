@@ -201,6 +201,20 @@ def summary_markdown(bag: Bag, summary: Dict[str, Any], source: str) -> str:
               "model's is auto's binary-readout rate gain of the same protocol and depth at "
               'its optimal interrogation time for the same overhead, pulse length and dose '
               'floor (nv_core.library.choose_protocol).', '']
+    invalid = summary.get('invalid_messages') or {'count': 0, 'listed': []}
+    warnings = summary.get('warnings') or []
+    if invalid['count'] or warnings:
+        lines += ['## What was not analysed', '']
+        lines += [f'- {line}' for line in warnings]
+        if invalid['count']:
+            lines += [f'- {invalid["count"]} invalid messages, left out of the analysis (all in '
+                      'invalid_messages.csv):', '', '| log time [ns] | topic | type | reason |',
+                      '|---|---|---|---|']
+            lines += [f'| {row["log_time_ns"]} | {row["topic"]} | {row["type"]} | '
+                      f'{row["reason"].replace("|", "/")} |' for row in invalid['listed'][:20]]
+            if invalid['count'] > 20:
+                lines.append(f'| ... | {invalid["count"] - 20} more | | |')
+        lines.append('')
     return '\n'.join(lines)
 
 
