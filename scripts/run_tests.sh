@@ -49,6 +49,7 @@ done
 # -p pytester: tests/ros/test_harness.py runs an inner pytest with the harness.
 run_pytest() {
   python -m pytest --import-mode=importlib -p no:cacheprovider -p pytester -ra --timeout=900 \
+    --durations=15 \
     "$@"
   local rc=$?
   if [ "$rc" = 5 ]; then
@@ -67,7 +68,7 @@ fi
 run_pytest "${xdist[@]}" -m 'not serial' "${args[@]}"
 rc=$?
 echo "run_tests: the serial part (-m serial: soak, 4 sensors, faults, demo), one process"
-python -m pytest --import-mode=importlib -p no:cacheprovider -p pytester -ra --timeout=900 \
+python -m pytest --import-mode=importlib -p no:cacheprovider -p pytester -ra --timeout=900 --durations=10 \
   -m serial "${args[@]}"
 rc2=$?
 # With -k or the like no serial test may be selected (pytest's 5): fine here, everything else

@@ -153,14 +153,20 @@ class Suite:
                 and e.credible_low_k <= TRUE_K <= e.credible_high_k
                 and e.credible_high_k - e.credible_low_k < 0.05]
 
-    def wait_locked(self, after=0, timeout=40.0) -> None:
-        """Spin until an estimate after ``after`` covers the truth and the sequencer tracks."""
+    def wait_locked(self, after=0, timeout=40.0, estimates=-1) -> None:
+        """
+        Spin until an estimate after ``after`` covers the truth and the sequencer tracks.
+
+        The sequencer's status must also count more than ``estimates`` estimates received (a
+        sequencer that tracks on from before a fault has not yet seen the new ones).
+        """
         mark = len(self.diagnostics)
 
         def locked():
             return bool(self.covered(after)) and any(
-                kv.key == 'state' and kv.value == 'tracking'
-                for s in self.statuses(SEQUENCER, mark) for kv in s.values)
+                values['state'] == 'tracking' and int(values['estimates']) > estimates
+                for values in ({kv.key: kv.value for kv in s.values}
+                               for s in self.statuses(SEQUENCER, mark)))
 
         self.probe.spin_until(locked, timeout, 'the loop to lock')
 
@@ -310,16 +316,30 @@ def test_a_killed_estimator_restarts_and_the_loop_locks_again(ros_processes, ros
     assert suite.estimator.stop(signal.SIGKILL) == -signal.SIGKILL
     before, programs = len(suite.estimates), len(suite.programs)
     suite.wait_batches(5)                        # the loop runs on without estimates
+    # The sequencer reports the silence; its count of estimates is then the killed process's.
+    mark = len(suite.diagnostics)
+    suite.probe.spin_until(lambda: any(
+        kv.key == 'estimate_age_s' and kv.value and float(kv.value) > SILENCE_S
+        for status in suite.statuses(SEQUENCER, mark) for kv in status.values),
+        what='the sequencer to report the silent estimator')
+    received = int(suite.values(SEQUENCER, mark)['estimates'])
+    log_mark = len(suite.sequencer.log())
     suite.estimator = suite.start_estimator()
-    # From its prior (20 K wide, many fringes of the target) the first estimate is
-    # multimodal: the sequencer goes back to its ladder, localises the fringe again and
-    # tracks with the target, retuned.
-    suite.wait_locked(after=before)
+    suite.wait_locked(after=before, estimates=received)
     suite.wait_batches(5)
     assert suite.values(ESTIMATOR)['gaps'] == '0'
     kinds = [p.program_id.split('/')[0] for p in suite.programs.messages[programs:]]
-    assert 'stage0' in kinds and kinds[-1] == 'retune', kinds
-    assert 'lost lock' in suite.sequencer.log()
+    # From its prior (20 K wide, many fringes of the target) the restarted estimator's first
+    # estimates are multimodal: a sequencer that receives one loses the lock, goes back to
+    # its ladder, localises the fringe again and tracks with the target, retuned. The first
+    # estimates are published before DDS may have matched the sequencer with the new process
+    # (volatile topic); 10^6-shot batches can narrow the posterior to the right fringe before
+    # that, and then the sequencer tracks on with its program. Either way the loop is locked
+    # on the truth (wait_locked).
+    if 'lost lock' in suite.sequencer.log()[log_mark:]:
+        assert 'stage0' in kinds and kinds[-1] == 'retune', kinds
+    else:
+        assert set(kinds) <= {'retune'}, kinds
     decoded = suite.stop()
 
     # DDS may report a message of the killed estimator lost (one it was sending when killed);

@@ -232,7 +232,8 @@ def test_a_bad_record_flag_is_refused(fake_launch):
     pytest.param('name=node.name,', "name=node.name + '_x',", id='wrong-name'),
     pytest.param('for ref in node.params_files]', 'for ref in node.params_files[:0]]',
                  id='no-parameter-file'),
-    pytest.param('parameters.append(', 'parameters.count(', id='recorder-output-missing'),
+    pytest.param('parameters.append({', 'parameters.count({', id='recorder-output-missing'),
+    pytest.param('parameters.append(gate)', 'parameters.count(gate)', id='start-gate-missing'),
 ])
 def test_the_check_finds_a_launch_file_that_drifted(fake_launch, tmp_path, old, new):
     text = LAUNCH_FILE.read_text()

@@ -232,14 +232,16 @@ def test_a_closed_loop_run_is_recorded_and_read_by_three_readers(ros_processes, 
     _tail([m.batch_seq for m in recorded], [m.batch_seq for m in inboxes['/nv/counts'].messages])
     _tail([m.mean_k for m in decoded['/nv/estimate']],
           [m.mean_k for m in inboxes['/nv/estimate'].messages])
-    # Channel metadata: QoS as offered (the program latched; DDS discovery does not carry
-    # the history depth) and the type hashes.
-    program_qos = topics['/nv/program']['topic_metadata']['offered_qos_profiles']
-    assert [(q['reliability'], q['durability']) for q in program_qos] == [
-        ('reliable', 'transient_local')]
-    counts_qos = topics['/nv/counts']['topic_metadata']['offered_qos_profiles']
-    assert [(q['reliability'], q['durability']) for q in counts_qos] == [
-        ('reliable', 'volatile')]
+    # Channel metadata: QoS as offered (the program latched, the data transient-local for a
+    # late recorder, the ROS default of /diagnostics; DDS discovery does not carry the
+    # history depth) and the type hashes.
+    for name, durability in (('/nv/program', 'transient_local'),
+                             ('/nv/counts', 'transient_local'),
+                             ('/nv/estimate', 'transient_local'),
+                             ('/diagnostics', 'volatile')):
+        offered = topics[name]['topic_metadata']['offered_qos_profiles']
+        assert {(q['reliability'], q['durability']) for q in offered} == {
+            ('reliable', durability)}, name
     assert all(t['topic_metadata']['type_description_hash'].startswith('RIHS01_')
                for t in topics.values())
     with open(paths[0], 'rb') as stream:

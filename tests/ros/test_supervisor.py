@@ -32,6 +32,7 @@ import time
 
 from ament_index_python.packages import get_package_prefix
 from mcap_read import stream_read_mcap, topic_counts
+from nv_bridge import node_runtime
 from nv_bridge.qos import RESULTS_QOS
 from nv_bringup import suite
 from nv_bringup.supervisor import parse_param, suite_commands, Supervisor
@@ -284,11 +285,16 @@ class TestCommandLine:
         assert commands['lab/nv1/sim_backend'] == [
             str(suite.executable_path(suite.SIM_BACKEND)), '--ros-args',
             '-r', '__node:=nv_sim_backend', '-r', '__ns:=/lab/nv1', '--params-file', share,
-            '--params-file', str(extra), '-p', 'seed:=4', '-p', 'time_scale:=2.0']
+            '--params-file', str(extra), '-p', 'start_gate_node:=nv_recorder', '-p', 'seed:=4',
+            '-p', 'time_scale:=2.0']
         assert commands['nv0/sim_backend'][-4:] == ['-p', 'seed:=3', '-p', 'time_scale:=2.0']
         assert commands['nv0/sequencer'][-2:] == ['-p', 'closed_loop:=false']
         assert commands['lab/nv1/recorder'][-2:] == ['-p', f'output:={tmp_path}/lab_nv1']
+        # Without a recorder, no start gate: the backend must not wait for one.
         assert 'recorder' not in ' '.join(suite_commands(['nv'], None))
+        # The start gate can be turned off (or pointed elsewhere) like any parameter.
+        assert suite_commands(['nv'], tmp_path, (), {'sim_backend': {'start_gate_node': ''}})[
+            'nv/sim_backend'][-2:] == ['-p', "start_gate_node:=''"]
 
     def test_commands_on_the_pulse_streamer_backend(self):
         commands = suite_commands(['nv'], None, (), {'pulse_streamer': {'transport': 'simulated'}},
@@ -372,8 +378,12 @@ class TestSupervisorClass:
 
     def test_a_node_that_ignores_sigint_is_killed_after_the_grace_period(self):
         lines = []
-        stubborn = _python('import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); '
-                           'print("ready", flush=True); time.sleep(60)')
+        # As a node of the suite (nv_bridge.node_runtime): SIGUSR1 dumps its threads' stacks.
+        stubborn = _python('import faulthandler, signal, time\n'
+                           'faulthandler.register(signal.SIGUSR1, all_threads=True)\n'
+                           'signal.signal(signal.SIGINT, signal.SIG_IGN)\n'
+                           'def hang_here():\n time.sleep(60)\n'
+                           'print("ready", flush=True); hang_here()')
         polite = _python('import time\ntry:\n print("ready", flush=True); time.sleep(60)\n'
                          'except KeyboardInterrupt:\n pass')
         supervisor = Supervisor({'stubborn': stubborn, 'polite': polite}, grace_s=0.5,
@@ -387,9 +397,69 @@ class TestSupervisorClass:
             assert supervisor.stop() == 1
         assert time.monotonic() - started < 10
         assert '[supervisor] stubborn did not exit within 0.5 s of SIGINT: SIGKILL' in lines
+        # Where it hung, as the supervisor's lines (shown by nv-demo --quiet too).
+        dump = lines.index('[supervisor] stubborn: its threads when it was killed:')
+        stack = [line for line in lines[dump:] if line.startswith('[supervisor]   ')]
+        assert any('in hang_here' in line for line in stack), lines
         assert '[supervisor] stubborn exited: killed by SIGKILL' in lines
+        tail = [line for line in lines if line.startswith('[supervisor] stubborn: its last ')]
+        assert tail and '[supervisor]   ready' in lines[lines.index(tail[0]):], lines
         assert '[supervisor] polite exited with code 0' in lines
         assert supervisor.deaths == []
+
+    def test_a_node_that_hangs_after_delivering_its_messages_is_killed_not_failed(self):
+        # As a node of the suite whose middleware hangs in its teardown, after the flush.
+        hangs = _python('import faulthandler, signal, time\n'
+                        'faulthandler.register(signal.SIGUSR1, all_threads=True)\n'
+                        'stop = []\n'
+                        'signal.signal(signal.SIGINT, lambda *a: stop.append(1))\n'
+                        'print("ready", flush=True)\n'
+                        'while not stop: time.sleep(0.01)\n'
+                        f'print("[INFO] [n]: {suite.RELEASING_MARK} (...)", flush=True)\n'
+                        'def teardown():\n time.sleep(60)\n'
+                        'teardown()')
+        lines = []
+        supervisor = Supervisor({'nv/sim_backend': hangs}, grace_s=30.0,
+                                echo=lambda p, line: lines.append(f'[{p}] {line}'))
+        with supervisor:
+            deadline = time.monotonic() + 30
+            while '[nv/sim_backend] ready' not in lines:
+                assert time.monotonic() < deadline, lines
+                supervisor.poll(0.1)
+            started = time.monotonic()
+            assert supervisor.stop() == 0, lines
+        assert time.monotonic() - started < 3.0 + 5.0        # RELEASE_GRACE_S, not the grace
+        said = [line for line in lines if line.startswith('[supervisor] nv/sim_backend')]
+        assert any('delivered its messages but did not exit' in line for line in said), said
+        assert any('in teardown' in line for line in lines), lines     # its stack
+        assert supervisor.summary() == 'every node stopped cleanly'
+
+    def test_nodes_stop_in_two_stages_the_recorders_last(self):
+        # Each stand-in prints 'bye' on SIGINT, the others 0.3 s later than the recorders: the
+        # recorders' come last only if their SIGINT waits for the others' exit.
+        def node(delay):
+            return _python('import time\ntry:\n print("ready", flush=True); time.sleep(60)\n'
+                           f'except KeyboardInterrupt:\n time.sleep({delay}); '
+                           'print("bye", flush=True)')
+        names = ['nv0/recorder', 'nv0/sequencer', 'nv1/estimator', 'nv0/estimator',
+                 'nv1/sim_backend', 'nv0/sim_backend', 'nv1/recorder']
+        lines = []
+        supervisor = Supervisor({name: node(0 if 'recorder' in name else 0.3)
+                                 for name in names}, grace_s=5.0,
+                                echo=lambda p, line: lines.append((p, line)))
+        with supervisor:
+            deadline = time.monotonic() + 30
+            while sum(line == 'ready' for _, line in lines) < len(names):
+                assert time.monotonic() < deadline, lines
+                supervisor.poll(0.1)
+            assert supervisor.stop() == 0
+        byes = [p.split('/')[1] for p, line in lines if line == 'bye']
+        assert sorted(byes[:5]) == ['estimator'] * 2 + ['sequencer'] + ['sim_backend'] * 2
+        assert byes[5:] == ['recorder'] * 2, lines
+        roles = ('nv/pulse_streamer', 'nv/sim_backend', 'a/estimator', 'nv/sequencer',
+                 'nv/recorder', 'other')
+        assert [suite.stop_stage(name) for name in roles] == [0, 0, 0, 0, 1, 0]
+        assert suite.RELEASING_MARK == node_runtime.RELEASING
 
     def test_nodes_stop_on_sigint_even_if_the_supervisor_ignores_it(self):
         # A background job of a non-interactive shell, or a process whose SIGINT an earlier

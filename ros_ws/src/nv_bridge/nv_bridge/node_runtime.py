@@ -27,15 +27,18 @@ be after the change. A bad start-up value (wrong type, out of range, failing ``c
 
 An executable's ``main`` is one call to :func:`run_node`: SIGINT and SIGTERM only set a stop
 flag (rclpy's own handlers shut the context down from another thread, which races with the
-executor; an exception raised by the handler would land inside a running callback and leave
-its work half done, e.g. a batch published without its truth), the executor waits at most
+executor; an exception raised by the handler would land inside a running callback and leave its
+work half done, e.g. a batch published without its truth), the executor waits at most
 :data:`SPIN_PERIOD_S` so that the flag is acted upon promptly, between two callbacks; then the
 node waits (at most :data:`FLUSH_TIMEOUT_S`) for its reliable subscribers to acknowledge what
-it published, and is destroyed and rclpy shut down whatever happened. (A signal during the
-node's construction stops it once constructed.)
+it published, logs :data:`RELEASING`, and is destroyed and rclpy shut down whatever happened.
+(A signal during the node's construction stops it once constructed.) SIGUSR1 writes the stack
+of every thread to stderr (:mod:`faulthandler`) and the node runs on: what ``nv-suite`` asks a
+node for that does not stop, before it kills it.
 """
 
 import argparse
+import faulthandler
 import signal
 import sys
 import threading
@@ -216,6 +219,9 @@ def _request_stop(signum: int, frame: object) -> None:
 
 #: Longest wait for the subscribers to acknowledge what a stopping node published [s].
 FLUSH_TIMEOUT_S = 1.0
+#: The start of the line a stopping node logs once its publishers are flushed, before it
+#: destroys its node and shuts rclpy down (``nv-suite`` reads it: see its stop).
+RELEASING = 'releasing ROS resources'
 
 
 def flush_publishers(node: Node, timeout_s: float = FLUSH_TIMEOUT_S) -> bool:
@@ -257,6 +263,7 @@ def run_node(node_factory: Callable[[], Node], *, program: str, description: str
     parse_help(program, description, parameters, remove_ros_args(argv)[1:])
     if 'numpy' in sys.modules:
         limit_blas_threads()
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     _STOP.clear()
     signal.signal(signal.SIGINT, _request_stop)
@@ -285,7 +292,13 @@ def run_node(node_factory: Callable[[], Node], *, program: str, description: str
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         if node is not None:
             node.get_logger().info('shutting down')
-            flush_publishers(node)
+            delivered = flush_publishers(node)
+            # What it published is with its subscribers (or was given the time): the rest only
+            # releases resources (a supervisor that must kill the node now loses nothing).
+            node.get_logger().info(
+                f'{RELEASING} (' + ('every message acknowledged' if delivered else
+                                    f'not every message acknowledged within {FLUSH_TIMEOUT_S} s')
+                + ')')
             node.destroy_node()
         rclpy.try_shutdown()
     return exit_code

@@ -16,24 +16,33 @@
 """
 Quality of service of every topic of the suite, defined once and used by every node.
 
-========================  ==========================================================  =========
-topic                     QoS                                                         why
-========================  ==========================================================  =========
-``program``               reliable, transient-local, keep last 1                      latched
-``program_status``        reliable, volatile, keep last 1000                          verdicts
-``counts``                reliable, volatile, keep last 100                           data
-``sim/true_temperature``  reliable, volatile, keep last 100                           data
-``estimate``, ``fisher``  reliable, volatile, keep last 50                            results
-``temperature``           the ROS default (reliable, volatile, keep last 10)          any tool
-``/diagnostics``          the ROS default (reliable, volatile, keep last 10)          any tool
-========================  ==========================================================  =========
+========================  =============================================================  =======
+topic                     QoS (publisher; subscribers volatile unless said)              why
+========================  =============================================================  =======
+``program``               reliable, transient-local, keep last 1                         latched
+``program_status``        reliable, transient-local, keep last 1000                      verdicts
+``counts``                reliable, transient-local, keep last 100                       data
+``sim/true_temperature``  reliable, transient-local, keep last 100                       data
+``estimate``, ``fisher``  reliable, transient-local, keep last 50                        results
+``temperature``           reliable, transient-local, keep last 10 (volatile readers: any  any tool
+                          tool's default works)
+``/diagnostics``          the ROS default (reliable, volatile, keep last 10)             any tool
+========================  =============================================================  =======
 
 ``program`` is *latched*: the sequencer's publisher keeps its current program (depth 1,
 transient-local durability), so a backend that starts, or restarts after a crash, later than the
 sequencer receives the running program at once; the backend subscribes with a queue of 1000
 (:data:`PROGRAM_SUBSCRIPTION_QOS`), so a burst of programs is answered one by one. A
 subscriber must ask for transient-local durability too to get the latched program (a volatile
-subscriber still receives new programs). ``counts`` and the
+subscriber still receives new programs).
+
+The data and results topics are published transient-local too (``*_PUBLISHER_QOS``), with the
+same depths: a subscriber that asks for transient-local durability (the recorder does when
+every publisher offers it, as rosbag2 does) and matches a publisher late receives the last
+messages it published before (up to the depth), so a recording holds the first batches of a
+backend it discovered a moment after it started, and the first estimates of a restarted
+estimator. The suite's own subscribers stay volatile (``COUNTS_QOS``, ``RESULTS_QOS``,
+``STATUS_QOS``): a restarted estimator does not re-read old batches. ``counts`` and the
 results are reliable with bounded queues: a subscriber that falls behind by more than the queue
 loses the oldest messages, which ``PhotonCounts.batch_seq`` makes visible.
 """
@@ -58,12 +67,22 @@ PROGRAM_QOS = reliable(1, latched=True)
 PROGRAM_SUBSCRIPTION_QOS = reliable(1000, latched=True)
 #: ``program_status``: reliable, keep last 1000 (a verdict for every program of a burst).
 STATUS_QOS = reliable(1000)
+#: ``program_status`` as the backends publish it: the same, transient-local.
+STATUS_PUBLISHER_QOS = reliable(1000, latched=True)
 #: ``counts`` and ``sim/true_temperature``: reliable, keep last 100.
 COUNTS_QOS = reliable(100)
+#: ``counts`` and ``sim/true_temperature`` as the backends publish them: the same,
+#: transient-local (a recorder that matches late gets the last 100).
+COUNTS_PUBLISHER_QOS = reliable(100, latched=True)
 #: ``counts`` for a look at the newest batch only (the sequencer's check of what runs):
 #: reliable, keep last 1, so older batches are dropped in DDS, never taken in Python.
 LATEST_COUNTS_QOS = reliable(1)
 #: ``estimate`` and ``fisher``: reliable, keep last 50.
 RESULTS_QOS = reliable(50)
+#: ``estimate`` and ``fisher`` as the estimator publishes them: the same, transient-local.
+RESULTS_PUBLISHER_QOS = reliable(50, latched=True)
 #: ``temperature`` and ``/diagnostics``: the ROS default that every ROS tool subscribes with.
 DEFAULT_QOS = 10
+#: ``temperature`` as the estimator publishes it: reliable, transient-local, keep last 10
+#: (matches the default of every ROS tool, which subscribes volatile).
+TEMPERATURE_PUBLISHER_QOS = reliable(10, latched=True)

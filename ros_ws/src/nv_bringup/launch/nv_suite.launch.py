@@ -61,6 +61,9 @@ def _nodes(context: LaunchContext) -> List[Node]:
     nodes = []
     for node in suite.stack(backend):
         parameters = [str(suite.params_file_path(ref)) for ref in node.params_files]
+        gate = suite.recording_parameters(node, record)
+        if gate:
+            parameters.append(gate)
         if node is suite.RECORDER:
             if not record:
                 continue

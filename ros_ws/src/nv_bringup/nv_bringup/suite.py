@@ -56,7 +56,7 @@ from dataclasses import dataclass
 import datetime
 from pathlib import Path
 import re
-from typing import Any, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 #: The suite's parameter file, as a reference ``<package>/<path in its share directory>``.
 SUITE_PARAMS = 'nv_bringup/config/nv_suite.yaml'
@@ -127,6 +127,46 @@ def stack(backend: str = SIM_BACKEND.role) -> Tuple[NodeSpec, ...]:
     if backend not in BACKENDS:
         raise SuiteError(f'unknown backend {backend!r}: expected one of {sorted(BACKENDS)}')
     return tuple(BACKENDS[backend] if node is SIM_BACKEND else node for node in SUITE)
+
+
+#: A backend's start gate (``nv_bridge.start_gate``): the node it waits for.
+START_GATE_PARAMETER = 'start_gate_node'
+
+
+def recording_parameters(node: NodeSpec, record: bool) -> Dict[str, Any]:
+    """
+    Return the parameters that recording sets on ``node``: a backend's start gate.
+
+    With a recorder in the stack a backend runs no batch until the recorder records the
+    stack's topics (the bag then holds every batch from ``batch_seq`` 0); without one, none.
+    """
+    if record and node.role in BACKENDS:
+        return {START_GATE_PARAMETER: RECORDER.name}
+    return {}
+
+
+#: The order in which a stack stops, by role (:func:`stop_stage`): every node but the
+#: recorders, then the recorders.
+STOP_ORDER = ((SEQUENCER.role, SIM_BACKEND.role, PULSE_STREAMER.role, ESTIMATOR.role),
+              (RECORDER.role,))
+#: What a stopping node logs once it has delivered its messages (``nv_bridge.node_runtime``'s
+#: ``RELEASING``; the supervisor does not import rclpy).
+RELEASING_MARK = 'releasing ROS resources'
+
+
+def stop_stage(name: str) -> int:
+    """
+    Return the stage in which the node process ``name`` (``'nv0/estimator'``) stops.
+
+    The recorders last (:data:`STOP_ORDER`): they record everything the others published
+    until they stopped, their last messages included. A name of no role of the suite stops
+    with the first stage.
+    """
+    role = name.rsplit('/', 1)[-1]
+    for stage, roles in enumerate(STOP_ORDER):
+        if role in roles:
+            return stage
+    return 0
 
 
 def spec(role: str) -> NodeSpec:
@@ -215,6 +255,8 @@ def format_parameter(value: Any) -> str:
         return repr(value)
     if isinstance(value, (list, tuple)):
         return '[' + ', '.join(format_parameter(v) for v in value) + ']'
+    if value == '':
+        return "''"                              # rcl refuses ``name:=`` (YAML: empty string)
     return str(value)
 
 

@@ -29,9 +29,16 @@ NS is DIR/NS (``--record DIR``, default ``recordings/<UTC time>``; ``--no-record
 recorder records its namespace's topics and the global ``/diagnostics``.
 
 Each node's output (stdout and stderr) is relayed line by line, prefixed ``[<ns>/<role>]``; the
-supervisor's own lines are prefixed ``[supervisor]``. After ``--duration`` seconds, or on
-SIGINT (Ctrl-C) or SIGTERM, every node gets SIGINT, and SIGKILL if it has not exited after
-``--grace`` seconds.
+supervisor's own lines are prefixed ``[supervisor]``; when a node dies or stops uncleanly its
+last lines are repeated as the supervisor's (``nv-demo --quiet`` shows them). After
+``--duration`` seconds, or on SIGINT (Ctrl-C) or SIGTERM, the nodes get SIGINT, and SIGKILL if
+they have not exited after ``--grace`` seconds: every node but the recorders first, then the
+recorders, which so record everything the others published until they stopped (``ros2 launch``
+stops every node at once). A node that did not exit is first sent SIGUSR1, on which the suite's
+nodes write the stack of each of their threads (``faulthandler``), repeated as the supervisor's
+lines. A node that has logged that its messages are delivered (``releasing ROS resources``,
+after its flush) but then does not exit within 3 s (a hang of the middleware in its teardown:
+nothing is lost) is killed the same way and reported, and does not count as an unclean stop.
 
 A node that exits on its own is reported (exit code, or the signal that killed it). Without
 ``--respawn`` that stops the whole suite (fail fast: a stack with a dead node measures
@@ -48,6 +55,7 @@ executable (is the workspace built and sourced?).
 """
 
 import argparse
+import collections
 import ctypes
 from dataclasses import dataclass
 import datetime
@@ -59,7 +67,7 @@ import subprocess
 import sys
 import threading
 import time
-from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Callable, Deque, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from nv_bringup import suite
 
@@ -67,6 +75,12 @@ from nv_bringup import suite
 SELF = 'supervisor'
 #: Longest wait of one step of :meth:`Supervisor.run` [s].
 STEP_S = 0.1
+#: Longest wait for the stack dump of a node that did not stop (SIGUSR1) [s].
+DUMP_WAIT_S = 1.0
+#: Longest wait for a node that has delivered its messages to release its resources [s].
+RELEASE_GRACE_S = 3.0
+#: Lines of each node's output kept, and repeated when it exits uncleanly.
+TAIL_LINES = 20
 #: Environment variables every node gets unless the environment sets them (discovery on this
 #: host: ``nv_bringup.suite.discovery_range``).
 NODE_ENVIRONMENT = {
@@ -142,6 +156,10 @@ class _Child:
         self.open = True
         self.stopping = False
         self.reported = False
+        self.captured: Optional[List[str]] = None   # lines kept while a stack is dumped
+        self.tail: Deque[str] = collections.deque(maxlen=TAIL_LINES)
+        self.released_at: Optional[float] = None    # when it said suite.RELEASING_MARK
+        self.hung_releasing = False
 
     def signal(self, sig: int) -> None:
         """Send ``sig`` to the node's process group (its own session)."""
@@ -160,14 +178,17 @@ class Supervisor:
     this process's). A node that dies is reported; with ``respawn`` it is started again after
     ``respawn_delay_s`` with ``respawn_argv(argv, restart)`` (default
     :func:`nv_bringup.suite.respawn_argv`: a new output directory for the recorder).
+    :meth:`stop` stops the nodes in the stages of ``stop_stage(name)`` (default
+    :func:`nv_bringup.suite.stop_stage`: along the data flow, the recorders last), one stage
+    after the other, each node given ``grace_s`` from its SIGINT.
     """
 
     def __init__(self, commands: Mapping[str, Sequence[str]], *,
                  env: Optional[Mapping[str, str]] = None, grace_s: float = 10.0,
                  respawn: bool = False, respawn_delay_s: float = 1.0,
                  echo: Callable[[str, str], None] = default_echo,
-                 respawn_argv: Callable[[List[str], int], List[str]] = suite.respawn_argv
-                 ) -> None:
+                 respawn_argv: Callable[[List[str], int], List[str]] = suite.respawn_argv,
+                 stop_stage: Callable[[str], int] = suite.stop_stage) -> None:
         if not commands:
             raise ValueError('no commands to supervise')
         self._commands = {name: list(argv) for name, argv in commands.items()}
@@ -179,6 +200,7 @@ class Supervisor:
         self.respawn_delay_s = respawn_delay_s
         self._echo = echo
         self._respawn_argv = respawn_argv
+        self._stop_stage = stop_stage
         self.deaths: List[Death] = []
         self.restarts: Dict[str, int] = dict.fromkeys(self._commands, 0)
         self._children: Dict[str, _Child] = {}
@@ -250,6 +272,7 @@ class Supervisor:
             self.deaths.append(death)
             died.append(name)
             self._say(f'{name} died ({death.describe()}, pid {death.pid})')
+            self._say_tail(child)
             if self.respawn and not self._stopping:
                 self._due[name] = time.monotonic() + self.respawn_delay_s
                 self._say(f'respawning {name} in {self.respawn_delay_s} s')
@@ -300,6 +323,9 @@ class Supervisor:
         """
         Stop every node: SIGINT, up to ``grace_s`` seconds, then SIGKILL; return the exit code.
 
+        Stage after stage (``stop_stage``): the next stage's nodes get their SIGINT once the
+        previous stage's have exited (or been killed).
+
         The last output of every node is relayed. Returns :attr:`exit_code` (idempotent).
         """
         if self._stopped:
@@ -313,26 +339,18 @@ class Supervisor:
                 if child.popen.poll() is None}
         if live:
             self._say(f'stopping {len(live)} nodes (SIGINT)')
-        for child in live.values():
-            child.stopping = True
-            child.signal(signal.SIGINT)
-        deadline = time.monotonic() + self.grace_s
-        while time.monotonic() < deadline and any(c.popen.poll() is None
-                                                  for c in live.values()):
-            self._relay(STEP_S)
-        for name, child in live.items():
-            if child.popen.poll() is None:
-                self._say(f'{name} did not exit within {self.grace_s} s of SIGINT: SIGKILL')
-                child.signal(signal.SIGKILL)
-                child.popen.wait()
-                self._unclean.append(name)
+        for stage in sorted({self._stop_stage(name) for name in live}):
+            self._stop_group({name: child for name, child in live.items()
+                              if self._stop_stage(name) == stage})
         for name, child in live.items():
             self._drain(child)
             code = child.popen.returncode
-            if code != 0 and name not in self._unclean:
+            if code != 0 and name not in self._unclean and not child.hung_releasing:
                 self._unclean.append(name)
             self._say(f'{name} exited with code {code}' if code >= 0
                       else f'{name} exited: {_describe(code)}')
+            if name in self._unclean:
+                self._say_tail(child)
         for child in self._children.values():
             if child.open:
                 self._close(child)
@@ -370,6 +388,61 @@ class Supervisor:
         self._selector.register(child.fd, selectors.EVENT_READ, name)
         self._say(f'{verb} {name} (pid {child.popen.pid}{note}): {" ".join(argv)}')
 
+    def _stop_group(self, group: Dict[str, _Child]) -> None:
+        # SIGINT to every node of the group, up to grace_s for them to exit, then SIGKILL. A
+        # node that has logged suite.RELEASING_MARK (its messages delivered) gets at most
+        # RELEASE_GRACE_S more: a hang after that loses nothing and is not a failure.
+        for child in group.values():
+            child.stopping = True
+            child.signal(signal.SIGINT)
+        deadline = time.monotonic() + self.grace_s
+
+        def due(child: _Child) -> bool:
+            now = time.monotonic()
+            return now >= deadline or (child.released_at is not None
+                                       and now >= child.released_at + RELEASE_GRACE_S)
+
+        while any(c.popen.poll() is None and not due(c) for c in group.values()):
+            self._relay(STEP_S)
+        for name, child in group.items():
+            if child.popen.poll() is not None:
+                continue
+            if child.released_at is not None:
+                child.hung_releasing = True
+                self._say(f'{name} delivered its messages but did not exit within '
+                          f'{RELEASE_GRACE_S} s of releasing its ROS resources (a hang in the '
+                          f'middleware): SIGKILL; nothing it published is lost')
+            else:
+                self._say(f'{name} did not exit within {self.grace_s} s of SIGINT: SIGKILL')
+                self._unclean.append(name)
+            self._dump_stacks(child)
+            child.signal(signal.SIGKILL)
+            child.popen.wait()
+
+    def _say_tail(self, child: _Child) -> None:
+        # Its last lines, as the supervisor's (shown even when a node's lines are not).
+        if child.tail:
+            self._say(f'{child.name}: its last {len(child.tail)} lines:')
+            for line in child.tail:
+                self._say(f'  {line}')
+
+    def _dump_stacks(self, child: _Child) -> None:
+        # SIGUSR1: the node's faulthandler writes its threads' stacks (nv_bridge.node_runtime);
+        # repeated as the supervisor's lines, which are shown even when the node's are not.
+        child.captured = []
+        child.signal(signal.SIGUSR1)
+        deadline = time.monotonic() + DUMP_WAIT_S
+        while time.monotonic() < deadline and child.open and child.popen.poll() is None:
+            before = len(child.captured)
+            self._relay(STEP_S)
+            if before and len(child.captured) == before:
+                break                            # the dump came and nothing more follows
+        lines, child.captured = child.captured, None
+        if lines:
+            self._say(f'{child.name}: its threads when it was killed:')
+            for line in lines:
+                self._say(f'  {line}')
+
     def _relay(self, timeout_s: float) -> None:
         if not self._streams:
             time.sleep(timeout_s)
@@ -392,7 +465,13 @@ class Supervisor:
         lines = (child.partial + data).split(b'\n')
         child.partial = lines.pop()
         for line in lines:
-            self._echo(child.name, line.decode(errors='replace').rstrip('\r'))
+            text = line.decode(errors='replace').rstrip('\r')
+            self._echo(child.name, text)
+            child.tail.append(text)
+            if child.captured is not None:
+                child.captured.append(text)
+            if child.stopping and child.released_at is None and suite.RELEASING_MARK in text:
+                child.released_at = time.monotonic()
         return True
 
     def _drain(self, child: _Child) -> None:
@@ -424,7 +503,8 @@ def suite_commands(namespaces: Sequence[str], record: Optional[Path],
     Names are ``<ns>/<role>`` (``'nv0/estimator'``); per namespace the recorder comes first
     (so it is up when the others publish), then the sequencer, the backend and the estimator.
     ``record`` is the recording directory (the bag of namespace ns is
-    :func:`nv_bringup.suite.bag_directory` ``(record, ns)``); None starts no recorder.
+    :func:`nv_bringup.suite.bag_directory` ``(record, ns)``, and each backend gets its start
+    gate: :func:`nv_bringup.suite.recording_parameters`); None starts no recorder.
     ``overrides`` maps a role (every namespace) or a name (that namespace only, winning over
     the role's) to parameters set with ``-p``. ``backend`` is the backend's role
     (:data:`nv_bringup.suite.BACKENDS`: ``'sim_backend'``, or ``'pulse_streamer'``, the
@@ -443,7 +523,7 @@ def suite_commands(namespaces: Sequence[str], record: Optional[Path],
     for ns in paths:
         for node in nodes:
             name = suite.command_key(ns, node.role)
-            values: Dict[str, Any] = {}
+            values: Dict[str, Any] = suite.recording_parameters(node, record is not None)
             if node is suite.RECORDER:
                 values[suite.OUTPUT_PARAMETER] = str(suite.bag_directory(record, ns))
             values.update(overrides.get(node.role, {}))

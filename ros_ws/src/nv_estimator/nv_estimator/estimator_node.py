@@ -24,14 +24,15 @@ histogram enters the filter under the embedded program, at the batch's lab time.
 Topics (relative to the node's namespace, default ``/nv``):
 
 - subscribes ``counts`` (``nv_msgs_py/msg/PhotonCounts``, ``COUNTS_QOS``)
-- publishes ``estimate`` (``nv_msgs_py/msg/TemperatureEstimate``, ``RESULTS_QOS``): the
+- publishes ``estimate`` (``nv_msgs_py/msg/TemperatureEstimate``,
+  ``RESULTS_PUBLISHER_QOS``: transient-local, a late recorder gets the last 50): the
   posterior summary (mean, std, mode, number of modes and probability of the main one,
   credible interval, shots and lab time used)
 - publishes ``temperature`` (``sensor_msgs/msg/Temperature``): the posterior mean in degrees
   Celsius, ``variance`` = std^2 [K^2 = degC^2]
-- publishes ``fisher`` (``nv_msgs_py/msg/FisherDiagnostics``, ``RESULTS_QOS``): the figures of
-  the last batch's program at the posterior mean, with the Cramer-Rao variance, the posterior
-  variance and the efficiency of the filter
+- publishes ``fisher`` (``nv_msgs_py/msg/FisherDiagnostics``, ``RESULTS_PUBLISHER_QOS``): the
+  figures of the last batch's program at the posterior mean, with the Cramer-Rao variance, the
+  posterior variance and the efficiency of the filter
 - publishes ``/diagnostics`` (``diagnostic_msgs/msg/DiagnosticArray``), once per second: a
   summary line and key/values (batches, shots, gaps, lost batches, backend restarts,
   rejected batches by kind, efficiency, eta_T); at WARN a backend silent for longer than
@@ -92,7 +93,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nv_bridge.from_msg import photon_counts_from_msg
 from nv_bridge.node_runtime import declare_parameters, health, parameter_values, \
     ParameterSpec, run_node
-from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, RESULTS_QOS
+from nv_bridge.qos import (COUNTS_QOS, DEFAULT_QOS, RESULTS_PUBLISHER_QOS,
+                           TEMPERATURE_PUBLISHER_QOS)
 # The stream rules and settings, shared with the ROS-free replay.
 from nv_bridge.streams import BatchRejected  # noqa: F401  (re-exported)
 from nv_bridge.streams import build_filter, check_settings, ESTIMATOR_SETTINGS, \
@@ -143,9 +145,12 @@ class EstimatorNode(Node):
         self._mark = (0, 0, 0)      # (rejected, gaps, restarts) at the last /diagnostics
         self._last_counts_wall: Optional[float] = None     # time.monotonic() of the last batch
         self._silent_reported = False
-        self._estimate_pub = self.create_publisher(TemperatureEstimate, 'estimate', RESULTS_QOS)
-        self._temperature_pub = self.create_publisher(Temperature, 'temperature', DEFAULT_QOS)
-        self._fisher_pub = self.create_publisher(FisherDiagnostics, 'fisher', RESULTS_QOS)
+        self._estimate_pub = self.create_publisher(TemperatureEstimate, 'estimate',
+                                                   RESULTS_PUBLISHER_QOS)
+        self._temperature_pub = self.create_publisher(Temperature, 'temperature',
+                                                      TEMPERATURE_PUBLISHER_QOS)
+        self._fisher_pub = self.create_publisher(FisherDiagnostics, 'fisher',
+                                                 RESULTS_PUBLISHER_QOS)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                       DEFAULT_QOS)
         self._counts_sub = self.create_subscription(PhotonCounts, 'counts', self._on_counts,

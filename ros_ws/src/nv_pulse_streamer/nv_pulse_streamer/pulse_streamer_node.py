@@ -42,7 +42,10 @@ it, and is collected when the device reports it finished (the timer polls; the e
 serving programs meanwhile). A device or counter error (or a sequence the simulated counter cannot
 simulate) stops the batches, is logged once and reported at ERROR on ``/diagnostics`` until a
 new program is accepted (which retries). On exit
-the device's outputs are set to 0 (laser and microwaves off).
+the device's outputs are set to 0 (laser and microwaves off). With the start gate
+(``start_gate_node``, set by ``nv-suite`` and the launch file when they record:
+:mod:`nv_bridge.start_gate`) no batch starts until the recorder of the namespace records the
+stack's topics.
 
 Parameters (read at start): every field of :class:`nv_pulse_streamer.config.HardwareConfig`
 under its own name (``config/pulse_streamer.yaml`` sets them all: ``--ros-args --params-file``),
@@ -75,7 +78,9 @@ from nv_bridge.backend_node import (counts_msg, ProgramDesk, ProgramReceiver,
 from nv_bridge.backend_parameters import (build_limits, build_sources, check_shots_per_batch,
                                           LIMIT_PARAMETERS, SHOTS_PER_BATCH, SOURCE_PARAMETERS)
 from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, run_node
-from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, STATUS_QOS
+from nv_bridge.qos import (COUNTS_PUBLISHER_QOS, DEFAULT_QOS,
+                           STATUS_PUBLISHER_QOS)
+from nv_bridge.start_gate import gate_parameters, StartGate
 from nv_core.errors import FieldError, NVCoreError
 from nv_core.simulation import make_trajectory, TemperatureTrajectory
 from nv_core.simulation.trajectories import PiecewiseTrajectory
@@ -146,6 +151,7 @@ PARAMETERS.update({
                                    'needed with transport device.', read_only=True),
     **LIMIT_PARAMETERS,
     **SOURCE_PARAMETERS,
+    **gate_parameters(),
     'shots_per_batch': SHOTS_PER_BATCH,
     'simulated_true_temperature_k': ParameterSpec(
         305.0, 'transport simulated: true temperature of the simulated sample at lab time 0 [K].',
@@ -255,14 +261,19 @@ class PulseStreamerNode(Node):
         self._fault = ''
         self._rate_mark = (time.monotonic(), 0, 0)
         self._shots_total = 0
-        self._status_pub = self.create_publisher(ProgramStatus, 'program_status', STATUS_QOS)
-        self._counts_pub = self.create_publisher(PhotonCounts, 'counts', COUNTS_QOS)
+        self._status_pub = self.create_publisher(ProgramStatus, 'program_status',
+                                                 STATUS_PUBLISHER_QOS)
+        self._counts_pub = self.create_publisher(PhotonCounts, 'counts', COUNTS_PUBLISHER_QOS)
         self._true_pub = (self.create_publisher(Temperature, 'sim/true_temperature',
-                                                COUNTS_QOS) if self._simulated else None)
+                                                COUNTS_PUBLISHER_QOS) if self._simulated else None)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                       DEFAULT_QOS)
         self._programs = ProgramReceiver(
             self, build_sources(values, self.get_namespace()), self._on_program)
+        own = {'counts': self._counts_pub, 'program_status': self._status_pub}
+        if self._true_pub is not None:
+            own['sim/true_temperature'] = self._true_pub
+        self._gate = StartGate(self, values, own)
         self._batch_timer = self.create_timer(TICK_S, self._on_tick)
         self._diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S,
                                                     self._publish_diagnostics)
@@ -270,7 +281,7 @@ class PulseStreamerNode(Node):
             f'pulse_streamer started: instance {self.instance_id}, transport '
             f'{values["transport"]}' + ('' if self._simulated else f' at {config.address}')
             + f', listening on {self._programs.subscription.topic_name} (program_sources: '
-            f'{self._programs.sources.describe()})')
+            f'{self._programs.sources.describe()}), {self._gate.describe()}')
 
     def _on_program(self, msg: PulseProgramMsg,
                     source_error: Optional[FieldError] = None) -> None:
@@ -285,7 +296,7 @@ class PulseStreamerNode(Node):
         self._status_pub.publish(status)
 
     def _on_tick(self) -> None:
-        if self._fault:
+        if self._fault or not self._gate.is_open():
             return
         backend = self._backend
         try:
@@ -319,8 +330,10 @@ class PulseStreamerNode(Node):
         self._rate_mark = (now, batches, shots)
         wall_s = max(now - then, 1e-9)
         level = DiagnosticStatus.OK
-        if self._backend.armed is None:
-            text = 'idle: no program yet'
+        if self._backend.armed is None or not self._gate.open:
+            text = 'idle: no program yet' if self._backend.armed is None else 'idle'
+            if not self._gate.open:
+                text += f', {self._gate.describe()}'
         else:
             text = (f'running program {self._program_id!r}, {batches} batches, lab time '
                     f'{self._backend.lab_time_s:.6g} s, {(batches - batches0) / wall_s:.4g} '

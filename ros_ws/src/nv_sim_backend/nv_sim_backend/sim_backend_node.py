@@ -30,16 +30,24 @@ Topics (relative to the node's namespace, default ``/nv``):
   sender found from the publisher's GID in the graph (``nv_bridge.backend_node``'s
   ``ProgramReceiver``); others are rejected with field ``source``, naming the sender
 - publishes ``program_status`` (``nv_msgs_py/msg/ProgramStatus``), one per received program
-- publishes ``counts`` (``nv_msgs_py/msg/PhotonCounts``), one per batch (``COUNTS_QOS``),
+- publishes ``counts`` (``nv_msgs_py/msg/PhotonCounts``), one per batch
+  (``COUNTS_PUBLISHER_QOS``: transient-local, a late recorder gets the last 100),
   stamped with ROS time, carrying the lab-time span, ``batch_seq`` and ``backend_instance_id``
 - publishes ``sim/true_temperature`` (``sensor_msgs/msg/Temperature``, degrees Celsius), one
   per batch, stamped with the lab time of the batch midpoint (evaluation only)
 - publishes ``/diagnostics`` (``diagnostic_msgs/msg/DiagnosticArray``), once per second
 
 Lab time. A batch of N shots covers N t_cyc of lab time. With ``time_scale`` s > 0 a batch is
-published once s times the wall time since the first program has reached the batch's lab end
-(s = 1: real time); with s = 0 batches run back to back, at most ``MAX_BATCHES_PER_TICK`` or
-``TICK_BUDGET_S`` of work per timer callback so that the executor still serves ``program``.
+published once s times the wall time since the first batch began (the first program accepted,
+once the start gate is open) has reached the batch's lab end (s = 1: real time); with s = 0
+batches run back to back, at most ``MAX_BATCHES_PER_TICK`` or ``TICK_BUDGET_S`` of work per
+timer callback so that the executor still serves ``program``.
+
+Start gate (``start_gate_node``, ``start_gate_topics``, ``start_gate_timeout_s``,
+:mod:`nv_bridge.start_gate`): when recording, no batch runs until the recorder of the
+namespace records the stack's topics (programs are answered meanwhile), so the bag holds every
+batch from ``batch_seq`` 0; off by default (``ros2 run``), set by ``nv-suite``, ``nv-demo`` and
+the launch file when they record.
 
 Trajectory of the true temperature (parameters read at start): constant at
 ``true_temperature_k`` unless exactly one trajectory is selected: ``ramp_k_per_s``,
@@ -89,7 +97,9 @@ from nv_bridge.backend_node import (counts_msg, ProgramDesk, ProgramReceiver,
 from nv_bridge.backend_parameters import (build_limits, build_sources, check_shots_per_batch,
                                           LIMIT_PARAMETERS, SHOTS_PER_BATCH, SOURCE_PARAMETERS)
 from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, run_node
-from nv_bridge.qos import COUNTS_QOS, DEFAULT_QOS, STATUS_QOS
+from nv_bridge.qos import (COUNTS_PUBLISHER_QOS, COUNTS_QOS, DEFAULT_QOS,
+                           STATUS_PUBLISHER_QOS)
+from nv_bridge.start_gate import DEFAULT_TOPICS, gate_parameters, StartGate
 from nv_core.errors import FieldError, NVCoreError
 from nv_core.parameters import ZERO_CELSIUS_K
 from nv_core.simulation import (ArmReport, BackendLimits, ExternalTrajectory, Imperfections,
@@ -160,6 +170,7 @@ PARAMETERS = {
         (-1.0, 1.0), read_only=True),
     **LIMIT_PARAMETERS,
     **SOURCE_PARAMETERS,
+    **gate_parameters(DEFAULT_TOPICS + ('sim/true_temperature',)),
     'time_scale': ParameterSpec(
         1.0, 'Lab seconds per wall second (1: real time; 0: as fast as possible).',
         (0.0, 1e6), read_only=True),
@@ -266,9 +277,11 @@ class SimBackendNode(Node):
         # (wall time, batches, shots) at the last /diagnostics: rates over the last period.
         self._rate_mark = (time.monotonic(), 0, 0)
         self._shots_total = 0
-        self._status_pub = self.create_publisher(ProgramStatus, 'program_status', STATUS_QOS)
-        self._counts_pub = self.create_publisher(PhotonCounts, 'counts', COUNTS_QOS)
-        self._true_pub = self.create_publisher(Temperature, 'sim/true_temperature', COUNTS_QOS)
+        self._status_pub = self.create_publisher(ProgramStatus, 'program_status',
+                                                 STATUS_PUBLISHER_QOS)
+        self._counts_pub = self.create_publisher(PhotonCounts, 'counts', COUNTS_PUBLISHER_QOS)
+        self._true_pub = self.create_publisher(Temperature, 'sim/true_temperature',
+                                               COUNTS_PUBLISHER_QOS)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                       DEFAULT_QOS)
         # Transient-local: a backend started after the sequencer receives the latched program.
@@ -276,6 +289,9 @@ class SimBackendNode(Node):
             self, build_sources(values, self.get_namespace()), self._on_program)
         self._set_temperature_sub = self.create_subscription(
             Temperature, 'sim/set_temperature', self._on_set_temperature, COUNTS_QOS)
+        self._gate = StartGate(self, values, {'counts': self._counts_pub,
+                                              'program_status': self._status_pub,
+                                              'sim/true_temperature': self._true_pub})
         self._batch_timer = self.create_timer(TICK_S, self._on_tick)
         self._diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S,
                                                     self._publish_diagnostics)
@@ -284,7 +300,7 @@ class SimBackendNode(Node):
             f'{self._programs.subscription.topic_name} (program_sources: '
             f'{self._programs.sources.describe()}), trajectory '
             f'{self._sensor.trajectory.kind} from {self._sensor.trajectory.temperature0_k} K, '
-            f'time_scale {self._time_scale}')
+            f'time_scale {self._time_scale}, {self._gate.describe()}')
 
     def _on_program(self, msg: PulseProgramMsg,
                     source_error: Optional[FieldError] = None) -> None:
@@ -297,9 +313,6 @@ class SimBackendNode(Node):
         if status.accepted:
             self._fault = ''
             self._program_id = str(msg.program_id)
-            if self._wall_anchor is None:
-                self._wall_anchor = time.monotonic()
-                self._lab_anchor = self._sensor.lab_time_s
         self._status_pub.publish(status)
 
     def _on_set_temperature(self, msg: Temperature) -> None:
@@ -332,9 +345,12 @@ class SimBackendNode(Node):
                 <= (time.monotonic() - self._wall_anchor) * self._time_scale)
 
     def _on_tick(self) -> None:
-        if self._sensor.armed is None or self._fault:
+        if self._sensor.armed is None or self._fault or not self._gate.is_open():
             return
         start = time.monotonic()
+        if self._wall_anchor is None:            # the scaled clock starts with the first batch
+            self._wall_anchor = start
+            self._lab_anchor = self._sensor.lab_time_s
         for _ in range(MAX_BATCHES_PER_TICK):
             if not self._due():
                 break
@@ -364,8 +380,11 @@ class SimBackendNode(Node):
         batches, shots = self._sensor.batch_seq, self._shots_total
         self._rate_mark = (now, batches, shots)
         wall_s = max(now - then, 1e-9)
-        if self._sensor.armed is None:
-            level, text = DiagnosticStatus.OK, 'idle: no program yet'
+        if self._sensor.armed is None or not self._gate.open:
+            level = DiagnosticStatus.OK
+            text = 'idle: no program yet' if self._sensor.armed is None else 'idle'
+            if not self._gate.open:
+                text += f', {self._gate.describe()}'
         else:
             level = DiagnosticStatus.OK
             text = (f'running program {self._program_id!r}, {batches} batches, '
@@ -375,7 +394,7 @@ class SimBackendNode(Node):
             if self._fault:
                 level = DiagnosticStatus.ERROR
                 text = f'stopped: {self._fault}; {text}'
-            elif self._time_scale > 0.0:
+            elif self._time_scale > 0.0 and self._wall_anchor is not None:
                 lag_s = (self._lab_anchor + (time.monotonic() - self._wall_anchor)
                          * self._time_scale - self._sensor.lab_time_s)
                 text += f', {max(lag_s, 0.0):.3g} s of lab time behind the scaled clock'
