@@ -40,6 +40,10 @@ batches/s (bench (g)); the real sensor at 10^4 shots ~40.
 sequencer, backend at real time, estimator, ``nv_suite.yaml``) with this bench's recorder, for
 ``DEMO_S`` seconds: bytes of the bag per hour of lab time (the lab time covered by the recorded
 ``/nv/counts``), and per topic.
+(c) Splits (``--splits`` runs only this part): the counts feed of (a) at ``SPLIT_RATE`` (4x
+the suite's peak) for ``SPLIT_STEP_S`` seconds into a recorder that splits every 0.1 s
+(``split_duration_s``) or every 1 MB (``split_size_bytes``): messages sent and recorded, files,
+the writer's peak backlog (from the recorder's own ``/diagnostics`` in the bag).
 Results go to ``bench/results/bench_recorder.json``.
 """
 
@@ -77,6 +81,10 @@ KEEP_UP = 0.97
 RATES = (250, 500, 1000, 1500, 2000, 3000, 4000, 6000, 8000, 12000)
 DEMO_S = 30.0
 SHOTS = 10_000
+#: (c): the rate (4x the suite's peak of ~1500 batches/s), the step, the splits.
+SPLIT_RATE = 6000
+SPLIT_STEP_S = 10.0
+SPLITS = (('split_duration_s', 0.1), ('split_size_bytes', 1_000_000))
 #: Distinct messages of each kind in the feed (cycled, with unique stamps).
 POOL = 3000
 STAMP = struct.Struct('<iI')
@@ -149,10 +157,11 @@ class Bench:
         rclpy.shutdown()
 
 
-def start_recorder(output, log):
-    """Start a ``recorder`` process writing ``output``."""
+def start_recorder(output, log, *parameters):
+    """Start a ``recorder`` process writing ``output`` (``parameters``: more ``name:=value``)."""
+    extra = [item for parameter in parameters for item in ('-p', parameter)]
     return subprocess.Popen([executable_path('nv_recording', 'nv-recorder'), '--ros-args', '-p',
-                             f'output:={output}'], stdin=subprocess.DEVNULL, stdout=log,
+                             f'output:={output}', *extra], stdin=subprocess.DEVNULL, stdout=log,
                             stderr=subprocess.STDOUT, env=dict(os.environ),
                             start_new_session=True)
 
@@ -169,15 +178,16 @@ def stop(process, sig=signal.SIGINT, timeout=60.0):
     return process.returncode
 
 
-def one_step(bench, publisher, pool, topic, rate, workdir, log):
-    """Record ``rate`` messages/s for ``STEP_S`` s; return the step's record."""
-    output = Path(workdir) / f'{topic.strip("/").replace("/", "_")}_{rate}'
-    recorder = start_recorder(output, log)
+def one_step(bench, publisher, pool, topic, rate, workdir, log, parameters=(), step_s=STEP_S):
+    """Record ``rate`` messages/s for ``step_s`` s; return the step's record."""
+    tag = '_'.join(p.split(':=')[0] for p in parameters)
+    output = Path(workdir) / f'{topic.strip("/").replace("/", "_")}_{rate}{tag}'
+    recorder = start_recorder(output, log, *parameters)
     try:
         bench.spin_until(lambda: publisher.get_subscription_count() >= 1, 60.0,
                          'the recorder subscribed')
         bench.executor.spin_once(timeout_sec=0.5)
-        count = int(round(rate * STEP_S))
+        count = int(round(rate * step_s))
         messages = [stamped(pool[i % len(pool)], i) for i in range(count)]
         cpu0 = cpu_seconds(recorder.pid)
         t0 = time.perf_counter()
@@ -205,12 +215,44 @@ def one_step(bench, publisher, pool, topic, rate, workdir, log):
               'data_mb_per_s': round(rate * len(pool[0]) / 1e6, 4),
               'file_bytes': size, 'file_mb_per_s': round(size / STEP_S / 1e6, 4),
               'recorder_cpu_share': round(cpu / wall, 3), 'recorder_exit_code': code,
+              'files': len(bag.mcap_paths(output)), 'peak_backlog': peak_backlog(output),
               'sustained': got == count and achieved >= KEEP_UP * rate and code == 0}
     print(f'  {topic} {rate:6d}/s: sent {count}, recorded {got}, feed {achieved:8.1f}/s, '
           f'{record["data_mb_per_s"]:.3f} MB/s data, file {size / 1e6:.3f} MB, recorder CPU '
           f'{record["recorder_cpu_share"]:.2f}: '
           f'{"sustained" if record["sustained"] else "NOT sustained"}', flush=True)
     return record
+
+
+def peak_backlog(bag_dir):
+    """Return the largest ``peak_backlog`` of the recorder's own recorded /diagnostics."""
+    peak = None
+    for path in bag.mcap_paths(bag_dir):
+        with open(path, 'rb') as stream:
+            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+            for _, _, _, decoded in reader.iter_decoded_messages(topics=['/diagnostics']):
+                for status in decoded.status:
+                    for kv in status.values:
+                        if kv.key == 'peak_backlog':
+                            peak = max(peak or 0, int(kv.value))
+    return peak
+
+
+def part_c(bench, workdir, log):
+    """Run (c): the counts feed at SPLIT_RATE into a recorder that splits; return records."""
+    _common.header(f'(c) splits at {SPLIT_RATE}/s for {SPLIT_STEP_S:g} s')
+    msg_type, qos, pool = sample_messages()['/nv/counts']
+    publisher = bench.node.create_publisher(msg_type, '/nv/counts', qos)
+    records = []
+    for name, value in SPLITS:
+        record = one_step(bench, publisher, pool, '/nv/counts', SPLIT_RATE, workdir, log,
+                          (f'{name}:={value}',), SPLIT_STEP_S)
+        record['split'] = {name: value}
+        print(f'    {name} {value}: {record["files"]} files, writer peak backlog '
+              f'{record["peak_backlog"]} messages, lost {record["lost"]}', flush=True)
+        records.append(record)
+    bench.node.destroy_publisher(publisher)
+    return records
 
 
 def part_a(bench, workdir, log):
@@ -273,7 +315,8 @@ def part_b(workdir, log):
 
 
 def main():
-    """Run (a) and (b); write the results."""
+    """Run (a), (b) and (c), or (c) only with ``--splits``; write the results."""
+    splits_only = '--splits' in sys.argv[1:]
     os.environ['ROS_DOMAIN_ID'] = DOMAIN_ID
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     os.environ.pop('ROS_LOCALHOST_ONLY', None)
@@ -283,13 +326,17 @@ def main():
         with open(log_path, 'w') as log:
             bench = Bench()
             try:
-                records, best = part_a(bench, workdir, log)
+                records, best = ([], {}) if splits_only else part_a(bench, workdir, log)
+                splits = part_c(bench, workdir, log)
             finally:
                 bench.close()
-            demo = part_b(workdir, log)
+            demo = None if splits_only else part_b(workdir, log)
     results = {'step_s': STEP_S, 'rates': list(RATES), 'steps': records,
                'largest_sustained_per_s': best, 'suite_peak_batches_per_s': 1500,
-               'demo': demo}
+               'demo': demo, 'splits': splits}
+    if splits_only:
+        _common.write_json('bench_recorder_splits', results)
+        return 0 if all(r['lost'] == 0 for r in splits) else 1
     for topic, rate in best.items():
         print(f'largest sustained {topic}: {rate}/s (suite peak ~1500 batches/s: '
               f'{rate / 1500:.1f}x)')
