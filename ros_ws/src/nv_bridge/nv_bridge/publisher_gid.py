@@ -29,7 +29,14 @@ library rclpy has already loaded), and deserialises them with ``rclpy.serializat
   runs one callback at a time);
 - without a callback the subscription is not waited on: its owner takes messages when it
   wants them (:meth:`GidSubscription.latest`, e.g. from a timer, with a keep-last-1 QoS: a
-  look at the newest message of a fast topic costs nothing per message in Python).
+  look at the newest message of a fast topic costs nothing per message in Python);
+- with ``raw=True`` the messages are not deserialised: ``callback(data, info)`` gets the CDR
+  bytes and a dict of the message info (``source_timestamp``, ``received_timestamp`` [ns],
+  ``publisher_gid``), as an rclpy ``raw`` subscription with a two-argument callback does, but
+  up to :data:`TAKE_BATCH` messages are taken per wake-up of the executor instead of one (the
+  recorder: the executor's per-message cost, not the take, bounds a raw subscription's rate).
+  ``event_callbacks`` (``SubscriptionEventCallbacks``: matched, message lost, ...) run in the
+  node's default callback group.
 
 The ``ctypes`` structures mirror ``rmw/types.h`` of Jazzy (``RMW_GID_STORAGE_SIZE`` = 16).
 When rclpy's ``MessageInfo`` carries ``publisher_gid`` (newer distributions), a plain
@@ -40,6 +47,7 @@ import ctypes
 from typing import Any, Callable, Optional
 
 from rclpy.callback_groups import CallbackGroup
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
@@ -140,13 +148,23 @@ class GidSubscription(Waitable):
     """
 
     def __init__(self, node: Node, msg_type: Any, topic: str,
-                 callback: Optional[Callable[[Any, bytes], None]], qos: QoSProfile) -> None:
+                 callback: Optional[Callable[[Any, Any], None]], qos: QoSProfile, *,
+                 raw: bool = False, event_callbacks: Optional[Any] = None) -> None:
         super().__init__(node.default_callback_group)
         self._rcl, self._rcutils = _libraries()
         self._msg_type = msg_type
         self._callback = callback
+        self._raw = raw
         self.subscription = node.create_subscription(
-            msg_type, topic, self._never_called, qos, callback_group=_NeverCallbackGroup())
+            msg_type, topic, self._never_called, qos, callback_group=_NeverCallbackGroup(),
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+        # The events in a group the executor runs (the inner subscription's never runs).
+        self.event_handlers = [] if event_callbacks is None else (
+            event_callbacks.create_event_handlers(node.default_callback_group,
+                                                  self.subscription.handle,
+                                                  self.subscription.topic_name))
+        for handler in self.event_handlers:
+            node.add_waitable(handler)
         self._buffer = _SerializedMessage()
         allocator = self._rcutils.rcutils_get_default_allocator()
         if self._rcutils.rcutils_uint8_array_init(ctypes.byref(self._buffer), BUFFER_BYTES,
@@ -202,7 +220,7 @@ class GidSubscription(Waitable):
 
     # -- taking ------------------------------------------------------------------------------
     def take(self) -> Optional[Any]:
-        """Return ``(msg, gid)`` of the next message, or None if there is none."""
+        """Return ``(msg, gid)`` (raw: ``(data, info)``) of the next message, or None."""
         info = _MessageInfo()
         with self.subscription.handle:
             ret = self._rcl.rcl_take_serialized_message(
@@ -217,6 +235,10 @@ class GidSubscription(Waitable):
         if self._buffer.buffer_capacity > SHRINK_ABOVE_BYTES:
             # Give a large message's memory back (best effort: kept if the resize fails).
             self._rcutils.rcutils_uint8_array_resize(ctypes.byref(self._buffer), BUFFER_BYTES)
+        if self._raw:
+            return data, {'source_timestamp': info.source_timestamp,
+                          'received_timestamp': info.received_timestamp,
+                          'publisher_gid': bytes(info.publisher_gid.data)}
         return (deserialize_message(data, self._msg_type),
                 bytes(info.publisher_gid.data))
 
@@ -233,6 +255,9 @@ class GidSubscription(Waitable):
         """Remove the waitable and the subscription from ``node``; free the buffer."""
         if self._callback is not None:
             node.remove_waitable(self)
+        for handler in self.event_handlers:
+            node.remove_waitable(handler)
+            handler.destroy()
         node.destroy_subscription(self.subscription)
         if self._buffer.buffer_capacity:
             self._rcutils.rcutils_uint8_array_fini(ctypes.byref(self._buffer))

@@ -18,10 +18,11 @@ The recorder node: every topic of the sensor's namespace into a bag in the rosba
 Every ``discovery_period_s`` the node looks at the ROS graph and subscribes to each topic
 under ``namespace_filter`` (default: its own namespace, ``/nv``) and to ``/diagnostics`` that
 has a publisher and is not yet recorded, so topics that appear later are picked up. Each
-subscription is ``raw`` (rclpy hands over the CDR bytes as the publisher serialised them; they
-are written unchanged) and has a QoS compatible with every publisher: reliable if all of
-them are, transient-local if all of them are (so the latched ``program`` is recorded), keep
-last :data:`SUBSCRIPTION_DEPTH`.
+subscription is raw (:class:`nv_bridge.publisher_gid.GidSubscription` with ``raw=True``: the
+CDR bytes as the publisher serialised them, written unchanged, taken up to a hundred per wake-up
+of the executor) and has a QoS compatible with every publisher: reliable if all of them are,
+transient-local if all of them are (so the latched ``program`` is recorded), keep last
+:data:`SUBSCRIPTION_DEPTH`.
 
 The bag is a directory ``output`` (default ``recordings/nv_<UTC time>``) with
 ``<name>_0.mcap`` (then ``_1``, ... when ``split_size_bytes`` or ``split_duration_s`` start a
@@ -80,6 +81,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from mcap.writer import CompressionType, Writer
 from nv_bridge.node_runtime import (declare_parameters, health, InvalidParameterError,
                                     parameter_values, ParameterSpec, run_node, SPIN_PERIOD_S)
+from nv_bridge.publisher_gid import GidSubscription
 from nv_bridge.qos import DEFAULT_QOS
 from nv_core.errors import FieldError
 from nv_recording import bag
@@ -385,6 +387,11 @@ class BackgroundWriter:
 
     #: Longest wait of :meth:`close` for the thread to finish the bag [s].
     CLOSE_TIMEOUT_S = 60.0
+    #: The thread takes the queue at least this often [s] ...
+    PERIOD_S = 0.02
+    #: ... and at once when this many calls wait (a message does not wake it: waking the
+    #: thread per message hands the GIL back and forth and starves the executor).
+    WAKE_AT = 1000
 
     def __init__(self, writer: BagWriter) -> None:
         self.writer = writer
@@ -392,6 +399,7 @@ class BackgroundWriter:
         self.peak_backlog = 0
         self._queue: Deque[Tuple[Optional[str], Tuple[Any, ...]]] = collections.deque()
         self._wake = threading.Condition()
+        self._urgent = False                    # a call other than a write is queued
         self._thread = threading.Thread(target=self._run, name='bag-writer', daemon=True)
         self._thread.start()
 
@@ -401,20 +409,27 @@ class BackgroundWriter:
         return len(self._queue)
 
     def submit(self, method: str, *args: Any) -> None:
-        """Queue ``writer.<method>(*args)``."""
-        with self._wake:
-            self._queue.append((method, args))
-            self.peak_backlog = max(self.peak_backlog, len(self._queue))
-            self._wake.notify()
+        """Queue ``writer.<method>(*args)`` (taken within :attr:`PERIOD_S`)."""
+        queue = self._queue
+        queue.append((method, args))          # deque.append: atomic, no lock needed
+        if len(queue) > self.peak_backlog:
+            self.peak_backlog = len(queue)
+        if len(queue) >= self.WAKE_AT or method != 'write':
+            with self._wake:
+                self._urgent = method != 'write'
+                self._wake.notify()
 
     def _run(self) -> None:
         signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS)
+        queue = self._queue
         while True:
-            with self._wake:
-                while not self._queue:
-                    self._wake.wait()
-                calls = list(self._queue)
-                self._queue.clear()
+            with self._wake:                    # a pass every PERIOD_S: messages in batches
+                if len(queue) < self.WAKE_AT and not self._urgent:
+                    self._wake.wait(self.PERIOD_S)
+                self._urgent = False
+            calls = []
+            while queue:                        # popleft: atomic against the appends
+                calls.append(queue.popleft())
             for method, args in calls:
                 if method is None:
                     return
@@ -427,9 +442,10 @@ class BackgroundWriter:
 
     def close(self) -> bool:
         """Queue the bag's end, wait for the thread; return whether it finished in time."""
-        self.submit('close')
+        self._queue.append(('close', ()))
+        self._queue.append((None, ()))
         with self._wake:
-            self._queue.append((None, ()))
+            self._urgent = True
             self._wake.notify()
         self._thread.join(self.CLOSE_TIMEOUT_S)
         return not self._thread.is_alive()
@@ -524,9 +540,12 @@ class RecorderNode(Node):
             message_lost=lambda info, name=topic: self._on_lost(name, info),
             matched=lambda info, name=topic: self._on_matched(name, info))
         # (rclpy skips the message-lost event where the middleware does not support it.)
-        subscription = self.create_subscription(
-            msg_type, topic, lambda data, info, name=topic: self._on_message(name, data, info),
-            qos, raw=True, event_callbacks=callbacks)
+        # Raw CDR bytes, taken up to a hundred per wake-up of the executor (GidSubscription:
+        # an rclpy subscription hands over one message per spin, which bounds the rate).
+        subscription = GidSubscription(
+            self, msg_type, topic,
+            lambda data, info, name=topic: self._on_message(name, data, info), qos, raw=True,
+            event_callbacks=callbacks)
         self._recorded[topic] = subscription
         self.get_logger().info(
             f'recording {topic} ({type_name}, {qos.reliability.name.lower()}, '
