@@ -1,0 +1,258 @@
+# Copyright 2026 The NV Thermometry Suite Authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+(s) The suite's cost per batch: the four nodes of k sensors as real processes, CPU from /proc.
+
+``nv-suite --sensors K`` (the launch file's nodes and ``nv_suite.yaml``: closed loop, 1000
+shots, recording on) on its own ``ROS_DOMAIN_ID`` (``NV_BENCH_DOMAIN``, 128) with localhost
+discovery, for each case of ``CASES`` (``--cases``): real time (``time_scale`` 1) or as fast
+as the backend goes (``time_scale`` 0), 1000 or 10^4 shots a batch, k = 1, 2, 4 (8 with
+``--cases``) sensors. After the start gate opened and ``WARMUP_S`` of batches, a window of
+``WINDOW_S``: each node's CPU seconds (``/proc/<pid>/stat``, utime + stime) over the window,
+divided by the batches its sensor produced in it (the probe in this process counts
+``/<ns>/counts`` and ``/<ns>/estimate``); the estimates' latency (the probe's reception of an
+estimate minus that of the batch it ends, matched by lab-time stamp: p50, p99); after the stop
+the batches in each bag against the backend's last ``batch_seq``. The suite's CPU per batch
+is the sum over its four nodes. The floor of rclpy's per-message cost is measured beside it:
+an empty publisher / subscriber pair (``std_msgs/Empty`` at the suite's batch rate, two
+processes). Needs ``source scripts/env.sh``; not in ``run_all.py``. Results go to
+``bench/results/bench_suite.json``.
+"""
+
+import _common
+from _ros import cpu_seconds
+
+import argparse  # noqa: I100, I202
+import collections
+import os
+from pathlib import Path
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+from mcap.reader import make_reader
+from nv_bridge.qos import COUNTS_QOS, RESULTS_QOS
+from nv_msgs_py.msg import PhotonCounts, TemperatureEstimate
+from nv_recording import bag
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+
+DOMAIN_ID = os.environ.get('NV_BENCH_DOMAIN', '128')
+WARMUP_S = 5.0
+WINDOW_S = 20.0
+#: (label, sensors, time_scale, shots)
+CASES = {
+    'rt-1000-k1': (1, 1.0, 1000), 'fast-1000-k1': (1, 0.0, 1000),
+    'rt-10000-k1': (1, 1.0, 10000), 'rt-1000-k2': (2, 1.0, 1000),
+    'rt-1000-k4': (4, 1.0, 1000), 'rt-1000-k8': (8, 1.0, 1000),
+}
+DEFAULT_CASES = ('rt-1000-k1', 'fast-1000-k1', 'rt-10000-k1', 'rt-1000-k2', 'rt-1000-k4')
+#: The floor's publisher and subscriber (std_msgs/Empty at RATE messages per second).
+FLOOR = r"""
+import sys, time
+import rclpy
+from std_msgs.msg import Empty
+rclpy.init()
+node = rclpy.create_node('nv_bench_floor_' + sys.argv[1])
+if sys.argv[1] == 'pub':
+    pub = node.create_publisher(Empty, '/nv_bench_floor', 100)
+    node.create_timer(1.0 / float(sys.argv[2]), lambda: pub.publish(Empty()))
+else:
+    node.create_subscription(Empty, '/nv_bench_floor', lambda m: None, 100)
+try:
+    rclpy.spin(node)
+except KeyboardInterrupt:
+    pass
+"""
+
+
+class Probe:
+    """Counts batches and estimates per namespace; the latency count -> estimate."""
+
+    def __init__(self, namespaces):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('nv_bench_suite_probe', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.counts = collections.Counter()
+        self.estimates = collections.Counter()
+        self.last_seq = {}
+        self.latencies = []
+        self._arrival = {}
+        self.measuring = False
+        for ns in namespaces:
+            self.node.create_subscription(PhotonCounts, f'/{ns}/counts',
+                                          lambda m, ns=ns: self._on_counts(ns, m), COUNTS_QOS)
+            self.node.create_subscription(TemperatureEstimate, f'/{ns}/estimate',
+                                          lambda m, ns=ns: self._on_estimate(ns, m),
+                                          RESULTS_QOS)
+
+    def _on_counts(self, ns, msg):
+        self.last_seq[ns] = msg.batch_seq
+        if self.measuring:
+            self.counts[ns] += 1
+        key = (ns, int(round(msg.lab_time_end_s * 1e9)))
+        self._arrival[key] = time.monotonic()
+        if len(self._arrival) > 100_000:
+            self._arrival.clear()
+
+    def _on_estimate(self, ns, msg):
+        if not self.measuring:
+            return
+        self.estimates[ns] += 1
+        key = (ns, msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+        arrived = self._arrival.pop(key, None)
+        if arrived is not None:
+            self.latencies.append(time.monotonic() - arrived)
+
+    def spin_for(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def close(self):
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def _quantile(values, q):
+    values = sorted(values)
+    return values[min(len(values) - 1, int(q * len(values)))] if values else None
+
+
+def recorded_batches(bag_dir):
+    """Return the number of /<ns>/counts messages in a finished bag (its summaries)."""
+    total = 0
+    for path in bag.mcap_paths(bag_dir):
+        with open(path, 'rb') as stream:
+            summary = make_reader(stream).get_summary()
+        for channel_id, n in summary.statistics.channel_message_counts.items():
+            if summary.channels[channel_id].topic.endswith('/counts'):
+                total += n
+    return total
+
+
+def run_case(label, workdir):
+    """Run one case; return its record."""
+    sensors, time_scale, shots = CASES[label]
+    namespaces = [f'nv{i}' for i in range(sensors)]
+    record_dir = Path(workdir) / label
+    log_path = Path(workdir) / f'{label}.log'
+    probe = Probe(namespaces)
+    with open(log_path, 'w') as log:
+        suite = subprocess.Popen(
+            [sys.executable, '-m', 'nv_bringup.supervisor', '--sensors', str(sensors),
+             '--record', str(record_dir), '--param', f'sim_backend:time_scale={time_scale}',
+             '--param', f'sequencer:shots={shots}'], stdout=log, stderr=subprocess.STDOUT,
+            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120.0
+        while (len(probe.last_seq) < sensors
+               or log_path.read_text().count('start gate open') < sensors):
+            if time.monotonic() > deadline or suite.poll() is not None:
+                raise RuntimeError(f'{label}: the suite did not start:\n{log_path.read_text()}')
+            probe.spin_for(0.1)
+        probe.spin_for(WARMUP_S)
+        pids = {name: int(pid) for name, pid in re.findall(
+            r'^\[supervisor\] started (\S+) \(pid (\d+)\)', log_path.read_text(), re.MULTILINE)}
+        cpu0 = {name: cpu_seconds(pid) for name, pid in pids.items()}
+        probe.measuring = True
+        start = time.monotonic()
+        probe.spin_for(WINDOW_S)
+        wall = time.monotonic() - start
+        probe.measuring = False
+        cpu = {name: cpu_seconds(pid) - cpu0[name] for name, pid in pids.items()}
+    finally:
+        suite.send_signal(signal.SIGINT)
+        suite.wait(timeout=120)
+        probe.spin_for(0.5)
+    last_seq = dict(probe.last_seq)
+    probe.close()
+    batches = sum(probe.counts.values())
+    per_role = collections.defaultdict(float)
+    for name, seconds in cpu.items():
+        per_role[name.split('/')[1]] += seconds
+    recorded = {ns: recorded_batches(record_dir / ns) for ns in namespaces}
+    result = {
+        'label': label, 'sensors': sensors, 'time_scale': time_scale, 'shots': shots,
+        'window_s': round(wall, 3), 'batches': batches,
+        'batches_per_s': round(batches / wall, 1),
+        'estimates': sum(probe.estimates.values()),
+        'cores': {role: round(seconds / wall, 3) for role, seconds in per_role.items()},
+        'cpu_ms_per_batch': {role: round(1e3 * seconds / max(batches, 1), 3)
+                             for role, seconds in per_role.items()},
+        'suite_cpu_ms_per_batch': round(1e3 * sum(per_role.values()) / max(batches, 1), 3),
+        'latency_s': {'p50': _quantile(probe.latencies, 0.5),
+                      'p99': _quantile(probe.latencies, 0.99),
+                      'matched': len(probe.latencies)},
+        'recorded_vs_published': {ns: [recorded[ns], last_seq.get(ns, -1) + 1]
+                                  for ns in namespaces},
+        'exit_code': suite.returncode}
+    roles = ', '.join(f'{role} {result["cpu_ms_per_batch"][role]:.2f}'
+                      for role in ('estimator', 'recorder', 'sim_backend', 'sequencer')
+                      if role in result['cpu_ms_per_batch'])
+    print(f'  {label}: {result["batches_per_s"]} batches/s, suite '
+          f'{result["suite_cpu_ms_per_batch"]:.2f} ms CPU per batch ({roles}); latency p50 '
+          f'{result["latency_s"]["p50"]}, p99 {result["latency_s"]["p99"]} s; recorded / '
+          f'published {result["recorded_vs_published"]}', flush=True)
+    return result
+
+
+def floor(rate, seconds=WINDOW_S):
+    """Return the CPU ms per message of an empty publisher / subscriber pair at ``rate``."""
+    sub = subprocess.Popen([sys.executable, '-c', FLOOR, 'sub'], start_new_session=True)
+    pub = subprocess.Popen([sys.executable, '-c', FLOOR, 'pub', str(rate)],
+                           start_new_session=True)
+    try:
+        time.sleep(WARMUP_S)
+        cpu0 = cpu_seconds(pub.pid) + cpu_seconds(sub.pid)
+        time.sleep(seconds)
+        cpu = cpu_seconds(pub.pid) + cpu_seconds(sub.pid) - cpu0
+    finally:
+        for process in (pub, sub):
+            process.send_signal(signal.SIGINT)
+            process.wait(timeout=30)
+    per_message = 1e3 * cpu / (rate * seconds)
+    print(f'  floor: empty pub/sub pair at {rate}/s: {per_message:.3f} ms CPU per message',
+          flush=True)
+    return {'rate_per_s': rate, 'cpu_ms_per_message': round(per_message, 4)}
+
+
+def main():
+    """Run the cases and the floor; write the results."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--cases', nargs='+', default=list(DEFAULT_CASES),
+                        choices=sorted(CASES), help='the cases to run')
+    args = parser.parse_args()
+    os.environ['ROS_DOMAIN_ID'] = DOMAIN_ID
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    print('\n'.join(_common.machine()))
+    _common.header(f'(s) the suite per batch: {", ".join(args.cases)}')
+    with tempfile.TemporaryDirectory(prefix='nv-bench-suite-') as workdir:
+        cases = [run_case(label, workdir) for label in args.cases]
+    real_time = next((c for c in cases if c['label'] == 'rt-1000-k1'), None)
+    rate = int(round(real_time['batches_per_s'])) if real_time else 200
+    results = {'window_s': WINDOW_S, 'warmup_s': WARMUP_S, 'cases': cases,
+               'floor': floor(rate)}
+    _common.write_json('bench_suite', results)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
