@@ -15,13 +15,13 @@
 """
 The recorder's bag writer without ROS: split rules, the background thread, errors.
 
-Messages are handed to :class:`nv_recording.recorder.BagWriter` as the node hands them (CDR
+Messages are handed to :class:`nv_recording.bag_writer.BagWriter` as the node hands them (CDR
 bytes, log and publish times); the files are read back with the ``mcap`` reader.
 """
 
 from mcap.reader import make_reader
 from nv_recording import bag
-from nv_recording.recorder import BackgroundWriter, BagWriter
+from nv_recording.bag_writer import BackgroundWriter, BagWriter
 import pytest
 
 DEFINITION = 'float64 temperature\nfloat64 variance\n'

@@ -33,14 +33,14 @@ time of a message is its reception time and the publish time its source time (sy
 ns since the epoch).
 
 Splits follow rosbag2: a new file once the current one holds ``split_size_bytes`` or more, or
-when a message arrives whose log time is ``split_duration_s`` or more after the log time of
-the file's first message (a file of a split every 0.4 s spans 0.4 s of arrivals, whatever the
+when a message arrives whose log time is ``split_duration_s`` or more after the log time of the
+file's first message (a file of a split every 0.4 s spans 0.4 s of arrivals, whatever the
 machine's load). Every file is complete in itself (schemas, channels, run metadata, summary,
-rosbag2's own metadata record). There is no limit on the number of files or the bag's
-duration (rosbag2's ``max_bagfile_*`` are the split sizes; nothing is ever deleted): a split
-bag grows until the recorder stops. The files are written by a thread of their own
-(:class:`BackgroundWriter`): the callbacks only queue, so closing a file and opening the next
-never holds up the subscriptions (nothing is lost at a split).
+rosbag2's own metadata record). There is no limit on the number of files or the bag's duration
+(rosbag2's ``max_bagfile_*`` are the split sizes; nothing is ever deleted): a split bag grows
+until the recorder stops. The files are written by a thread of their own
+(:class:`nv_recording.bag_writer.BackgroundWriter`): the callbacks only queue, so closing a
+file and opening the next never holds up the subscriptions (nothing is lost at a split).
 
 Run metadata: the parameters of every node under the namespace (through its
 ``list_parameters`` / ``get_parameters`` services, at start and whenever a node appears),
@@ -67,24 +67,23 @@ queued for the disk, and its peak), and the same as key/values (``files``, ``bac
 ``peak_backlog``, ``count <topic>``, ...); ERROR if the bag cannot be written (a full disk).
 """
 
-import collections
 import datetime
 import importlib
 from pathlib import Path
-import signal
 import sys
 import threading
 import time
-from typing import Any, Deque, Dict, List, Optional, Set, Tuple
+from typing import Any, Dict, List, Optional, Set
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType
 from nv_bridge.node_runtime import (declare_parameters, health, InvalidParameterError,
                                     parameter_values, ParameterSpec, run_node, SPIN_PERIOD_S)
 from nv_bridge.publisher_gid import GidSubscription
 from nv_bridge.qos import DEFAULT_QOS
 from nv_core.errors import FieldError
 from nv_recording import bag
+from nv_recording.bag_writer import BackgroundWriter, BagWriter
 from rcl_interfaces.srv import GetParameters, ListParameters
 import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -111,8 +110,6 @@ COMPRESSIONS = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
                 'none': CompressionType.NONE}
 #: A QoS duration at least this long [ns] is infinite (DDS spells infinity differently).
 INFINITE_NS = 2 ** 31 * 10 ** 9 - 10 ** 9
-#: Signals held during a write, so that a stop never leaves half a record.
-HELD_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 #: After the stop, the longest the recorder goes on taking messages [s] ...
 DRAIN_S = 2.0
 #: ... and how long it waits without one before it ends the bag [s].
@@ -200,255 +197,6 @@ def message_class(type_name: str) -> Any:
     """Return the Python class of ``pkg/msg/Type``."""
     package, name = bag.split_type_name(type_name)
     return getattr(importlib.import_module(f'{package}.msg'), name)
-
-
-class _Topic:
-    """A recorded topic: its type, schema text, channel metadata, counters."""
-
-    def __init__(self, name: str, type_name: str, definition: str,
-                 metadata: Dict[str, str]) -> None:
-        self.name = name
-        self.type_name = type_name
-        self.definition = definition
-        self.metadata = metadata
-        self.count = 0
-
-
-class BagWriter:
-    """
-    The MCAP files of one bag: channels, messages, run metadata, splits, ``metadata.yaml``.
-
-    ROS-free (the node hands it bytes and times). ``split_size_bytes`` / ``split_duration_ns``
-    (0: off) start a new file ``<name>_<k>.mcap`` with every channel registered again.
-    """
-
-    def __init__(self, bag_dir: Path, *, chunk_size: int = bag.DEFAULT_CHUNK_SIZE,
-                 compression: CompressionType = CompressionType.ZSTD,
-                 split_size_bytes: int = 0, split_duration_ns: int = 0,
-                 library: str = 'nv_recording.recorder') -> None:
-        self.bag_dir = Path(bag_dir)
-        self.bag_dir.mkdir(parents=True, exist_ok=True)
-        self._chunk_size = chunk_size
-        self._compression = compression
-        self._split_size = split_size_bytes
-        self._split_duration = split_duration_ns
-        self._library = library
-        self.topics: Dict[str, _Topic] = {}
-        self.files: List[Dict[str, Any]] = []
-        self.run: Dict[str, str] = {}
-        self.bytes = 0
-        self.messages = 0
-        self._stream: Any = None
-        self._writer: Optional[Writer] = None
-        self._schemas: Dict[str, int] = {}
-        self._channels: Dict[str, int] = {}
-        self._file: Dict[str, Any] = {}
-        self.closed = False
-        self._open(0)
-
-    @property
-    def path(self) -> Path:
-        """Return the MCAP file being written."""
-        return self.bag_dir / self._file['path']
-
-    @property
-    def file_count(self) -> int:
-        """Return the number of MCAP files begun (finished ones and the current one)."""
-        return len(self.files) + (0 if self.closed else 1)
-
-    def _open(self, index: int) -> None:
-        name = bag.split_file_name(self.bag_dir, index)
-        self._stream = (self.bag_dir / name).open('wb')
-        self._writer = Writer(self._stream, chunk_size=self._chunk_size,
-                              compression=self._compression)
-        self._writer.start(profile=bag.PROFILE, library=self._library)
-        self._schemas, self._channels = {}, {}
-        self._file = {'path': name, 'index': index, 'start': None, 'first': None,
-                      'last': None, 'counts': {}}
-        for topic in self.topics.values():
-            self._register(topic)
-        if self.run:
-            self._writer.add_metadata(bag.RUN_METADATA_NAME, dict(self.run))
-
-    def _register(self, topic: _Topic) -> None:
-        if topic.type_name not in self._schemas:
-            self._schemas[topic.type_name] = self._writer.register_schema(
-                topic.type_name, bag.SCHEMA_ENCODING, topic.definition.encode())
-        self._channels[topic.name] = self._writer.register_channel(
-            topic.name, bag.MESSAGE_ENCODING, self._schemas[topic.type_name],
-            dict(topic.metadata))
-
-    def add_topic(self, name: str, type_name: str, definition: str,
-                  metadata: Dict[str, str]) -> None:
-        """Register a topic (its schema once per type) in the current and later files."""
-        topic = _Topic(name, type_name, definition, metadata)
-        self.topics[name] = topic
-        self._register(topic)
-
-    def write(self, name: str, data: bytes, log_time_ns: int, publish_time_ns: int) -> None:
-        """
-        Write one message of topic ``name`` (registered); split first if due.
-
-        By duration: a new file when the current file's first message (the first written, by
-        its log time) is ``split_duration_ns`` or more older than this one (rosbag2's rule).
-        Log times of different topics may arrive out of order (each is its reception time),
-        so a file can hold a message older than its first one; that does not move its start.
-        """
-        topic = self.topics[name]
-        start = self._file['start']
-        if (self._split_duration and start is not None
-                and log_time_ns - start >= self._split_duration):
-            self._split()
-        first = self._file['first']
-        if self._file['start'] is None:
-            self._file['start'] = log_time_ns
-        topic.count += 1
-        self._writer.add_message(self._channels[name], log_time_ns, data, publish_time_ns,
-                                 topic.count & 0xFFFFFFFF)
-        self.messages += 1
-        self.bytes += len(data)
-        record = self._file
-        record['first'] = log_time_ns if first is None else min(first, log_time_ns)
-        last = record['last']
-        record['last'] = log_time_ns if last is None else max(last, log_time_ns)
-        record['counts'][name] = record['counts'].get(name, 0) + 1
-        if self._split_size and self._stream.tell() >= self._split_size:
-            self._split()
-
-    def set_run_metadata(self, run: Dict[str, str]) -> None:
-        """Write the run metadata record (again) into the current file."""
-        self.run = dict(run)
-        self._writer.add_metadata(bag.RUN_METADATA_NAME, dict(self.run))
-
-    def flush(self) -> None:
-        """Write the chunk in progress (if any) and hand the file's bytes to the OS."""
-        self._writer.flush()
-
-    def _file_entry(self) -> Dict[str, Any]:
-        record = self._file
-        first = record['first'] or 0
-        return {'path': record['path'], 'starting_time_ns': first,
-                'duration_ns': (record['last'] - first) if record['last'] else 0,
-                'message_count': sum(record['counts'].values()), 'counts': record['counts']}
-
-    def _topic_entries(self, counts: Dict[str, int]) -> List[Dict[str, Any]]:
-        return [{'name': t.name, 'type': t.type_name, 'message_count': counts.get(t.name, 0),
-                 'offered_qos_profiles': t.metadata.get('offered_qos_profiles', ''),
-                 'type_description_hash': t.metadata.get('topic_type_hash', '')}
-                for t in self.topics.values()]
-
-    def _finish_file(self) -> None:
-        entry = self._file_entry()
-        # rosbag2's own record, so that the bare .mcap describes itself as rosbag2 writes it.
-        metadata = bag.metadata_dict([entry], self._topic_entries(entry['counts']),
-                                     entry['starting_time_ns'], entry['duration_ns'],
-                                     self.run)
-        self._writer.add_metadata(bag.ROSBAG2_METADATA_NAME, {
-            'serialized_metadata': bag.dump_metadata(metadata)})
-        self._writer.finish()
-        self._stream.close()
-        self.files.append(entry)
-
-    def _split(self) -> None:
-        self._finish_file()
-        self._open(self._file['index'] + 1)
-
-    def close(self) -> Path:
-        """Finish the current file and write ``metadata.yaml``; return its path."""
-        if self.closed:
-            return self.bag_dir / bag.METADATA_FILE
-        self.closed = True
-        self._finish_file()
-        totals: Dict[str, int] = {}
-        for entry in self.files:
-            for name, count in entry['counts'].items():
-                totals[name] = totals.get(name, 0) + count
-        timed = [f for f in self.files if f['message_count']]
-        start = min((f['starting_time_ns'] for f in timed), default=0)
-        end = max((f['starting_time_ns'] + f['duration_ns'] for f in timed), default=0)
-        return bag.write_metadata(self.bag_dir, self.files, self._topic_entries(totals), start,
-                                  end - start if timed else 0, self.run)
-
-
-class BackgroundWriter:
-    """
-    A :class:`BagWriter` driven by a thread of its own: the node's callbacks only queue.
-
-    Every call (:meth:`submit` of a ``BagWriter`` method name and its arguments) is run in
-    order by the thread ``bag-writer``, so that the compression of chunks, the end of a split
-    file (its last chunk, summary and indexes) and the opening of the next never hold up the
-    executor, which meanwhile takes the messages that arrive (the subscriptions' queues do not
-    overflow while a file is closed). The queue has no bound: it holds what the disk has not
-    yet taken (its longest length is ``peak_backlog``). SIGINT and SIGTERM are blocked in the
-    thread (delivered to the main thread), so a write is never interrupted half-way. The first
-    error of a call (a full disk) is kept in ``error`` and every later call is skipped but the
-    ``close``, which is still tried (what was written before stays readable).
-    """
-
-    #: Longest wait of :meth:`close` for the thread to finish the bag [s].
-    CLOSE_TIMEOUT_S = 60.0
-    #: The thread takes the queue at least this often [s] ...
-    PERIOD_S = 0.02
-    #: ... and at once when this many calls wait (a message does not wake it: waking the
-    #: thread per message hands the GIL back and forth and starves the executor).
-    WAKE_AT = 1000
-
-    def __init__(self, writer: BagWriter) -> None:
-        self.writer = writer
-        self.error: Optional[str] = None
-        self.peak_backlog = 0
-        self._queue: Deque[Tuple[Optional[str], Tuple[Any, ...]]] = collections.deque()
-        self._wake = threading.Condition()
-        self._urgent = False                    # a call other than a write is queued
-        self._thread = threading.Thread(target=self._run, name='bag-writer', daemon=True)
-        self._thread.start()
-
-    @property
-    def backlog(self) -> int:
-        """Return the number of calls queued and not yet run."""
-        return len(self._queue)
-
-    def submit(self, method: str, *args: Any) -> None:
-        """Queue ``writer.<method>(*args)`` (taken within :attr:`PERIOD_S`)."""
-        queue = self._queue
-        queue.append((method, args))          # deque.append: atomic, no lock needed
-        if len(queue) > self.peak_backlog:
-            self.peak_backlog = len(queue)
-        if len(queue) >= self.WAKE_AT or method != 'write':
-            with self._wake:
-                self._urgent = method != 'write'
-                self._wake.notify()
-
-    def _run(self) -> None:
-        signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS)
-        queue = self._queue
-        while True:
-            with self._wake:                    # a pass every PERIOD_S: messages in batches
-                if len(queue) < self.WAKE_AT and not self._urgent:
-                    self._wake.wait(self.PERIOD_S)
-                self._urgent = False
-            calls = []
-            while queue:                        # popleft: atomic against the appends
-                calls.append(queue.popleft())
-            for method, args in calls:
-                if method is None:
-                    return
-                if self.error is not None and method != 'close':
-                    continue
-                try:
-                    getattr(self.writer, method)(*args)
-                except Exception as error:      # noqa: B902 (kept, reported; the node runs on)
-                    self.error = self.error or f'{method}: {type(error).__name__}: {error}'
-
-    def close(self) -> bool:
-        """Queue the bag's end, wait for the thread; return whether it finished in time."""
-        self._queue.append(('close', ()))
-        self._queue.append((None, ()))
-        with self._wake:
-            self._urgent = True
-            self._wake.notify()
-        self._thread.join(self.CLOSE_TIMEOUT_S)
-        return not self._thread.is_alive()
 
 
 class RecorderNode(Node):
