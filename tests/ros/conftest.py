@@ -33,11 +33,15 @@ Fixtures:
     spin until a condition holds or a timeout expires (no fixed sleeps).
 ``ros_probe_factory``
     A probe in another domain.
+``run_suite``
+    Starts ``nv-suite`` (``suite_run.SuiteRun``) with the given arguments in the test's
+    domain, its waits spinning the probe; stopped at the end of the test.
 ``ros_context``
     An initialised ``rclpy.Context`` in the test's domain, to make a node in-process (e.g. to
     call its callbacks directly).
 
-Helper modules of the tests sit beside this file (``mcap_read``: reading recordings back);
+Helper modules of the tests sit beside this file (``mcap_read``: reading recordings back;
+``suite_run``: ``nv-suite`` as a child process);
 this directory is put on ``sys.path`` so that the test modules import them.
 """
 
@@ -472,3 +476,18 @@ def ros_executable():
 def ros_clean_shared_memory():
     """``clean_shared_memory()``: run ``fastdds shm clean``, return its report."""
     return clean_shared_memory
+
+
+@pytest.fixture
+def run_suite(ros_domain, ros_probe, tmp_path):
+    """Start ``nv-suite`` with the given arguments in the test's domain (closed at the end)."""
+    from suite_run import SuiteRun
+    runs = []
+
+    def start(*args: str) -> SuiteRun:
+        runs.append(SuiteRun(tmp_path, ros_domain.env, *args, probe=ros_probe))
+        return runs[-1]
+
+    yield start
+    for run in runs:
+        run.close()

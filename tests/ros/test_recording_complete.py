@@ -40,9 +40,7 @@ from nv_msgs_py.msg import PhotonCounts
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 from nv_msgs_py.msg import TemperatureEstimate
 from nv_recording import bag
-import pytest
 import rclpy
-from test_supervisor import SuiteRun
 
 #: Wall seconds of each suite run.
 DURATION_S = 12.0
@@ -53,19 +51,6 @@ SPLIT_BYTES = 64 * 1024
 ONE_SHOT_LIFE_S = 1.0
 ONE_SHOTS = 100
 ONE_SHOT_GROUP = 20
-
-
-@pytest.fixture
-def suite_run(ros_domain, ros_probe, tmp_path):
-    runs = []
-
-    def start(*args: str) -> SuiteRun:
-        runs.append(SuiteRun(tmp_path, ros_domain.env, *args, probe=ros_probe))
-        return runs[-1]
-
-    yield start
-    for run in runs:
-        run.close()
 
 
 def _files(bag_dir):
@@ -80,11 +65,11 @@ def _files(bag_dir):
     return out
 
 
-def _run_split(suite_run, ros_probe, tmp_path, split_parameter):
+def _run_split(run_suite, ros_probe, tmp_path, split_parameter):
     counts = ros_probe.subscribe(PhotonCounts, '/nv/counts', COUNTS_QOS)
     estimates = ros_probe.subscribe(TemperatureEstimate, '/nv/estimate', RESULTS_QOS)
     record = tmp_path / 'rec'
-    run = suite_run('--record', str(record), '--duration', str(DURATION_S),
+    run = run_suite('--record', str(record), '--duration', str(DURATION_S),
                     '--param', f'recorder:{split_parameter}')
     deadline = time.monotonic() + DURATION_S + 60.0
     while run.popen.poll() is None:
@@ -110,9 +95,9 @@ def _run_split(suite_run, ros_probe, tmp_path, split_parameter):
     return run, files
 
 
-def test_a_split_by_duration_holds_every_batch_in_files_of_that_span(suite_run, ros_probe,
+def test_a_split_by_duration_holds_every_batch_in_files_of_that_span(run_suite, ros_probe,
                                                                      tmp_path):
-    _, files = _run_split(suite_run, ros_probe, tmp_path, f'split_duration_s={SPLIT_S}')
+    _, files = _run_split(run_suite, ros_probe, tmp_path, f'split_duration_s={SPLIT_S}')
     starts = [content[0][1] for _, content in files]
     split_ns = int(SPLIT_S * 1e9)
     # A file starts with its first message, the next once a message is SPLIT_S younger.
@@ -131,9 +116,9 @@ def test_a_split_by_duration_holds_every_batch_in_files_of_that_span(suite_run, 
     assert abs(len(data) - span_s / SPLIT_S) <= 2, (len(data), span_s)
 
 
-def test_a_split_by_size_holds_every_batch_in_files_of_that_size(suite_run, ros_probe,
+def test_a_split_by_size_holds_every_batch_in_files_of_that_size(run_suite, ros_probe,
                                                                  tmp_path):
-    _, files = _run_split(suite_run, ros_probe, tmp_path, f'split_size_bytes={SPLIT_BYTES}')
+    _, files = _run_split(run_suite, ros_probe, tmp_path, f'split_size_bytes={SPLIT_BYTES}')
     sizes = [path.stat().st_size for path, _ in files]
     assert len(files) >= 3, sizes
     # A file ends with the chunk that took it past the size (chunks of 1 MiB uncompressed,
@@ -148,11 +133,11 @@ def _replay(*argv):
     return done.returncode, done.stdout, done.stderr
 
 
-def test_a_killed_recorder_leaves_a_bag_the_replay_reads_as_it_is(suite_run, ros_probe,
+def test_a_killed_recorder_leaves_a_bag_the_replay_reads_as_it_is(run_suite, ros_probe,
                                                                   tmp_path):
     counts = ros_probe.subscribe(PhotonCounts, '/nv/counts', COUNTS_QOS)
     record = tmp_path / 'rec'
-    run = suite_run('--record', str(record), '--param', f'recorder:split_duration_s={SPLIT_S}',
+    run = run_suite('--record', str(record), '--param', f'recorder:split_duration_s={SPLIT_S}',
                     '--param', 'recorder:flush_period_s=0.2')
     pid = run.pid('nv/recorder')
     ros_probe.spin_until(lambda: len(counts) >= 400, timeout=60.0, what='400 batches')

@@ -30,7 +30,6 @@ import subprocess
 import sys
 import time
 
-from ament_index_python.packages import get_package_prefix
 from mcap_read import stream_read_mcap, topic_counts
 from nv_bridge import node_runtime
 from nv_bridge.qos import RESULTS_QOS
@@ -38,90 +37,12 @@ from nv_bringup import suite
 from nv_bringup.supervisor import parse_param, suite_commands, Supervisor
 from nv_msgs_py.msg import TemperatureEstimate
 import pytest
+from suite_run import nv_suite_path, SuiteRun, TIMEOUT_S
 import yaml
 
 #: Fast settings: lab time at 50x wall time.
 FAST = ('--param', 'sim_backend:time_scale=50.0')
-#: Timeout of every wait for the suite [s] (four node processes start in ~3 s).
-TIMEOUT_S = 40.0
 ROLES = ('recorder', 'sequencer', 'sim_backend', 'estimator')
-
-
-def nv_suite_path() -> Path:
-    """Where ``ros2 run nv_bringup nv-suite`` finds the console script."""
-    return Path(get_package_prefix('nv_bringup')) / 'lib' / 'nv_bringup' / 'nv-suite'
-
-
-class SuiteRun:
-    """``nv-suite`` as a child process, its output in a log file; waits spin ``probe``."""
-
-    def __init__(self, tmp_path: Path, env, *args: str, probe=None) -> None:
-        self.probe = probe
-        self.log_path = tmp_path / 'nv-suite.log'
-        self._log = open(self.log_path, 'wb')
-        self.popen = subprocess.Popen([str(nv_suite_path()), *args], env=env,
-                                      stdin=subprocess.DEVNULL, stdout=self._log,
-                                      stderr=subprocess.STDOUT)
-
-    def log(self) -> str:
-        return self.log_path.read_text(encoding='utf-8', errors='replace')
-
-    def wait_for_log(self, pattern: str, count: int = 1, timeout: float = TIMEOUT_S,
-                     after: str = '') -> list:
-        """Wait until ``pattern`` matches ``count`` times (after ``after``); return them."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            text = self.log()
-            text = text[text.find(after):] if after in text else ''
-            found = re.findall(pattern, text, re.MULTILINE)
-            if len(found) >= count:
-                return found
-            if self.popen.poll() is not None:
-                break
-            if self.probe is None:
-                time.sleep(0.05)
-            else:                          # keep receiving while waiting
-                self.probe.executor.spin_once(timeout_sec=0.05)
-        raise AssertionError(f'{pattern!r} x{count} not in the output after {timeout} s (exit '
-                             f'code {self.popen.poll()}):\n{self.log()}')
-
-    def pid(self, name: str, restart: int = 0) -> int:
-        verb = 'started' if restart == 0 else 'restarted'
-        tail = '' if restart == 0 else f', restart {restart}'
-        return int(self.wait_for_log(rf'^\[supervisor\] {verb} {name} \(pid (\d+){tail}\)')[0])
-
-    def wait(self, timeout: float = 60.0) -> int:
-        try:
-            return self.popen.wait(timeout=timeout)
-        finally:
-            self.close()
-
-    def stop(self, sig: int = signal.SIGINT) -> int:
-        self.popen.send_signal(sig)
-        return self.wait()
-
-    def close(self) -> None:
-        if self.popen.poll() is None:
-            self.popen.send_signal(signal.SIGINT)
-            try:
-                self.popen.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                self.popen.kill()
-                self.popen.wait()
-        self._log.close()
-
-
-@pytest.fixture
-def run_suite(ros_domain, ros_probe, tmp_path):
-    runs = []
-
-    def start(*args: str) -> SuiteRun:
-        runs.append(SuiteRun(tmp_path, ros_domain.env, *args, probe=ros_probe))
-        return runs[-1]
-
-    yield start
-    for run in runs:
-        run.close()
 
 
 def metadata_counts(bag: Path) -> dict:
@@ -339,6 +260,14 @@ def _python(code: str) -> list:
     return [sys.executable, '-c', code]
 
 
+def _poll_until(supervisor, condition, lines, timeout=30.0):
+    """Poll the supervisor until ``condition()``; fail with its output after ``timeout``."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, lines
+        supervisor.poll(0.1)
+
+
 class TestSupervisorClass:
     """The class on small Python processes (no ROS): output, grace period, deaths."""
 
@@ -389,10 +318,8 @@ class TestSupervisorClass:
         supervisor = Supervisor({'stubborn': stubborn, 'polite': polite}, grace_s=0.5,
                                 echo=lambda p, line: lines.append(f'[{p}] {line}'))
         with supervisor:
-            deadline = time.monotonic() + 30
-            while lines.count('[stubborn] ready') + lines.count('[polite] ready') < 2:
-                assert time.monotonic() < deadline, lines
-                supervisor.poll(0.1)
+            _poll_until(supervisor, lambda: lines.count('[stubborn] ready')
+                        + lines.count('[polite] ready') == 2, lines)
             started = time.monotonic()
             assert supervisor.stop() == 1
         assert time.monotonic() - started < 10
@@ -422,10 +349,7 @@ class TestSupervisorClass:
         supervisor = Supervisor({'nv/sim_backend': hangs}, grace_s=30.0,
                                 echo=lambda p, line: lines.append(f'[{p}] {line}'))
         with supervisor:
-            deadline = time.monotonic() + 30
-            while '[nv/sim_backend] ready' not in lines:
-                assert time.monotonic() < deadline, lines
-                supervisor.poll(0.1)
+            _poll_until(supervisor, lambda: '[nv/sim_backend] ready' in lines, lines)
             started = time.monotonic()
             assert supervisor.stop() == 0, lines
         assert time.monotonic() - started < 3.0 + 5.0        # RELEASE_GRACE_S, not the grace
@@ -448,10 +372,8 @@ class TestSupervisorClass:
                                  for name in names}, grace_s=5.0,
                                 echo=lambda p, line: lines.append((p, line)))
         with supervisor:
-            deadline = time.monotonic() + 30
-            while sum(line == 'ready' for _, line in lines) < len(names):
-                assert time.monotonic() < deadline, lines
-                supervisor.poll(0.1)
+            _poll_until(supervisor, lambda: sum(line == 'ready' for _, line in lines)
+                        == len(names), lines)
             assert supervisor.stop() == 0
         byes = [p.split('/')[1] for p, line in lines if line == 'bye']
         assert sorted(byes[:5]) == ['estimator'] * 2 + ['sequencer'] + ['sim_backend'] * 2
@@ -472,10 +394,7 @@ class TestSupervisorClass:
             supervisor = Supervisor({'polite': polite}, grace_s=5.0,
                                     echo=lambda p, line: lines.append(f'[{p}] {line}'))
             with supervisor:
-                deadline = time.monotonic() + 30
-                while '[polite] ready' not in lines:
-                    assert time.monotonic() < deadline, lines
-                    supervisor.poll(0.1)
+                _poll_until(supervisor, lambda: '[polite] ready' in lines, lines)
                 assert supervisor.stop() == 0
         finally:
             signal.signal(signal.SIGINT, previous)
