@@ -190,8 +190,13 @@ class TestSchedule:
 
 # ----------------------------------------------------------------------------- decisions
 def tracking_controller(**options):
-    """Return a controller brought to tracking at 305.0 K by one narrow estimate at t = 1 s."""
+    """
+    Return a controller brought to tracking at 305.0 K by one narrow estimate at t = 1 s.
+
+    Without check blocks unless ``check_interval_s`` is given (:class:`TestCheckBlocks`).
+    """
     options.setdefault('min_retune_interval_s', 0.2)
+    options.setdefault('check_interval_s', 0.0)
     ctrl = LoopController(LoopConfig(target=target_d10(), **options))
     ctrl.start(0.0)
     program = ctrl.on_estimate(estimate(305.0, 0.02), 1.0)
@@ -277,6 +282,62 @@ class TestRetuneRule:
         assert ctrl.state == 'tracking'
 
 
+class TestCheckBlocks:
+
+    def test_a_check_block_runs_every_interval_then_the_target_again(self):
+        ctrl = tracking_controller(check_interval_s=2.0)
+        target = ctrl.program
+        assert ctrl.on_estimate(estimate(305.0, 0.02), 2.9) is None      # 1.9 s tracked
+        check = ctrl.on_estimate(estimate(305.0, 0.02), 3.0)
+        assert check.protocol == 'ramsey' and check.tau_s == ctrl.taus[0]
+        assert check.operating_temperature_k == 305.0 and ctrl.checking
+        assert ctrl.state == 'tracking' and ctrl.tracked is target and ctrl.checks == 1
+        assert ctrl.reason.startswith('check: stage 0')
+        assert ctrl.on_estimate(estimate(305.0, 0.02), 3.19) is None     # the block runs
+        back = ctrl.on_estimate(estimate(305.0, 0.02), 3.2)
+        assert back is target and not ctrl.checking
+        assert ctrl.reason.startswith('check done')
+        # The next block 2 s after this one ended, on the next stage of the cycle.
+        assert ctrl.on_estimate(estimate(305.0, 0.02), 5.19) is None
+        second = ctrl.on_estimate(estimate(305.0, 0.02), 5.2)
+        assert second.tau_s == ctrl.taus[ctrl.config.check_stages[1]]
+
+    def test_the_target_comes_back_retuned_if_the_estimate_moved(self):
+        ctrl = tracking_controller(check_interval_s=2.0)
+        ctrl.on_estimate(estimate(305.0, 0.02), 3.0)
+        moved = 305.0 + 0.3 * ctrl.width(ctrl.tracked)
+        back = ctrl.on_estimate(estimate(moved, 0.02), 3.3)
+        assert back.protocol == 'qsp' and back.operating_temperature_k == moved
+        assert ctrl.tracked is back
+
+    def test_the_lost_lock_rules_look_at_the_target_during_a_block(self):
+        # The check's window is ~20 K wide; an estimate outside the target's window is a
+        # lost lock all the same, and ends the block.
+        ctrl = tracking_controller(check_interval_s=2.0)
+        ctrl.on_estimate(estimate(305.0, 0.02), 3.0)
+        program = ctrl.on_estimate(estimate(305.3, 0.02), 3.05)
+        assert ctrl.state == 'localising' and 'outside the fringe window' in ctrl.reason
+        assert not ctrl.checking and ctrl.tracked is None and program.protocol == 'ramsey'
+
+    def test_no_checks_when_the_interval_is_zero(self):
+        ctrl = tracking_controller(check_interval_s=0.0)
+        assert all(ctrl.on_estimate(estimate(305.0, 0.02), t) is None
+                   for t in np.arange(1.5, 30.0, 0.5))
+        assert ctrl.checks == 0
+
+    @pytest.mark.parametrize('options', [
+        pytest.param({'check_interval_s': -1.0}, id='negative-interval'),
+        pytest.param({'check_s': 0.0}, id='zero-block'),
+        pytest.param({'check_stages': ()}, id='no-stage'),
+        pytest.param({'check_stages': (0, 99)}, id='beyond-the-ladder'),
+        pytest.param({'check_stages': (0.5,)}, id='not-an-integer'),
+        pytest.param({'check_stages': 'ab'}, id='a-string'),
+    ])
+    def test_bad_check_options_are_refused(self, options):
+        with pytest.raises(OptionError, match='check_'):
+            LoopConfig(target=target_d10(), **options)
+
+
 class TestLocalisation:
 
     def test_start_at_stage_zero_on_the_target_point(self):
@@ -312,6 +373,32 @@ class TestLocalisation:
         assert program.tau_s == ctrl.taus[-2]
         assert ctrl.on_estimate(estimate(304.6, 0.01, modes=3, main=0.9995), 4.0) is not None
         assert ctrl.state == 'tracking'
+
+    def test_modes_inside_one_window_of_a_longer_stage_advance_to_it(self):
+        # After a jump the widened posterior can hold several modes a few tenths of a
+        # kelvin apart (the replayed batches); the next stage, if its window holds the outer
+        # (99.9 %) interval, every mode, tells them apart: the ladder advances to it instead
+        # of waiting at stage 0 for main mode 0.99, one stage per decision (the short stages
+        # are those the filter's jump scan weighs). Without the outer interval it waits.
+        ctrl = LoopController(LoopConfig(target=target_d10()))
+        ctrl.start(0.0)
+        width3 = ctrl.width(ctrl.stage_at(3, 301.0))
+        est = dict(estimate(301.0, 0.3 * width3, modes=4, main=0.6),
+                   outer_low_k=301.0 - 0.3 * width3, outer_high_k=301.0 + 0.3 * width3)
+        for stage in (1, 2):
+            program = ctrl.on_estimate(est, float(stage))
+            assert ctrl.stage == stage and program.tau_s == ctrl.taus[stage]
+            low, high = ctrl.window(program)
+            assert low < est['outer_low_k'] and est['outer_high_k'] < high
+            assert 'all 4 modes fit stage' in ctrl.reason
+        # Stage 3's window does not hold it (lopsided at 301 K): stage 2 keeps running.
+        low, high = ctrl.window(ctrl.stage_at(3, 301.0))
+        assert not low < est['outer_low_k'] < est['outer_high_k'] < high
+        assert ctrl.on_estimate(est, 3.0) is None and ctrl.stage == 2
+        ctrl = LoopController(LoopConfig(target=target_d10()))
+        ctrl.start(0.0)
+        program = ctrl.on_estimate(estimate(301.0, 0.3 * width3, modes=4, main=0.6), 1.0)
+        assert ctrl.stage == 0 and program.tau_s == ctrl.taus[0]    # stage 0, recentred
 
     def test_a_restarted_estimators_inherited_alias_leaves_stage_0(self):
         # The ROS fault test: after the estimator's restart the posterior (the target's
@@ -567,10 +654,22 @@ class TestClosedLoop:
         first = states.index('tracking')
         assert rows[first][0] < 3.0                        # lab seconds to localise
         assert all(s == 'tracking' for s in states[first:])
-        # The ladder ran Ramsey stages of growing tau, then the d = 10 target.
-        stages = [p.tau_s for p in programs if p.protocol == 'ramsey']
+        # The ladder ran Ramsey stages of growing tau, then the d = 10 target, interrupted
+        # by check blocks (a short-tau stage every 2 s, then the target again).
+        first_target = next(i for i, p in enumerate(programs) if p.protocol == 'qsp')
+        stages = [p.tau_s for p in programs[:first_target]]
         assert len(set(stages)) >= 4 and stages == sorted(stages)
-        assert all(p.protocol == 'qsp' and p.depth == 10 for p in programs[len(stages):])
+        ctrl = LoopController(LoopConfig(target=target_d10()))
+        checks = {ctrl.taus[k] for k in ctrl.config.check_stages}
+        after = programs[first_target:]
+        assert all(p.protocol == 'qsp' and p.depth == 10 or p.protocol == 'ramsey'
+                   and p.tau_s in checks for p in after)
+        # Each check block is followed by the target.
+        assert all(b.protocol == 'qsp' for a, b in zip(after, after[1:])
+                   if a.protocol == 'ramsey')
+        tracked = HOLD_S + RAMP_S - rows[first][0]
+        # One block per check_interval_s (2 s) after the end of the last (0.2 s long).
+        assert abs(sum(p.protocol == 'ramsey' for p in after) - tracked / 2.2) <= 2
         # It began beyond one fringe of the target: the first target window misses 305 K.
         low, high = fringe_window_k(target_d10())
         assert not low <= START_K <= high
@@ -596,10 +695,13 @@ class TestClosedLoop:
         assert all(r[6] == 'tracking' for r in ramp)
         covered = np.mean([lo <= t <= hi for _, t, _, lo, hi, _, _ in ramp])
         assert covered > 0.9
-        # The working point followed: retuned programs spread along the ramp, all distinct.
-        points = [p.operating_temperature_k for p in programs if p.protocol == 'qsp']
+        # The working point followed: retuned programs spread along the ramp, all distinct
+        # (after a check block the target comes back unchanged unless a retune is due).
+        targets = [p for p in programs if p.protocol == 'qsp']
+        points = [p.operating_temperature_k for p in targets]
         assert max(points) > truths[-1] - 0.1 and len(points) > 30
-        assert len({p.content_hash() for p in programs}) == len(programs)
+        moves = [b for a, b in zip(targets, targets[1:]) if a.content_hash() != b.content_hash()]
+        assert len({p.content_hash() for p in moves}) == len(moves) > 30
 
 
 # ----------------------------------------------------------------------------- the design

@@ -230,7 +230,36 @@ class TestSimulateLoop:
     def test_the_filter_defaults_are_the_estimators(self):
         assert ESTIMATOR_DEFAULTS == {'prior_low_k': 295.0, 'prior_high_k': 315.0,
                                       'grid_points': 1024, 'drift_k2_per_s': 0.0,
-                                      'credible_level': 0.95, 'jump_batches': 2}
+                                      'credible_level': 0.95, 'jump_batches': 2,
+                                      'jump_scan_s': 2.0}
+
+
+class TestJumpsAfterLock:
+    """Steps far outside the target's window after the lock: the check blocks find them."""
+
+    @pytest.mark.parametrize('step_to_k, seed', [
+        pytest.param(309.0, 1, id='up-3.7K'), pytest.param(301.9, 6, id='down-3.4K'),
+        pytest.param(306.5, 21, id='up-1.2K')])
+    def test_the_loop_widens_relocalises_and_tracks_the_new_truth(self, step_to_k, seed):
+        # Found within one cycle of the check stages (0, 2, 4: a block per 2.2 s), then
+        # localised again and tracked.
+        run = simulate_loop(305.3, seed=seed, lab_s=11.0, step_at_s=3.0, step_to_k=step_to_k,
+                            record=True)
+        rows = run.rows
+        widened = rows['lab_end_s'][rows['widened'] > 0]
+        assert run.widened == 1 and run.relocalised == 1 and widened[0] > 3.0
+        assert widened[0] - 3.0 < 3 * 2.2 + 0.5
+        assert run.state == 'tracking' and run.alias_handovers == 0
+        final = run.final
+        assert abs(final['mean_k'] - step_to_k) < 5.0 * final['std_k'] + 1e-3
+
+    def test_without_check_blocks_the_jump_goes_unseen(self):
+        # What the check blocks are for: the target alone tracks the old fringe, wrongly
+        # sure (the estimate stays at +-mK near 305.3 K while the truth is 301.9 K).
+        run = simulate_loop(305.3, seed=6, lab_s=8.0, step_at_s=3.0, step_to_k=301.9,
+                            loop_options={'check_interval_s': 0.0})
+        assert run.widened == 0 and run.state == 'tracking'
+        assert abs(run.final['mean_k'] - 305.3) < 0.1 and run.final['std_k'] < 0.01
 
 
 class TestSimulateLoopErrors:

@@ -252,7 +252,7 @@ def test_a_cluster_cut_by_the_prior_does_not_inflate_the_grid():
 def test_a_seen_program_costs_no_propagation(monkeypatch):
     program = qsp_program(10_000)
     s = sensor(program, 3)
-    filt = TemperatureFilter(304.948, 305.137)
+    filt = TemperatureFilter(304.948, 305.137, jump_scan_s=0.0)    # the scan's own table off
     calls = []
     real = filter_module.response
     monkeypatch.setattr(filter_module, 'response',
@@ -408,9 +408,22 @@ def test_a_step_of_0p2_k_is_recovered_within_the_documented_batches():
 
 
 def test_without_the_jump_check_a_step_is_not_recovered():
-    inside, widened = step_run(0, jump_threshold=1e9)
+    inside, widened = step_run(0, jump_threshold=1e9, jump_scan_s=0.0)
     assert not any(widened)
     assert not any(inside[50 + RECOVERY_BATCHES:70])
+
+
+def test_the_scheduled_hypotheses_alone_find_the_step_and_its_time():
+    # The CUSUM off: the scheduled jump hypotheses (one every ~4 batches of 1e5 shots here)
+    # find the step; the jump's time is located, so the widened posterior holds no batch of
+    # the old temperature and covers the new truth as the CUSUM's does.
+    after = []
+    for seed in range(10):
+        inside, widened = step_run(seed, jump_threshold=1e9)
+        assert not any(widened[:50]), seed
+        assert any(widened[50:50 + 2 * RECOVERY_BATCHES]), seed
+        after.append(inside[50 + 2 * RECOVERY_BATCHES:])
+    assert np.mean(after) >= 0.9
 
 
 def test_the_log_evidence_of_the_batches_is_the_marginal_likelihood():
@@ -435,7 +448,8 @@ def false_suspicions(seed, **options):
     # every suspicion is false. Return (suspicions, widenings, largest log Bayes factor).
     program = STEP_PROGRAM.replace(shots=2000)
     s = sensor(program, [43, seed])
-    filt = TemperatureFilter(*STEP_PRIOR, jump_threshold=3.0, **options)
+    # The CUSUM's suspicions alone (the scan, whose factor is reported too, off).
+    filt = TemperatureFilter(*STEP_PRIOR, jump_threshold=3.0, jump_scan_s=0.0, **options)
     suspicions, widened, top, testing = 0, 0, -math.inf, False
     for _ in range(1500):
         report = filt.update(program, s.run().histogram)
@@ -599,3 +613,110 @@ def test_the_command_rejects_bad_input_with_one_line(tmp_path, content, args, ne
     assert proc.stdout == ''
     assert len(proc.stderr.splitlines()) == 1 and proc.stderr.startswith('error: ')
     assert needle in proc.stderr
+
+
+# ----------------------------------------------------------------------------- the scan
+#: A short-tau check program over the default prior [295, 315] K (the ladder's stage 0 and
+#: stage 2 of the sequencer's loop, 1000 shots) and a long one (its target's tau).
+SCAN_STAGES = tuple(optimize_readout_phase(ramsey(tau, operating_temperature_k=305.0)).program
+                    .replace(shots=1000) for tau in (12.9e-9, 51.6e-9))
+SCAN_LONG = optimize_readout_phase(ramsey(1e-6, operating_temperature_k=305.0)).program
+
+
+def narrow_filter(seed, truth_k=305.0, **options):
+    """Return a filter at the default prior narrowed by 1 us Ramsey batches, and a sensor."""
+    s = SimulatedSensor(make_trajectory('constant', temperature_k=truth_k),
+                        np.random.default_rng(seed))
+    filt = TemperatureFilter(295.0, 315.0, **options)
+    ladder = tuple(optimize_readout_phase(ramsey(tau, operating_temperature_k=truth_k)).program
+                   for tau in (206e-9, 413e-9))
+    for program in SCAN_STAGES + ladder + (SCAN_LONG,):
+        s.arm(program.replace(shots=20_000))
+        for _ in range(4):
+            batch = s.run()
+            filt.update(s.armed.program, batch.histogram, lab_time_end_s=batch.lab_end_s)
+    assert filt.summary().std_k < 0.05
+    return filt, s
+
+
+def test_the_scans_bayes_factor_is_the_marginal_likelihood_ratio():
+    # After a jump (305 -> 309 K, the CUSUM off) the scan's log Bayes factor of the
+    # hypothesis started at the first check batch is log of the prior-averaged likelihood of
+    # the check batches since, less the filter's log evidence of them (brute force on a fine
+    # grid), while no long-tau batch enters it.
+    filt, s = narrow_filter(3, jump_threshold=1e9, jump_log_bayes_factor=1e9)
+    s.trajectory = make_trajectory('constant', temperature_k=309.0)
+    histograms, evidence = [], 0.0
+    for block in range(3):
+        program = SCAN_STAGES[block % 2].replace(operating_temperature_k=305.0 + 1e-3 * block)
+        s.arm(program)
+        for _ in range(20):
+            batch = s.run()
+            report = filt.update(program, batch.histogram, lab_time_end_s=batch.lab_end_s)
+            histograms.append((program, batch.histogram))
+            evidence += report.log_evidence
+        s.arm(SCAN_LONG)                       # a long-tau batch: not taken by the scan
+        batch = s.run()
+        filt.update(SCAN_LONG, batch.histogram, lab_time_end_s=batch.lab_end_s)
+    x = np.linspace(295.0, 315.0, 200_001)
+    log_l = sum(log_likelihood(h, np.clip(response(p, x).z, -1.0, 1.0)) for p, h in histograms)
+    top = float(log_l.max())
+    brute = top + math.log(float(np.mean(np.exp(log_l - top)))) - evidence
+    assert brute > 10.0                        # the jump is plain
+    assert math.isclose(filt._scan_bayes, brute, abs_tol=0.02)
+
+
+def test_false_widenings_of_the_scan_stay_below_villes_bound():
+    # A constant truth; check blocks of 40 batches, each starting a hypothesis; the widening
+    # factor lowered to b = 2: each start may cross e^b with probability <= e^-b = 0.135
+    # (Ville), the count of widenings per start is bounded by it (binomial, 3 sd).
+    starts = 150
+    b = 2.0
+    filt, s = narrow_filter(5, jump_threshold=1e9, jump_log_bayes_factor=b)
+    widened = 0
+    for block in range(starts):
+        program = SCAN_STAGES[block % 2].replace(
+            operating_temperature_k=filt.summary().mean_k)
+        s.arm(program)
+        for _ in range(40):
+            batch = s.run()
+            widened += filt.update(program, batch.histogram,
+                                   lab_time_end_s=batch.lab_end_s).widened
+    bound = math.exp(-b) * starts
+    assert widened <= bound + 3.0 * math.sqrt(bound)
+
+
+def test_a_jump_far_outside_the_window_is_found_by_the_scan_alone():
+    # The CUSUM off: three check blocks after a 4 K jump widen the filter, and the widened
+    # posterior (the prior and the check batches since the jump) covers the new truth.
+    filt, s = narrow_filter(7, jump_threshold=1e9)
+    s.trajectory = make_trajectory('constant', temperature_k=301.0)
+    widened = []
+    for block in range(4):
+        s.arm(SCAN_LONG)
+        for _ in range(5):
+            batch = s.run()
+            widened.append(filt.update(SCAN_LONG, batch.histogram,
+                                       lab_time_end_s=batch.lab_end_s).widened)
+        program = SCAN_STAGES[block % 2].replace(operating_temperature_k=305.0 + 1e-3 * block)
+        s.arm(program)
+        for _ in range(80):
+            batch = s.run()
+            widened.append(filt.update(program, batch.histogram,
+                                       lab_time_end_s=batch.lab_end_s).widened)
+    assert sum(widened) == 1
+    summary = filt.summary()
+    assert summary.credible_low_k <= 301.0 <= summary.credible_high_k
+    assert summary.std_k > 0.05                # honest: only the check batches since
+
+
+def test_the_scan_can_be_turned_off():
+    with pytest.raises(OptionError, match='jump_scan_s'):
+        TemperatureFilter(jump_scan_s=-1.0)
+    filt, s = narrow_filter(7, jump_threshold=1e9, jump_scan_s=0.0)
+    s.trajectory = make_trajectory('constant', temperature_k=301.0)
+    s.arm(SCAN_STAGES[0])
+    for _ in range(200):
+        batch = s.run()
+        assert not filt.update(SCAN_STAGES[0], batch.histogram,
+                               lab_time_end_s=batch.lab_end_s).widened

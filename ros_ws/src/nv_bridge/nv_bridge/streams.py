@@ -59,6 +59,10 @@ ESTIMATOR_SETTINGS: Dict[str, Setting] = {
     'jump_batches': Setting(2, 'Consecutive batches flagged by the predictive check that '
                             'make a suspected jump (a Bayes factor of the jump model then '
                             'decides whether the filter widens back to its prior).', (1, 1000)),
+    'jump_scan_s': Setting(
+        2.0, 'Longest lab time between two starts of the scheduled jump hypotheses, which '
+        'weigh the short-tau (check) batches for a jump far outside the fringe window [s] '
+        '(0: none).', (0.0, 3600.0)),
     'publish_period_s': Setting(
         0.0, 'Least lab time between two publications of estimate, temperature and fisher '
         '[s] (0: every batch).', (0.0, 1e6)),
@@ -67,7 +71,7 @@ ESTIMATOR_SETTINGS: Dict[str, Setting] = {
 FILTER_DEFAULTS: Dict[str, Any] = {name: s.default for name, s in ESTIMATOR_SETTINGS.items()}
 #: The settings of the filter itself: a change of one starts a new filter from its prior.
 FILTER_PARAMETERS = ('prior_low_k', 'prior_high_k', 'grid_points', 'drift_k2_per_s',
-                     'credible_level', 'jump_batches')
+                     'credible_level', 'jump_batches', 'jump_scan_s')
 
 
 class BatchRejected(FieldError):
@@ -99,7 +103,7 @@ def build_filter(values: Mapping[str, Any]) -> TemperatureFilter:
     return TemperatureFilter(
         values['prior_low_k'], values['prior_high_k'], grid_points=values['grid_points'],
         drift_k2_per_s=values['drift_k2_per_s'], credible_level=values['credible_level'],
-        jump_batches=values['jump_batches'])
+        jump_batches=values['jump_batches'], jump_scan_s=values['jump_scan_s'])
 
 
 class StreamTracker:

@@ -48,7 +48,8 @@ Parameters (``--help`` lists them with their ranges): the target program (``prot
 ``auto``/``ramsey``/``qsp``/``spin_echo``/``cpmg``, ``depth``, ``tau_s`` or ``t_over_t2star``
 (0: the library's default), ``t_p_s``, ``t_init_s``, ``t_read_s``, ``t_dead_s``, ``t_dose_s``,
 ``shots``, ``operating_temperature_k``), the loop (``closed_loop``, ``localise``,
-``retune_fraction``, ``min_retune_interval_s``, ``search_low_k``, ``search_high_k``), and the
+``retune_fraction``, ``min_retune_interval_s``, ``check_interval_s``, ``search_low_k``,
+``search_high_k``), and the
 backend's limits the sequencer respects (``max_depth``, ``optical_duty_max``,
 ``microwave_duty_max``, ``min_tau_s``: the shortest tau a hardware backend plays, against
 which the localisation ladder is checked). Every change is validated by building the program
@@ -123,6 +124,10 @@ PARAMETERS = {
                                      'of the fringe width.', (0.01, 1.0)),
     'min_retune_interval_s': ParameterSpec(0.2, 'Least wall time between two new programs [s].',
                                            (0.0, 3600.0)),
+    'check_interval_s': ParameterSpec(
+        2.0, 'While tracking, run a check block (a short-tau Ramsey for min_retune_interval_s, '
+        'then the target again) every this many seconds, so that the estimator can see a jump '
+        'far outside the fringe window (0: never).', (0.0, 3600.0)),
     'search_low_k': ParameterSpec(295.0, 'Low end of the localisation range [K] (the '
                                   "estimator's prior).", (200.0, 400.0)),
     'search_high_k': ParameterSpec(315.0, 'High end of the localisation range [K].',
@@ -203,6 +208,7 @@ def loop_config(values: Dict[str, Any], target: PulseProgram) -> LoopConfig:
     try:
         return LoopConfig(target, retune_fraction=values['retune_fraction'],
                           min_retune_interval_s=values['min_retune_interval_s'],
+                          check_interval_s=values['check_interval_s'],
                           search_low_k=values['search_low_k'],
                           search_high_k=values['search_high_k'],
                           min_tau_s=values['min_tau_s'])

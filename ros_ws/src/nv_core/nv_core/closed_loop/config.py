@@ -178,6 +178,15 @@ class LoopConfig:
     design_horizon_s
         Lab time [s] over which a candidate's information is counted (its batches until the
         next decision); ``None``: ``min_retune_interval_s``.
+    check_interval_s, check_s, check_stages
+        While tracking, every ``check_interval_s`` [s] (0: never) run a **check block**
+        for ``check_s`` [s] (``None``: ``min_retune_interval_s``): the ladder stage
+        ``check_stages[i]`` (cycled; default (0, 2, 4): windows of ~22, 5 and 1 K at 305
+        K) centred at the estimate, then the target again. Far outside its fringe window
+        the target's response hardly depends on T, so the filter cannot see a jump there
+        from the target's batches alone (see the controller's docstring). The filter's
+        scan takes stages whose phase changes by at most 10 pi over the prior (0-4 at the
+        defaults).
     params
         Sensor parameters (resonance, readout phase, fringe windows).
 
@@ -205,6 +214,9 @@ class LoopConfig:
     handover_alias_probability: float = 1e-3
     localisation: str = 'ladder'
     design_horizon_s: Optional[float] = None
+    check_interval_s: float = 2.0
+    check_s: Optional[float] = None
+    check_stages: Tuple[int, ...] = (0, 2, 4)
     params: NVParameters = DEFAULT_PARAMETERS
 
     def __post_init__(self) -> None:
@@ -235,6 +247,7 @@ class LoopConfig:
             'search_low_k': lambda v: v > 0.0,
             'search_high_k': lambda v: v > 0.0,
             'min_tau_s': lambda v: v >= 0.0,
+            'check_interval_s': lambda v: v >= 0.0,
         }
         for name, ok in checks.items():
             value = _number(name, getattr(self, name))
@@ -262,6 +275,23 @@ class LoopConfig:
             if not value >= 0.0:
                 raise OptionError(f'design_horizon_s: expected >= 0 s, got {value!r}')
             object.__setattr__(self, 'design_horizon_s', value)
+        if self.check_s is not None:
+            value = _number('check_s', self.check_s)
+            if not value > 0.0:
+                raise OptionError(f'check_s: expected > 0 s, got {value!r}')
+            object.__setattr__(self, 'check_s', value)
+        stages = self.check_stages
+        if isinstance(stages, (str, bytes)) or not hasattr(stages, '__iter__'):
+            raise OptionError(f'check_stages: expected a sequence of ladder stages, got '
+                              f'{stages!r}')
+        stages = tuple(stages)
+        count = len(self.taus())
+        if not stages or not all(
+                isinstance(k, numbers.Integral) and not isinstance(k, bool) and 0 <= k < count
+                for k in stages):
+            raise OptionError(f'check_stages: expected ladder stages in [0, {count - 1}], '
+                              f'got {self.check_stages!r}')
+        object.__setattr__(self, 'check_stages', tuple(int(k) for k in stages))
         if self.stage_shots is not None and (
                 isinstance(self.stage_shots, bool)
                 or not isinstance(self.stage_shots, numbers.Integral) or self.stage_shots < 1):
@@ -299,6 +329,10 @@ class LoopConfig:
         ladder = self.taus()
         mids = [math.sqrt(a * b) for a, b in zip(ladder, ladder[1:])]
         return tuple(sorted(ladder + tuple(mids)))
+
+    def check_block_s(self) -> float:
+        """Return the length of a check block [s] (``check_s``, or the rate limit)."""
+        return self.min_retune_interval_s if self.check_s is None else self.check_s
 
     def horizon_s(self) -> float:
         """Return the design's horizon [s] (``design_horizon_s``, or the rate limit)."""

@@ -37,6 +37,26 @@ With the target program centred at T_0 and the estimate's posterior mean m:
   (m itself once the window at m holds the estimate's reach; until then, after a hand-over
   off the mean, the running point is kept, and looked at again one interval later).
 
+Check blocks (state ``tracking``)
+---------------------------------
+The target sees only its own fringe: far outside its window W (0.13 K for the sequencer's
+``auto`` target at 305 K) its response hardly depends on T, and a jump of the temperature
+by more than a few W moves each 1000-shot batch's predictive z by less than ~0.5 (often by
+~0), which neither the CUSUM (slack 0.5) nor any detector of a useful false-alarm rate can
+see from the target's batches alone (measured: a step from 305.3 to 301 or 314.5 K went
+unseen for minutes, the estimate staying on the old fringe at +-2 mK). So every
+``check_interval_s`` (2 s) the controller runs a **check block** of ``check_s`` (the rate
+limit, 0.2 s) on a short-tau ladder stage (``check_stages``, cycled: stage 0, whose window
+spans the search range, stage 2 and stage 4, windows of ~5 and ~1 K at 305 K: together
+they leave few jumps that none of them sees) centred at the estimate, then returns to the
+target (retuned if the estimate moved meanwhile). The block's batches go into the filter
+like any other; under no jump they agree with the posterior, after a jump they move z by
+up to ~0.9 per batch over ~80 batches, and the filter's scheduled jump hypotheses
+(:mod:`nv_core.inference.jump`) find the jump and widen. The checks take 0.2 s of every
+~2.2 s of tracking (9 % of the lab time, ~5 % of the sensitivity eta). While a block runs
+the target stays the program the lost-lock and retune rules look at; a lost lock ends the
+block.
+
 Lost lock
 ---------
 Tracking hands over to localisation when the estimate says the posterior is no longer inside
@@ -101,7 +121,12 @@ interval:
       or a restarted estimator: an alias of the target), and stage 0, the least
       informative, would take tens of seconds to remove it (seen: a restarted estimator's
       posterior at 0.99 kept the loop on stage 0);
-   b. **step down**: else, if the posterior is not unimodal at a stage k > 0, go to stage
+   a'. **advance with several modes**: else, if not unimodal and the next stage's window
+      (centred at the estimate) holds the estimate's outer interval, every mode, and the
+      credible width is below ``advance_fraction`` of it, go to that stage (one at a time:
+      see :meth:`_fitting_stage`);
+   b. **step down**: else, if the posterior is not unimodal at a stage k > 0 whose window
+      does not hold the outer interval, go to stage
       k - 1 (twice the window and the fringe period: a mode one period of stage k away sits
       half a period of stage k - 1 away, where z has the other sign), centred at the
       estimate; the ladder climbs again once the posterior is unimodal. Without it the
@@ -232,6 +257,13 @@ class LoopController:
         self.retunes = 0
         self.handovers = 0
         self.lost_locks = 0
+        #: The target program being tracked (None outside tracking), the check blocks run,
+        #: whether one runs now, since when, and when the last one ended (or tracking began).
+        self.tracked: Optional[PulseProgram] = None
+        self.checks = 0
+        self.checking = False
+        self._check_since_s = 0.0
+        self._check_end_s = 0.0
         self._last_change_s: Optional[float] = None
         self._windows: Dict[str, Tuple[float, float]] = {}
 
@@ -290,6 +322,7 @@ class LoopController:
         now = _number('now_s', now_s)
         self.retunes = 0
         self._last_change_s = None
+        self.tracked, self.checking = None, False
         if estimate is None:
             self.state, self.stage = 'localising', 0
             self.program = self.stage_at(0, self.config.target.operating_temperature_k)
@@ -310,8 +343,9 @@ class LoopController:
         """
         now = _number('now_s', now_s)
         self.retunes = 0
-        self.state, self.stage = 'tracking', None
+        self.state, self.stage, self.checking = 'tracking', None, False
         self.program = self.target_at(self.config.target.operating_temperature_k)
+        self.tracked, self._check_end_s = self.program, now
         self.reason = (f'start: on the target at {self.program.operating_temperature_k:.4f} K '
                        '(no localisation)')
         self._last_change_s = now
@@ -357,7 +391,7 @@ class LoopController:
     def _track(self, est: Dict[str, float], now: float,
                post: Optional[Tuple[np.ndarray, np.ndarray]]) -> Optional[PulseProgram]:
         cfg = self.config
-        prog = self.program
+        prog = self.tracked
         low, high = self.window(prog)
         width = high - low
         credible = est['credible_high_k'] - est['credible_low_k']
@@ -373,12 +407,15 @@ class LoopController:
             lost = f'estimate {mean:.4f} K outside the fringe window [{low:.4f}, {high:.4f}] K'
         if lost is not None:
             self.lost_locks += 1
+            self.tracked, self.checking = None, False
             self._localise(est, f'lost lock ({lost})', post)
             self.retunes += 1
             self._last_change_s = now
             return self.program
         offset = mean - prog.operating_temperature_k
         threshold = cfg.retune_fraction * width
+        if self.checking or self._check_due(now):
+            return self._check(est, now, offset, threshold)
         if abs(offset) <= threshold:
             self.reason = (f'tracking: offset {offset:+.4g} K within {threshold:.4g} K')
             return None
@@ -397,25 +434,80 @@ class LoopController:
                            f'{prog.operating_temperature_k:.4f} K kept (its window holds '
                            'the credible interval, the one at the mean would not)')
             return None
+        self.tracked = new
         return self._publish(new, now, f'retune: offset {offset:+.4g} K > {threshold:.4g} K '
                              f'({cfg.retune_fraction} x window {width:.4g} K); working point '
                              f'{prog.operating_temperature_k:.4f} -> '
                              f'{new.operating_temperature_k:.4f} K')
 
-    def _fitting_stage(self, est: Dict[str, float],
-                       above: int) -> Optional[Tuple[int, PulseProgram]]:
+    def _holds_modes(self, est: Dict[str, float], program: PulseProgram) -> bool:
+        # Whether the window of ``program`` holds the estimate's outer (99.9 %) interval,
+        # every mode (False without it): the stage tells them apart, no need to step down.
+        low, high = self.window(program)
+        return (est['outer_low_k'] <= est['credible_low_k']
+                and est['credible_high_k'] <= est['outer_high_k']
+                and low < est['outer_low_k'] and est['outer_high_k'] < high)
+
+    def _check_due(self, now: float) -> bool:
+        interval = self.config.check_interval_s
+        return interval > 0.0 and self._rate_ok(now) and (
+            now - self._check_end_s >= interval or now < self._check_end_s)
+
+    def _check(self, est: Dict[str, float], now: float, offset: float,
+               threshold: float) -> Optional[PulseProgram]:
+        # Start a check block, keep it running, or end it with the target (retuned at the
+        # working point if the estimate moved beyond the threshold meanwhile).
+        cfg = self.config
+        if not self.checking:
+            stages = cfg.check_stages
+            stage = stages[self.checks % len(stages)]
+            self.checks += 1
+            self.checking, self._check_since_s = True, now
+            check = self.stage_at(stage, est['mean_k'])
+            return self._publish(check, now, f'check: stage {stage} (Ramsey tau '
+                                 f'{self.taus[stage]:.3g} s, window {self.width(check):.4g} '
+                                 f'K) at {check.operating_temperature_k:.4f} K for '
+                                 f'{cfg.check_block_s():.3g} s')
+        ran = now - self._check_since_s
+        if 0.0 <= ran < cfg.check_block_s() or not self._rate_ok(now):
+            self.reason = f'tracking: check block running ({ran:.3g} s)'
+            return None
+        self.checking, self._check_end_s = False, now
+        target = self.tracked
+        if abs(offset) > threshold:
+            new, _ = self.working_point(est)
+            if abs(new.operating_temperature_k - target.operating_temperature_k) > threshold:
+                target = new
+        self.tracked = target
+        return self._publish(target, now, f'check done: back to the target at '
+                             f'{target.operating_temperature_k:.4f} K (offset {offset:+.4g} K)')
+
+    def _fitting_stage(self, est: Dict[str, float], above: int, *,
+                       modes: bool = False) -> Optional[Tuple[int, PulseProgram]]:
         # The longest stage > above whose window (centred at the estimate) the credible
         # interval fits into (width < advance_fraction x W); windows shrink with the stage.
         # The window must also hold the interval: far from T_c a stage's window is lopsided
         # about its centre (at 296.6 K stage 6's spans [T - 20, T + 2.1] K), and a stage
-        # whose window misses part of the posterior makes an alias of its own there.
+        # whose window misses part of the posterior makes an alias of its own there. With
+        # ``modes`` (a posterior of several modes) only the next stage, and its window must
+        # hold the estimate's outer (99.9 %) interval, every mode: the stage's response is
+        # monotonic over its window, so it tells the modes apart (an estimate without the
+        # outer interval: None). One stage at a time: a posterior that kept batches of the
+        # old temperature after an unseen jump (its modes the target's aliases, 0.1 K apart)
+        # would fit the last stage at once, and only the short stages, whose batches the
+        # filter's jump scan weighs, show it wrong (seen: alias hand-overs in 3 of 48 runs
+        # of bench/bench_jump_steps.py when any stage could be skipped to).
         credible = est['credible_high_k'] - est['credible_low_k']
+        if modes and not (est['outer_low_k'] <= est['credible_low_k']
+                          and est['credible_high_k'] <= est['outer_high_k']):
+            return None           # no outer interval (False for NaN): the modes' reach unknown
+        held = self._reach(est) if modes else (est['credible_low_k'], est['credible_high_k'])
         found = None
-        for k in range(above + 1, len(self.taus)):
+        for k in range(above + 1, min(above + 2, len(self.taus)) if modes else len(self.taus)):
             prog = self.stage_at(k, est['mean_k'])
             low, high = self.window(prog)
             if (credible < self.config.advance_fraction * (high - low)
-                    and low < est['credible_low_k'] and est['credible_high_k'] < high):
+                    and low < held[0] and held[1] < high):
                 found = (k, prog)
             else:
                 break
@@ -588,6 +680,7 @@ class LoopController:
             if fits and alias <= cfg.handover_alias_probability:
                 self.state, self.stage = 'tracking', None
                 self.handovers += 1
+                self.tracked, self.checking, self._check_end_s = target, False, now
                 return self._publish(
                     target, now, f'fringe localised: credible width {credible:.4g} K < '
                     f'{cfg.handover_fraction} x target window {w_target:.4g} K'
@@ -599,17 +692,21 @@ class LoopController:
                 self.reason = f'localising: keeping the running program ({text})'
                 return None
             return self._publish(prog, now, f'localising: {text}')
+        found = None
         if unimodal or (self.stage == 0 and est['main_mode_probability']
                         >= cfg.first_stage_advance_probability):
             found = self._fitting_stage(est, self.stage)
-            if found is not None:
-                k, prog = found
-                self.stage = k
-                return self._publish(
-                    prog, now, f'localising: credible width {credible:.4g} K fits stage {k} '
-                    f'(Ramsey tau {self.taus[k]:.3g} s, window {self.width(prog):.4g} K) at '
-                    f'{prog.operating_temperature_k:.4f} K')
-        elif self.stage > 0:
+        if found is None and not unimodal:
+            found = self._fitting_stage(est, self.stage, modes=True)
+        if found is not None:
+            k, prog = found
+            self.stage = k
+            return self._publish(
+                prog, now, f'localising: credible width {credible:.4g} K'
+                + ('' if unimodal else f' and all {int(est["modes"])} modes')
+                + f' fit stage {k} (Ramsey tau {self.taus[k]:.3g} s, window '
+                f'{self.width(prog):.4g} K) at {prog.operating_temperature_k:.4f} K')
+        if not unimodal and self.stage > 0 and not self._holds_modes(est, self.program):
             self.stage -= 1
             prog = self.stage_at(self.stage, est['mean_k'])
             return self._publish(

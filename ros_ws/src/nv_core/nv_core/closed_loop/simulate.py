@@ -34,13 +34,14 @@ what the three nodes do with it, in their order, with no ROS and no wall clock:
 
 The defaults are the nodes' defaults: the estimator's filter (:data:`ESTIMATOR_DEFAULTS`:
 prior [295, 315] K, 1024 grid points, no drift, 95 % credible level, jump after 2 flagged
-batches), the sequencer's target (``protocol`` ``auto``, :func:`default_target`: the largest
-information rate for the overhead, 50 ns pulses, no dose floor, 1000 shots, working point
-305 K) and its loop (:class:`~nv_core.closed_loop.LoopConfig` of that target: the defaults of
-the node's ``loop_config``), and the simulated backend's (:class:`BackendLimits
-<nv_core.simulation.BackendLimits>` with its program rate on the lab clock, no
-imperfections, a constant or stepped true temperature). The sensor draws every random number
-from ``numpy.random.default_rng(seed)``.
+batches, a scheduled jump hypothesis at least every 2 s), the sequencer's target
+(``protocol`` ``auto``, :func:`default_target`: the largest information rate for the
+overhead, 50 ns pulses, no dose floor, 1000 shots, working point 305 K) and its loop
+(:class:`~nv_core.closed_loop.LoopConfig` of that target: the defaults of the node's
+``loop_config``, a check block every 2 s while tracking), and the simulated backend's
+(:class:`BackendLimits <nv_core.simulation.BackendLimits>` with its program rate on the lab
+clock, no imperfections, a constant or stepped true temperature). The sensor draws every
+random number from ``numpy.random.default_rng(seed)``.
 
 What a run counts (:class:`LoopRun`)
 ------------------------------------
@@ -87,7 +88,7 @@ __all__ = ['ALIAS_SECOND_MODE', 'default_target', 'DEFAULT_LAB_S', 'ESTIMATOR_DE
 #: keeps them equal).
 ESTIMATOR_DEFAULTS: Dict[str, Any] = {
     'prior_low_k': 295.0, 'prior_high_k': 315.0, 'grid_points': DEFAULT_GRID_POINTS,
-    'drift_k2_per_s': 0.0, 'credible_level': 0.95, 'jump_batches': 2}
+    'drift_k2_per_s': 0.0, 'credible_level': 0.95, 'jump_batches': 2, 'jump_scan_s': 2.0}
 #: Lab time of a run by default [s].
 DEFAULT_LAB_S = 10.0
 #: Probability outside the main mode above which a hand-over is an alias hand-over.

@@ -59,7 +59,9 @@ from nv_core.inference.drift import (diffuse, faded_information, FISHER_MEMO_SIZ
                                      FISHER_REFRESH_SD, recommended_drift_k2_per_s)
 from nv_core.inference.grid import (cell_masses, Cluster, find_clusters, Grid, ideal_layout,
                                     interpolate, LOG_TAIL, too_coarse, touches_edge)
-from nv_core.inference.jump import DEFAULT_LOG_BAYES_FACTOR, JumpCheck, predictive_z
+from nv_core.inference.jump import (DEFAULT_JUMP_SCAN_S, DEFAULT_LOG_BAYES_FACTOR, JumpCheck,
+                                    JumpScan, predictive_z, SCAN_MAX_PHASE_RAD,
+                                    SCAN_MAX_SD_FRACTION)
 from nv_core.inference.summary import (count_modes, mode, OUTER_LEVEL, PosteriorSummary,
                                        quantile)
 from nv_core.parameters import DEFAULT_PARAMETERS, NVParameters
@@ -67,6 +69,7 @@ from nv_core.photons import (fisher_photon_exact, log_count_probabilities, mean_
                              photon_cutoff, validate_histogram)
 from nv_core.programs import PulseProgram
 from nv_core.response import response
+from nv_core.transduction import qubit_frequency_rad_s
 
 __all__ = ['DEFAULT_GRID_POINTS', 'PosteriorSummary',
            'recommended_drift_k2_per_s', 'TemperatureFilter', 'UpdateReport']
@@ -93,7 +96,8 @@ class UpdateReport:
     cache_hit: bool
     #: The batch's log evidence log p(h | earlier batches) under the filter before it.
     log_evidence: float = math.nan
-    #: log Bayes factor of the jump hypothesis after this batch (nan: none under test).
+    #: log Bayes factor of the jump hypothesis after this batch (nan: none under test);
+    #: the largest of the suspected jump's and the scheduled ones'.
     jump_log_bayes_factor: float = math.nan
 
 
@@ -127,6 +131,10 @@ class TemperatureFilter:
     jump_log_bayes_factor
         log Bayes factor b of the jump model over the no-jump model at which the filter
         widens: at most e^-b false widenings per batch (default ln 10^8).
+    jump_scan_s
+        Lab time [s] between the starts of the scheduled jump hypotheses, which find the
+        jumps the CUSUM cannot see (far outside the running program's fringe window;
+        :mod:`nv_core.inference.jump`); 0: none.
 
     """
 
@@ -135,7 +143,8 @@ class TemperatureFilter:
                  credible_level: float = 0.95, params: NVParameters = DEFAULT_PARAMETERS,
                  jump_threshold: float = 10.0, jump_slack: float = 0.5,
                  jump_batches: int = 2,
-                 jump_log_bayes_factor: float = DEFAULT_LOG_BAYES_FACTOR) -> None:
+                 jump_log_bayes_factor: float = DEFAULT_LOG_BAYES_FACTOR,
+                 jump_scan_s: float = DEFAULT_JUMP_SCAN_S) -> None:
         low = _real('prior_low_k', prior_low_k)
         high = _real('prior_high_k', prior_high_k)
         if not 0.0 < low < high:
@@ -164,6 +173,10 @@ class TemperatureFilter:
         bayes = _real('jump_log_bayes_factor', jump_log_bayes_factor)
         if bayes < 0.0:
             raise OptionError(f'jump_log_bayes_factor: expected >= 0, got {bayes!r}')
+        scan = _real('jump_scan_s', jump_scan_s)
+        if scan < 0.0:
+            raise OptionError(f'jump_scan_s: expected >= 0 (0: no scheduled jump hypotheses), '
+                              f'got {scan!r}')
         self.prior_low_k, self.prior_high_k = low, high
         self.grid_points = int(grid_points)
         self.drift_k2_per_s = drift
@@ -172,7 +185,16 @@ class TemperatureFilter:
         self.jump_threshold, self.jump_slack = threshold, slack
         self.jump_batches = int(jump_batches)
         self.jump_log_bayes_factor = bayes
+        self.jump_scan_s = scan
         self._k_cut = photon_cutoff(params)
+        omega = qubit_frequency_rad_s(np.linspace(low, high, 1001), params)
+        #: The range of omega_q over the prior [rad/s], and per program whether the
+        #: scheduled jump hypotheses take its batches.
+        self._omega_span = float(omega.max() - omega.min())
+        self._scan_memo: Dict[str, bool] = {}
+        #: The scan's fixed grid over the prior and its likelihood tables (per program).
+        self._scan_grid = Grid([(low, high)], self.grid_points)
+        self._scan_tables: Dict[str, _Table] = {}
         #: Per program (content hash): (temperature [K], photon Fisher information per shot).
         self._fisher_memo: 'OrderedDict[str, Tuple[float, float]]' = OrderedDict()
         self.reset()
@@ -188,10 +210,19 @@ class TemperatureFilter:
         self._last_end: Optional[float] = None
         self._programs: Dict[str, Tuple[PulseProgram, int]] = {}
         self._drift_information = 0.0
+        #: Without drift: [mean [K], {program hash: Fisher per shot at that mean}, the sum J]
+        #: of the last exact evaluation, and the shots per program added since.
+        self._fisher_cache: Optional[List] = None
+        self._fisher_new: Dict[str, int] = {}
         self._last_hash = ''
         self._jumps = JumpCheck(self.jump_threshold, self.jump_slack, self.jump_batches)
         #: The jump hypothesis under test: (its filter, the CUSUM side, log Bayes factor).
         self._hypothesis: Optional[Tuple['TemperatureFilter', int, float]] = None
+        #: The scheduled jump hypotheses, their largest log Bayes factor, and the program
+        #: (hash) and lab time of the scan's last batch and last start.
+        self._scan_state = JumpScan(self._scan_grid.x.size)
+        self._scan_bayes = math.nan
+        self._scan_last: Optional[Tuple[str, float]] = None
         self._summary: Optional[PosteriorSummary] = None
 
     def _set_grid(self, grid: Grid, log_p: np.ndarray) -> None:
@@ -294,9 +325,13 @@ class TemperatureFilter:
         flagged, suspected = self._jumps.step(z_score, log_evidence, batch)
         regridded = self._maybe_regrid() or regridded
         bayes = self._test_jump(suspected, batch, log_evidence)
-        widened = bayes >= self.jump_log_bayes_factor
+        tested = [(value, hypothesis) for value, hypothesis in (
+            (bayes, None if self._hypothesis is None else self._hypothesis[0]),
+            self._scan(batch, log_evidence)[::-1]) if not math.isnan(value)]
+        bayes, chosen = max(tested, key=lambda item: item[0]) if tested else (math.nan, None)
+        widened = bayes >= self.jump_log_bayes_factor                   # False for nan
         if widened:
-            self._adopt_hypothesis()
+            self._adopt(chosen)
             regridded = True
         return UpdateReport(shots=shots, predictive_z=z_score, flagged=flagged,
                             widened=widened, regridded=regridded, cache_hit=hit,
@@ -319,6 +354,7 @@ class TemperatureFilter:
         key = program.content_hash()
         old = self._programs.get(key, (program, 0))[1]
         self._programs[key] = (program, old + shots)
+        self._fisher_new[key] = self._fisher_new.get(key, 0) + shots
         if self.drift_k2_per_s > 0.0:
             info = faded_information(self._drift_information, self.drift_k2_per_s, dt)
             self._drift_information = info + shots * self._fisher_per_shot(program, key)
@@ -452,6 +488,66 @@ class TemperatureFilter:
                                 bayes + hypothesis._ingest(batch) - log_evidence)
         return self._hypothesis[2]
 
+    def _scan(self, batch: Tuple[PulseProgram, np.ndarray, float, float],
+              log_evidence: float) -> Tuple[Optional['TemperatureFilter'], float]:
+        # The scheduled jump hypotheses (:class:`~nv_core.inference.jump.JumpScan`): they
+        # take the batches of short-tau programs (:meth:`_scan_takes`); while the posterior
+        # is narrow a hypothesis starts at such a batch when its program differs from the
+        # one before (a check block begins) or jump_scan_s of lab time have passed since the
+        # last start. Return the hypothesis to adopt (a filter from the prior that replayed
+        # the scan's batches since the start of the largest log Bayes factor, once that
+        # reaches the widening factor) and that factor (None, nan: none under test).
+        program, h, _, end = batch
+        if self.jump_scan_s <= 0.0 or not self._scan_takes(program):
+            return None, self._scan_bayes
+        key = program.content_hash()
+        last = self._scan_last
+        start = (last is None or key != last[0] or end - last[1] >= self.jump_scan_s
+                 or end < last[1]) and self._narrow()
+        if start or last is None or key != last[0]:
+            self._scan_last = (key, end if start or last is None else last[1])
+        bayes, _ = self._scan_state.add(self._scan_likelihood(program, h), log_evidence,
+                                        batch, start)
+        self._scan_bayes = bayes
+        if not bayes >= self.jump_log_bayes_factor:
+            return None, bayes
+        hypothesis = self._fresh()
+        for item in self._scan_state.locate(lambda item: self._scan_likelihood(*item[:2])):
+            hypothesis._ingest(item)
+        return hypothesis, bayes
+
+    def _scan_likelihood(self, program: PulseProgram, h: np.ndarray) -> np.ndarray:
+        # The batch's log-likelihood on the scan's grid (tables cached per program).
+        key = program.content_hash()
+        table = self._scan_tables.get(key)
+        if table is None or table.log_p.shape[0] < h.size:
+            table, _ = self._table(program, h.size - 1, self._scan_grid)
+            if len(self._scan_tables) >= CACHE_PROGRAMS:
+                self._scan_tables.pop(next(iter(self._scan_tables)))
+            self._scan_tables[key] = table
+        return self._log_likelihood(h, table)
+
+    def _scan_takes(self, program: PulseProgram) -> bool:
+        # Whether the scheduled hypotheses take the batches of ``program``: those whose
+        # phase d tau (omega_q(T) - omega_q(T')) changes by at most SCAN_MAX_PHASE_RAD over
+        # the prior (short-tau Ramsey: the check blocks, the first localisation stages).
+        key = program.content_hash()
+        takes = self._scan_memo.get(key)
+        if takes is None:
+            takes = program.interrogation_time_s * self._omega_span <= SCAN_MAX_PHASE_RAD
+            if len(self._scan_memo) >= CACHE_PROGRAMS:
+                self._scan_memo.pop(next(iter(self._scan_memo)))
+            self._scan_memo[key] = takes
+        return takes
+
+    def _narrow(self) -> bool:
+        # Whether the posterior sd is below SCAN_MAX_SD_FRACTION of the prior's width.
+        m = self._mass()
+        x = self._grid.x
+        mean = float(np.dot(m, x))
+        var = float(np.dot(m, (x - mean) ** 2))
+        return var < (SCAN_MAX_SD_FRACTION * (self.prior_high_k - self.prior_low_k)) ** 2
+
     def _fresh(self) -> 'TemperatureFilter':
         # A filter at the prior with this one's settings (and its memo of Fisher values).
         fresh = TemperatureFilter(
@@ -459,14 +555,15 @@ class TemperatureFilter:
             drift_k2_per_s=self.drift_k2_per_s, credible_level=self.credible_level,
             params=self.params, jump_threshold=self.jump_threshold,
             jump_slack=self.jump_slack, jump_batches=self.jump_batches,
-            jump_log_bayes_factor=self.jump_log_bayes_factor)
+            jump_log_bayes_factor=self.jump_log_bayes_factor, jump_scan_s=self.jump_scan_s)
         fresh._fisher_memo = self._fisher_memo
+        fresh._scan_memo = self._scan_memo
+        fresh._scan_grid, fresh._scan_tables = self._scan_grid, self._scan_tables
         return fresh
 
-    def _adopt_hypothesis(self) -> None:
+    def _adopt(self, hypothesis: 'TemperatureFilter') -> None:
         # Widen: the jump hypothesis's posterior (the prior and the batches since the jump)
-        # becomes the filter's, with a new jump check.
-        hypothesis = self._hypothesis[0]
+        # becomes the filter's, with a new jump check and no scheduled hypotheses.
         self.__dict__.update(hypothesis.__dict__)
         self._summary = None
 
@@ -489,11 +586,7 @@ class TemperatureFilter:
         if self.drift_k2_per_s > 0.0:
             fisher = self._drift_information
         else:
-            fisher = 0.0
-            for program, shots in self._programs.values():
-                res = response(program, mean, self.params)
-                fisher += shots * float(fisher_photon_exact(np.clip(res.z, -1.0, 1.0),
-                                                            res.dz_dt_per_k, self.params))
+            fisher = self._static_fisher(mean, math.sqrt(var))
         crv = 1.0 / fisher if fisher > 0.0 else math.inf
         eff = crv / var if var > 0.0 and math.isfinite(crv) else 0.0
         return PosteriorSummary(
@@ -504,6 +597,33 @@ class TemperatureFilter:
             cramer_rao_variance_k2=crv, posterior_variance_k2=var, efficiency=eff,
             content_hash=self._last_hash, outer_low_k=quantile(g, m, outer),
             outer_high_k=quantile(g, m, 1.0 - outer))
+
+    def _static_fisher(self, mean: float, sd: float) -> float:
+        # Without drift: J = sum over the programs used of shots x photon Fisher information
+        # per shot at the posterior mean, evaluated again for every program when the mean
+        # has moved by more than FISHER_REFRESH_SD posterior sd since the last evaluation;
+        # in between the shots added since are counted at that evaluation's mean (the cost of
+        # a summary would otherwise grow with the number of programs used: one propagation
+        # each, and a long run uses hundreds: retunes, check blocks).
+        cache = self._fisher_cache
+        if cache is None or not abs(mean - cache[0]) <= FISHER_REFRESH_SD * sd:
+            per = {key: self._fisher_at(program, mean)
+                   for key, (program, _) in self._programs.items()}
+            total = sum(shots * per[key] for key, (_, shots) in self._programs.items())
+            self._fisher_cache = [mean, per, total]
+        else:
+            per = cache[1]
+            for key, shots in self._fisher_new.items():
+                if key not in per:
+                    per[key] = self._fisher_at(self._programs[key][0], cache[0])
+                cache[2] += shots * per[key]
+        self._fisher_new = {}
+        return self._fisher_cache[2]
+
+    def _fisher_at(self, program: PulseProgram, temperature_k: float) -> float:
+        res = response(program, temperature_k, self.params)
+        return float(fisher_photon_exact(np.clip(res.z, -1.0, 1.0), res.dz_dt_per_k,
+                                         self.params))
 
 
 def _log_evidence(w: np.ndarray, before: np.ndarray, after: np.ndarray) -> float:

@@ -70,6 +70,47 @@ the filter's model to be the sensor's: the z-scores' variance and skewness, and 
 run lengths at lowered thresholds against the formula above, are the check
 (``bench/bench_jump.py``).
 
+Scheduled hypotheses (the scan)
+-------------------------------
+The CUSUM sees a jump only through the running program's z-scores. Far outside the
+tracked target's fringe window its response hardly depends on T, and the no-jump posterior
+absorbs what is left of the shift by moving a few mK inside the window: a jump of a few
+kelvin moves every z by less than the slack, and went unseen for minutes. The loop's check
+blocks (:mod:`nv_core.closed_loop.controller`) run short-tau Ramsey stages whose windows
+span kelvin; the scan (:class:`JumpScan`) weighs their batches:
+
+* it takes the batches of programs whose phase d tau omega_q(T) changes by at most
+  ``SCAN_MAX_PHASE_RAD`` (10 pi) over the prior (the ladder's first five stages; the
+  target's changes by ~100 pi, a comb of ~50 fringes over the prior);
+* while the posterior sd is below ``SCAN_MAX_SD_FRACTION`` (10 %) of the prior's width, a
+  hypothesis starts at the first batch of every new such program (each check block) and at
+  least every ``jump_scan_s`` (2 s) of lab time: "the temperature jumped just before this
+  batch to a value drawn from the prior and stayed there". Its log Bayes factor against
+  the filter over the scan's batches since its start is computed on a fixed grid over the
+  prior (one running sum of log-likelihood vectors, a copy of it per start); the last
+  ``SCAN_STARTS`` (16) starts are kept, ~32 s at the loop's defaults.
+
+Its false-alarm rate: a batch the scan does not take enters both models alike (a ratio of
+1), and on the grid each hypothesis's predictive is a proper distribution, so exp(log B_s)
+is again a non-negative martingale of mean 1 under no jump, and each start crosses e^b with
+probability at most e^-b (Ville). The scan starts at most one hypothesis per check block
+(one per ~420 batches at the defaults), so with the CUSUM's the false widenings stay
+below e^-b (1 + 1/420) per batch. When a start crosses, the jump is established, and its
+time is located: every batch the scan kept is weighed as the start
+(:meth:`JumpScan.locate`; a start before the jump pays for the old temperature's batches),
+and the filter adopts the prior updated by the scan's batches since the likeliest start: a
+broad, honest posterior (the target's batches since the jump, which would add the comb, are
+left out), from which the loop localises again.
+
+Its power: a check block of n batches whose z the jump moves by s per batch brings about
+n s^2 / 2 nats less the prior's breadth (a few nats). At 1000 shots a block of 0.2 s is ~83
+batches; far from the cold end s is 0.4-0.9 on one stage of the cycle, so one or two blocks
+decide. At the cold end (T < ~300 K, kappa(T) small) every short stage has little
+contrast and a jump there takes many blocks, or is absorbed by the no-jump posterior, which
+is broad there (sd ~0.2 K) and follows the data; and a jump onto one of the target's own
+aliases a few tenths of a kelvin away moves the short stages' z by ~0.05: the scan cannot
+tell it either (``bench/bench_jump_steps.py`` measures both).
+
 Its cost for real steps: the Bayes factor pays the prior's breadth once, about log(W /
 (2.5 sigma_m)) for a prior W wide and a post-jump estimate of sd sigma_m, so a step that
 shifts each batch's Z by s is adopted after about m batches with m s^2 / 2 - log(W / (2.5
@@ -84,7 +125,7 @@ evidence against the old posterior grows only as fast as the new data accumulate
 
 from collections import deque
 import math
-from typing import Any, Deque, List, Tuple
+from typing import Any, Callable, Deque, List, Tuple
 
 import numpy as np
 
@@ -92,6 +133,17 @@ import numpy as np
 REPLAY_BATCHES = 256
 #: Default log Bayes factor b of the jump model for widening: false widenings <= e^-b per batch.
 DEFAULT_LOG_BAYES_FACTOR = math.log(1e8)
+#: Default longest lab time [s] between two starts of the scheduled jump hypotheses.
+DEFAULT_JUMP_SCAN_S = 2.0
+#: Starts of scheduled jump hypotheses kept (the oldest dropped): with a start per check
+#: block every 2 s, the last ~32 s of the scan's batches.
+SCAN_STARTS = 16
+#: Most change of a program's phase d tau omega_q(T) over the prior [rad] for the scan to
+#: take its batches (short-tau Ramsey; the target's phase spans ~100 pi over the prior).
+SCAN_MAX_PHASE_RAD = 10.0 * math.pi
+#: The scan starts hypotheses only while the posterior sd is below this fraction of the
+#: prior's width (during a localisation the posterior is wide and no jump is hidden).
+SCAN_MAX_SD_FRACTION = 0.1
 
 
 def predictive_z(h: np.ndarray, mass: np.ndarray, mean_count: np.ndarray,
@@ -181,3 +233,90 @@ class JumpCheck:
             score = tail / np.sqrt(np.arange(len(replay), 0, -1))
             replay = replay[int(np.argmax(score)):]
         return [item[3] for item in replay], float(sum(item[2] for item in replay))
+
+
+class JumpScan:
+    """
+    The scheduled jump hypotheses of the module docstring, on a fixed grid over the prior.
+
+    Takes only the batches it is given (the filter gives those of short-tau programs). A
+    hypothesis starts at a batch when :meth:`add` is told to (``start``); the hypothesis of
+    start s is "the temperature jumped just before batch s to a value drawn from the prior
+    and stayed there", its log Bayes factor against the filter log B_s = log sum_x w_x
+    exp(C(x) - C_s(x)) - (E - E_s), with C the running sum of the batches' log-likelihood on
+    the grid (cell weights w_x of the uniform prior) and E that of their log evidence under
+    the filter. Each start costs one copy of C; every batch one likelihood vector and a
+    log-sum-exp per start kept.
+
+    Parameters
+    ----------
+    points
+        Points of the fixed grid over the prior.
+    starts
+        Starts kept (the oldest dropped).
+
+    """
+
+    def __init__(self, points: int, starts: int = SCAN_STARTS) -> None:
+        self._log_w = -math.log(points)
+        self._c = np.zeros(points)
+        self._e = 0.0
+        self._taken = 0
+        #: (number of batches taken before the start, its C, its E), oldest first.
+        self._starts: Deque[Tuple[int, np.ndarray, float]] = deque(maxlen=starts)
+        #: The batches taken since the oldest start kept, with their numbers and log evidence.
+        self._batches: Deque[Tuple[int, Tuple[Any, ...], float]] = deque()
+
+    def __len__(self) -> int:
+        """Return the number of hypotheses under test."""
+        return len(self._starts)
+
+    def add(self, log_likelihood: np.ndarray, log_evidence: float, batch: Tuple[Any, ...],
+            start: bool) -> Tuple[float, int]:
+        """
+        Take one batch (its log-likelihood on the grid, its log evidence under the filter).
+
+        With ``start`` a hypothesis starts at this batch first. Return the largest log
+        Bayes factor of the hypotheses and the index of its start among them (nan, -1: none).
+        """
+        if start:
+            self._starts.append((self._taken, self._c.copy(), self._e))
+        self._c = self._c + log_likelihood
+        self._e += log_evidence
+        self._taken += 1
+        if not self._starts:
+            self._batches.clear()
+            return math.nan, -1
+        first = self._starts[0][0]
+        self._batches.append((self._taken - 1, batch, log_evidence))
+        while self._batches[0][0] < first:
+            self._batches.popleft()
+        best, index = -math.inf, -1
+        for i, (_, c_start, e_start) in enumerate(self._starts):
+            d = self._c - c_start
+            top = float(d.max())
+            value = (top + math.log(float(np.exp(d - top).sum())) + self._log_w
+                     - (self._e - e_start))
+            if value > best:
+                best, index = value, i
+        return best, index
+
+    def locate(self, log_likelihood: Callable[[Tuple[Any, ...]], np.ndarray]
+               ) -> List[Tuple[Any, ...]]:
+        """
+        Return the batches since the likeliest time of the jump, once one is established.
+
+        Every batch kept is weighed as the start (``log_likelihood`` gives a batch's vector
+        on the grid again): the start of the largest log Bayes factor. A start before the
+        jump pays for the batches of the old temperature, a later one lacks evidence; the
+        starts of :meth:`add` are up to a check interval apart, and the one that crossed
+        may lie before the jump.
+        """
+        batches = list(self._batches)
+        lls = np.array([log_likelihood(batch) for _, batch, _ in batches])
+        suffix = np.cumsum(lls[::-1], axis=0)[::-1]
+        evidence = np.cumsum([e for _, _, e in batches][::-1])[::-1]
+        top = suffix.max(axis=1, keepdims=True)
+        log_b = (top[:, 0] + np.log(np.exp(suffix - top).sum(axis=1)) + self._log_w
+                 - evidence)
+        return [batch for _, batch, _ in batches[int(np.argmax(log_b)):]]

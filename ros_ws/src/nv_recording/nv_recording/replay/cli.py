@@ -235,6 +235,8 @@ def build_parser() -> argparse.ArgumentParser:
     est.add_argument('--drift-k2-per-s', type=float, help='random-walk diffusion [K^2/s]')
     est.add_argument('--credible-level', type=float, help='credible-interval probability')
     est.add_argument('--jump-batches', type=int, help='flagged batches that make a suspected jump')
+    est.add_argument('--jump-scan-s', type=float,
+                     help='longest lab time between two scheduled jump hypotheses [s] (0: none)')
     est.add_argument('--publish-period-s', type=float,
                      help='least lab time between two estimates [s] (0: every batch)')
     est.add_argument('--out', help='CSV file of the replayed estimate of every batch')
