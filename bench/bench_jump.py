@@ -31,7 +31,10 @@ Against the derivation of :mod:`nv_core.inference.jump`:
   exponential tilt theta of a sum of per-shot Poisson mixtures at the working point's spin
   populations);
 * the Bayes factor: suspicions whose log Bayes factor reached b', per batch, against the
-  bound e^-b' of Ville's inequality, at lowered b'.
+  bound e^-b' of Ville's inequality, at lowered b';
+* the scan (check blocks every 2 s of tracking, a scheduled hypothesis each): the check
+  blocks run and the largest log Bayes factor any hypothesis reached (the z-scores above
+  are the target's batches only).
 
 ``python bench/bench_jump.py`` (10^6 batches: 4 seeds x 125 000 at each shot count, two
 processes; about 25 minutes on the 2-core machine); ``--batches 20000 --seeds 1`` for a quick
@@ -110,7 +113,7 @@ def one_run(job):
     shots, seed, batches = job
     truth = 300.0 + 10.0 * np.random.default_rng([20261220, seed]).random()
     zs, bayes, working = [], [], []
-    state = {'hypothesis': False}
+    state = {'hypothesis': False, 'scan_top': -math.inf, 'checks': 0}
 
     def on_batch(step):
         report = step.report
@@ -120,7 +123,12 @@ def one_run(job):
         elif under_test:
             bayes[-1] = max(bayes[-1], report.jump_log_bayes_factor)
         state['hypothesis'] = under_test and not report.widened
-        if step.previous_state == 'tracking' and step.controller.state == 'tracking':
+        if not math.isnan(report.scan_log_bayes_factor):
+            state['scan_top'] = max(state['scan_top'], report.scan_log_bayes_factor)
+        state['checks'] = step.controller.checks
+        # The target's batches (the check blocks' short-tau Ramsey left out).
+        if (step.previous_state == 'tracking' and step.controller.state == 'tracking'
+                and step.program.protocol != 'ramsey'):
             zs.append(report.predictive_z)
             if len(working) < 1 or step.new_program is not None:
                 working.append(step.program)
@@ -133,6 +141,7 @@ def one_run(job):
             'widened': run.widened, 'relocalised': run.relocalised,
             'locked_at_s': run.locked_at_s, 'tracking_batches': len(zs), 'p0': p0,
             'suspicions': len(bayes), 'max_log_bayes': bayes,
+            'scan_max_log_bayes': state['scan_top'], 'checks': state['checks'],
             'z': np.asarray(zs, dtype=float)}
 
 
@@ -192,6 +201,11 @@ def main():
                                  'bound': math.exp(-b)})
             print(f"    b' = {b:4.1f}: {reached:5d} ({reached / batches:.2e} per batch; bound "
                   f'{math.exp(-b):.2e})')
+        row['checks'] = sum(run['checks'] for run in mine)
+        row['scan_max_log_bayes'] = max(run['scan_max_log_bayes'] for run in mine)
+        print(f"  scan: {row['checks']} check blocks (a scheduled hypothesis each), largest "
+              f"log B {row['scan_max_log_bayes']:.2f} (widening at "
+              f'{DEFAULT_LOG_BAYES_FACTOR:.2f})')
         results['per_shots'].append(row)
     print(f'\npath: {_common.write_json("bench_jump", results)}')
 

@@ -53,7 +53,7 @@ START_NS = 1_767_000_000 * 10 ** 9
 #: The estimator's settings of the recorded run (not the node's defaults).
 ESTIMATOR = {'prior_low_k': 304.9, 'prior_high_k': 305.1, 'grid_points': 512,
              'drift_k2_per_s': 2e-4, 'credible_level': 0.9, 'jump_batches': 3,
-             'publish_period_s': 0.012}
+             'jump_scan_s': 1.5, 'publish_period_s': 0.012}
 BATCHES_PER_PROGRAM = 30
 SHOTS = 2000
 LOST_BATCH = 17          # batch_seq missing from the counts (a gap)
@@ -180,7 +180,8 @@ def write_bag(bag_dir: Path, share_prefix: Path) -> RecordedRun:
     filt = TemperatureFilter(
         ESTIMATOR['prior_low_k'], ESTIMATOR['prior_high_k'],
         grid_points=ESTIMATOR['grid_points'], drift_k2_per_s=ESTIMATOR['drift_k2_per_s'],
-        credible_level=ESTIMATOR['credible_level'], jump_batches=ESTIMATOR['jump_batches'])
+        credible_level=ESTIMATOR['credible_level'], jump_batches=ESTIMATOR['jump_batches'],
+        jump_scan_s=ESTIMATOR['jump_scan_s'])
     wall = START_NS
     estimates, fisher, truth, batches = [], [], [], []
     last_published = None

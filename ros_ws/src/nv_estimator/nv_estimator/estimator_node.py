@@ -85,6 +85,7 @@ publication rule) and the filter's construction live in the ROS-free
 :mod:`nv_bridge.streams`, so that ``nv-replay`` treats a recording as this node does.
 """
 
+import math
 import sys
 import time
 from typing import Any, Dict, List, Optional
@@ -205,9 +206,12 @@ class EstimatorNode(Node):
         self._batches += 1
         if report.widened:
             self._widened += 1
+            bayes = max((value for value in (report.jump_log_bayes_factor,
+                                             report.scan_log_bayes_factor)
+                         if not math.isnan(value)), default=math.nan)
             self.get_logger().warning(
                 f'batch {msg.batch_seq}: a jump of the temperature (log Bayes factor '
-                f'{report.jump_log_bayes_factor:.1f} >= '
+                f'{bayes:.1f} >= '
                 f'{self._filter.jump_log_bayes_factor:.1f} over no jump); widened back to '
                 f'the prior with the batches since the jump ({self._widened} times so far)')
         end = float(msg.lab_time_end_s)

@@ -27,7 +27,8 @@ Topics (relative to the node's namespace, default ``/nv``):
 - publishes ``program`` (``nv_msgs_py/msg/PulseProgram``, latched: transient-local, depth 1),
   only when the program changes (a start, a parameter change, a stage of the localisation, a
   retune) or must be re-asserted; every program has a new ``program_id``, ``<kind>/<n>`` with
-  kind ``target``, ``stage<k>``, ``retune``, ``fallback`` or ``reassert``
+  kind ``target``, ``stage<k>``, ``retune``, ``check`` (a check block while tracking),
+  ``fallback`` or ``reassert``
 - subscribes ``estimate`` (``nv_msgs_py/msg/TemperatureEstimate``) with ``closed_loop:=true``
 - subscribes ``program_status`` (``nv_msgs_py/msg/ProgramStatus``): a program the backend
   rejects is reported, and the last program it accepted is published again
@@ -295,6 +296,8 @@ class SequencerNode(Node):
 
     def _kind(self) -> str:
         ctl = self._controller
+        if ctl is not None and ctl.state == 'tracking' and ctl.checking:
+            return 'check'
         if ctl is None or ctl.state == 'tracking':
             return 'target' if ctl is None or not ctl.retunes else 'retune'
         return f'stage{ctl.stage}'

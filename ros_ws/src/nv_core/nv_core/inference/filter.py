@@ -74,10 +74,16 @@ from nv_core.transduction import qubit_frequency_rad_s
 __all__ = ['DEFAULT_GRID_POINTS', 'PosteriorSummary',
            'recommended_drift_k2_per_s', 'TemperatureFilter', 'UpdateReport']
 
-#: Most programs whose likelihood tables are cached per grid.
-CACHE_PROGRAMS = 32
+#: Most programs whose likelihood tables are cached per grid (least recently made dropped):
+#: the loop alternates a few (the target, a check block's stage, a comparison's pair), and
+#: every retune and check block makes a new one that is not used again; 32 held ~30 dead
+#: tables (up to ~1 MB each) that filled over the first lab hour of the soak.
+CACHE_PROGRAMS = 8
 #: Default number of grid points.
 DEFAULT_GRID_POINTS = 1024
+#: Most programs whose shots the Cramér-Rao information keeps apart (the least recently used
+#: beyond it are folded in: :meth:`TemperatureFilter._account`).
+MAX_PROGRAMS = 64
 
 
 def _real(name: str, value) -> float:
@@ -96,9 +102,11 @@ class UpdateReport:
     cache_hit: bool
     #: The batch's log evidence log p(h | earlier batches) under the filter before it.
     log_evidence: float = math.nan
-    #: log Bayes factor of the jump hypothesis after this batch (nan: none under test);
-    #: the largest of the suspected jump's and the scheduled ones'.
+    #: log Bayes factor of the CUSUM's jump hypothesis after this batch (nan: none under
+    #: test).
     jump_log_bayes_factor: float = math.nan
+    #: The largest log Bayes factor of the scan's scheduled jump hypotheses (nan: none).
+    scan_log_bayes_factor: float = math.nan
 
 
 @dataclass
@@ -214,6 +222,8 @@ class TemperatureFilter:
         #: of the last exact evaluation, and the shots per program added since.
         self._fisher_cache: Optional[List] = None
         self._fisher_new: Dict[str, int] = {}
+        #: The information of programs folded out of ``_programs`` (:meth:`_account`).
+        self._fisher_folded = 0.0
         self._last_hash = ''
         self._jumps = JumpCheck(self.jump_threshold, self.jump_slack, self.jump_batches)
         #: The jump hypothesis under test: (its filter, the CUSUM side, log Bayes factor).
@@ -325,17 +335,18 @@ class TemperatureFilter:
         flagged, suspected = self._jumps.step(z_score, log_evidence, batch)
         regridded = self._maybe_regrid() or regridded
         bayes = self._test_jump(suspected, batch, log_evidence)
-        tested = [(value, hypothesis) for value, hypothesis in (
-            (bayes, None if self._hypothesis is None else self._hypothesis[0]),
-            self._scan(batch, log_evidence)[::-1]) if not math.isnan(value)]
-        bayes, chosen = max(tested, key=lambda item: item[0]) if tested else (math.nan, None)
-        widened = bayes >= self.jump_log_bayes_factor                   # False for nan
-        if widened:
-            self._adopt(chosen)
-            regridded = True
+        scanned, scan = self._scan(batch, log_evidence)
+        widened = False
+        if bayes >= self.jump_log_bayes_factor:                         # False for nan
+            self._adopt(self._hypothesis[0])
+            widened = regridded = True
+        elif scanned is not None:
+            self._adopt(scanned)
+            widened = regridded = True
         return UpdateReport(shots=shots, predictive_z=z_score, flagged=flagged,
                             widened=widened, regridded=regridded, cache_hit=hit,
-                            log_evidence=log_evidence, jump_log_bayes_factor=bayes)
+                            log_evidence=log_evidence, jump_log_bayes_factor=bayes,
+                            scan_log_bayes_factor=scan)
 
     def _ingest(self, batch: Tuple[PulseProgram, np.ndarray, float, float]) -> float:
         # One batch into the posterior, without the jump check; return its log evidence.
@@ -353,8 +364,11 @@ class TemperatureFilter:
     def _account(self, program: PulseProgram, shots: int, span: float, dt: float) -> None:
         key = program.content_hash()
         old = self._programs.get(key, (program, 0))[1]
+        self._programs.pop(key, None)                 # most recently used last
         self._programs[key] = (program, old + shots)
         self._fisher_new[key] = self._fisher_new.get(key, 0) + shots
+        if len(self._programs) > MAX_PROGRAMS:
+            self._fold_oldest_program()
         if self.drift_k2_per_s > 0.0:
             info = faded_information(self._drift_information, self.drift_k2_per_s, dt)
             self._drift_information = info + shots * self._fisher_per_shot(program, key)
@@ -598,13 +612,25 @@ class TemperatureFilter:
             content_hash=self._last_hash, outer_low_k=quantile(g, m, outer),
             outer_high_k=quantile(g, m, 1.0 - outer))
 
+    def _fold_oldest_program(self) -> None:
+        # Bounded memory over hours of retunes and check blocks (a new program each): the
+        # least recently used program's shots are counted once more at the posterior mean
+        # of now, and the program dropped.
+        key, (program, shots) = next(iter(self._programs.items()))
+        del self._programs[key]
+        self._fisher_new.pop(key, None)
+        m = self._mass()
+        self._fisher_folded += shots * self._fisher_at(program, float(np.dot(m, self._grid.x)))
+        self._fisher_cache = None
+
     def _static_fisher(self, mean: float, sd: float) -> float:
         # Without drift: J = sum over the programs used of shots x photon Fisher information
         # per shot at the posterior mean, evaluated again for every program when the mean
         # has moved by more than FISHER_REFRESH_SD posterior sd since the last evaluation;
         # in between the shots added since are counted at that evaluation's mean (the cost of
         # a summary would otherwise grow with the number of programs used: one propagation
-        # each, and a long run uses hundreds: retunes, check blocks).
+        # each, and a long run uses hundreds: retunes, check blocks); beyond MAX_PROGRAMS the
+        # least recently used are folded in at the mean of their folding.
         cache = self._fisher_cache
         if cache is None or not abs(mean - cache[0]) <= FISHER_REFRESH_SD * sd:
             per = {key: self._fisher_at(program, mean)
@@ -618,7 +644,7 @@ class TemperatureFilter:
                     per[key] = self._fisher_at(self._programs[key][0], cache[0])
                 cache[2] += shots * per[key]
         self._fisher_new = {}
-        return self._fisher_cache[2]
+        return self._fisher_folded + self._fisher_cache[2]
 
     def _fisher_at(self, program: PulseProgram, temperature_k: float) -> float:
         res = response(program, temperature_k, self.params)
