@@ -120,8 +120,11 @@ def test_scenario_on_the_pulse_streamer_driver_and_its_simulated_device(ros_doma
     check = json.loads((out / 'report' / 'demo_check.json').read_text())
     first = check['holds'][0]
     assert first['truth_k'] == 304.5 and first['estimates'] > 50
-    # The programs of the hold are the ones the driver played (tau in whole ns), known by id.
-    assert first['programs'] and all(p.startswith('retune/') for p in first['programs'])
+    # The programs of the hold are the ones the driver played (tau in whole ns), known by id:
+    # the target's and the check blocks'.
+    assert first['programs'] and all(p.startswith(('retune/', 'check/'))
+                                     for p in first['programs'])
+    assert any(p.startswith('retune/') for p in first['programs'])
     assert 0.85 < first['eta_ratio'] < 1.15, first
     assert check['coverage'] > 0.5, check
     assert (out / 'report' / 'estimate.png').stat().st_size > 10_000

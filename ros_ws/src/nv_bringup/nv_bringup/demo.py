@@ -301,15 +301,19 @@ def check_scenario(node: StatusNode, settings: Dict[str, Any]) -> Dict[str, Any]
         rows = tracking_run([r for r in estimates if start <= r['lab_s'] <= stop],
                             node.program_id)
         measured = information_rate(rows, drift)
-        predicted = []
-        for row in rows:
+        # The model: each estimate's program's information rate, weighted by the lab time
+        # since the estimate before (a check block's batches are shorter than the target's).
+        predicted, weights = [], []
+        for i, row in enumerate(rows):
             key = (row['content_hash'], temp)
             msg = node.program_msgs.get(row['content_hash'])
             if key not in cache and msg is not None:
                 cache[key] = comparison.predict(program_from_msg(msg), temp).info_per_second_k2_s
-            if key in cache:
+            if key in cache and i > 0:
                 predicted.append(cache[key])
-        pred = float(np.mean(predicted)) if predicted else None
+                weights.append(max(row['lab_s'] - rows[i - 1]['lab_s'], 0.0))
+        pred = (float(np.average(predicted, weights=weights))
+                if predicted and sum(weights) > 0.0 else None)
         windows.append({
             'lab_start_s': start, 'lab_end_s': stop, 'truth_k': temp, 'estimates': len(rows),
             'eta_measured_k_sqrt_hz': (1.0 / math.sqrt(measured)
