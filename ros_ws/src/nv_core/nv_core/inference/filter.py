@@ -520,8 +520,8 @@ class TemperatureFilter:
                  or end < last[1]) and self._narrow()
         if start or last is None or key != last[0]:
             self._scan_last = (key, end if start or last is None else last[1])
-        bayes, _ = self._scan_state.add(self._scan_likelihood(program, h), log_evidence,
-                                        batch, start)
+        bayes = self._scan_state.add(self._scan_likelihood(program, h), log_evidence,
+                                     batch, start)
         self._scan_bayes = bayes
         if not bayes >= self.jump_log_bayes_factor:
             return None, bayes

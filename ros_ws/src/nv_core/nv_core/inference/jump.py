@@ -272,12 +272,12 @@ class JumpScan:
         return len(self._starts)
 
     def add(self, log_likelihood: np.ndarray, log_evidence: float, batch: Tuple[Any, ...],
-            start: bool) -> Tuple[float, int]:
+            start: bool) -> float:
         """
         Take one batch (its log-likelihood on the grid, its log evidence under the filter).
 
         With ``start`` a hypothesis starts at this batch first. Return the largest log
-        Bayes factor of the hypotheses and the index of its start among them (nan, -1: none).
+        Bayes factor of the hypotheses (nan: none under test).
         """
         if start:
             self._starts.append((self._taken, self._c.copy(), self._e))
@@ -286,20 +286,20 @@ class JumpScan:
         self._taken += 1
         if not self._starts:
             self._batches.clear()
-            return math.nan, -1
+            return math.nan
         first = self._starts[0][0]
         self._batches.append((self._taken - 1, batch, log_evidence))
         while self._batches[0][0] < first:
             self._batches.popleft()
-        best, index = -math.inf, -1
-        for i, (_, c_start, e_start) in enumerate(self._starts):
+        best = -math.inf
+        for _, c_start, e_start in self._starts:
             d = self._c - c_start
             top = float(d.max())
             value = (top + math.log(float(np.exp(d - top).sum())) + self._log_w
                      - (self._e - e_start))
             if value > best:
-                best, index = value, i
-        return best, index
+                best = value
+        return best
 
     def locate(self, log_likelihood: Callable[[Tuple[Any, ...]], np.ndarray]
                ) -> List[Tuple[Any, ...]]:
