@@ -22,8 +22,9 @@ start gate) to the last one the probe saw, every estimate the probe saw, in orde
 the split's span or size. A recorder killed in such a run leaves a bag that ``nv-replay``
 reads as it is, up to its last complete chunk, with a warning naming ``repair``, and
 ``repair`` then gives the same. Programs of 100 one-shot publishers (each a participant of its
-own that waits for the recorder, publishes once and lives ``ONE_SHOT_LIFE_S``) are all in the
-bag's ``program`` channel.
+own that publishes once at once, without waiting for a subscriber, and lives
+``ONE_SHOT_LIFE_S``) are all in the bag's ``program`` channel: the recorder announces itself
+every 0.1 s (``nv_bridge.discovery``), so that a new participant finds it in that time.
 """
 
 import json
@@ -169,13 +170,15 @@ def test_a_killed_recorder_leaves_a_bag_the_replay_reads_as_it_is(run_suite, ros
 def test_every_program_of_one_shot_publishers_is_recorded(ros_processes, ros_probe, ros_domain,
                                                           tmp_path):
     # Each a participant of its own (as a `ros2 topic pub --once` process), GROUP at a time:
-    # it waits until the recorder is matched (`-w`), publishes once (transient-local, as the
-    # sequencer) and lives ONE_SHOT_LIFE_S. (Without the wait, a publisher that lives 1 s is
-    # recorded only if DDS discovery matched it in that time: bench (m2) measures how often.)
+    # it publishes once as soon as it is created, without waiting for the recorder
+    # (transient-local, as the sequencer), and lives ONE_SHOT_LIFE_S. The recorder's
+    # participant announces itself every 0.1 s: discovery matches each within that life
+    # (bench (m2): at most 0.74 s over 100 processes).
     bag_dir = tmp_path / 'rec'
     sequencer = ros_processes.start('nv_sequencer', 'nv-sequencer', '-p', 'closed_loop:=false')
     recorder = ros_processes.start('nv_recording', 'nv-recorder', '-p', f'output:={bag_dir}',
                                    '-p', 'discovery_period_s:=0.1')
+    recorder.wait_for_log('discovery: announcing this participant every 0.1 s')
     recorder.wait_for_log('recording /nv/program ')
     program = library.build_program('ramsey', interrogation_time_s=1e-6, shots=1000,
                                     operating_temperature_k=305.0)
@@ -187,20 +190,13 @@ def test_every_program_of_one_shot_publishers_is_recorded(ros_processes, ros_pro
             rclpy.init(context=context, domain_id=ros_domain.domain_id)
             node = rclpy.create_node(f'one_shot_{index}', namespace='nv', context=context)
             publisher = node.create_publisher(PulseProgramMsg, '/nv/program', PROGRAM_QOS)
-            group.append((context, node, publisher, f'one_shot/{index}'))
-        waiting = list(group)
-        deadline = time.monotonic() + 30.0
-        while waiting:
-            assert time.monotonic() < deadline, 'the recorder did not match a publisher'
-            for entry in [e for e in waiting if e[2].get_subscription_count() >= 1]:
-                entry[2].publish(program_to_msg(program, program_id=entry[3]))
-                sent.append(entry[3])
-                waiting.remove(entry)
-            ros_probe.executor.spin_once(timeout_sec=0.01)
+            publisher.publish(program_to_msg(program, program_id=f'one_shot/{index}'))
+            sent.append(f'one_shot/{index}')
+            group.append((context, node))
         end = time.monotonic() + ONE_SHOT_LIFE_S
         while time.monotonic() < end:
             ros_probe.executor.spin_once(timeout_sec=0.05)
-        for context, node, _, _ in group:
+        for context, node in group:
             node.destroy_node()
             rclpy.shutdown(context=context)
     assert sequencer.stop(signal.SIGINT) == 0

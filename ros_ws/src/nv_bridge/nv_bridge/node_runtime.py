@@ -35,6 +35,8 @@ it published, logs :data:`RELEASING`, and is destroyed and rclpy shut down whate
 (A signal during the node's construction stops it once constructed.) SIGUSR1 writes the stack
 of every thread to stderr (:mod:`faulthandler`) and the node runs on: what ``nv-suite`` asks a
 node for that does not stop, before it kills it.
+With ``fast_discovery`` (the recorder and the backends) the participant announces itself
+every 0.1 s (:mod:`nv_bridge.discovery`), so that short-lived publishers are matched.
 """
 
 import argparse
@@ -46,6 +48,7 @@ import time
 from typing import Any, Callable, Dict, List, Mapping, NamedTuple, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from nv_bridge.discovery import ANNOUNCEMENT_PERIOD_S, use_fast_discovery
 from nv_core.errors import FieldError
 from nv_core.threads import limit_blas_threads
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -244,7 +247,7 @@ def run_node(node_factory: Callable[[], Node], *, program: str, description: str
              parameters: ParameterTable, args: Optional[List[str]] = None,
              body: Optional[Callable[[Node, SingleThreadedExecutor, threading.Event], None]]
              = None,
-             fatal_errors: Tuple[type, ...] = ()) -> int:
+             fatal_errors: Tuple[type, ...] = (), fast_discovery: bool = False) -> int:
     """
     Run one node until SIGINT or SIGTERM (or until ``body`` returns); return the exit code.
 
@@ -258,12 +261,16 @@ def run_node(node_factory: Callable[[], Node], *, program: str, description: str
     backends, estimator) BLAS is limited to one thread first
     (:func:`nv_core.threads.limit_blas_threads`: their linear algebra is tiny; an explicit
     ``OPENBLAS_NUM_THREADS`` or similar wins); the others (recorder, player) do not load it.
+    ``fast_discovery``: load the suite's Fast DDS profile first
+    (:func:`nv_bridge.discovery.use_fast_discovery`; a profile file of the user's wins), and
+    say on the log which.
     """
     argv = sys.argv if args is None else args
     parse_help(program, description, parameters, remove_ros_args(argv)[1:])
     if 'numpy' in sys.modules:
         limit_blas_threads()
     faulthandler.register(signal.SIGUSR1, all_threads=True)
+    profile = use_fast_discovery() if fast_discovery else None
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     _STOP.clear()
     signal.signal(signal.SIGINT, _request_stop)
@@ -272,6 +279,11 @@ def run_node(node_factory: Callable[[], Node], *, program: str, description: str
     exit_code = 0
     try:
         node = node_factory()
+        if fast_discovery:
+            node.get_logger().info(
+                f'discovery: announcing this participant every {ANNOUNCEMENT_PERIOD_S:g} s '
+                f'({profile})' if profile else
+                "discovery: the environment's Fast DDS profile or RMW, not the suite's")
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         if body is not None:

@@ -361,7 +361,8 @@ class PulseStreamerNode(Node):
 def main(args: Optional[List[str]] = None) -> int:
     """Entry point of ``ros2 run nv_pulse_streamer nv-pulse-streamer``."""
     return run_node(PulseStreamerNode, program=PROGRAM, description=DESCRIPTION,
-                    parameters=PARAMETERS, args=args, fatal_errors=(DeviceError,))
+                    parameters=PARAMETERS, args=args, fatal_errors=(DeviceError,),
+                    fast_discovery=True)
 
 
 if __name__ == '__main__':

@@ -475,7 +475,7 @@ def _spin(node: RecorderNode, executor: Any, stop: threading.Event) -> None:
 def main(args: Optional[List[str]] = None) -> int:
     """Entry point of ``ros2 run nv_recording nv-recorder``."""
     return run_node(RecorderNode, program=PROGRAM, description=DESCRIPTION,
-                    parameters=PARAMETERS, args=args, body=_spin)
+                    parameters=PARAMETERS, args=args, body=_spin, fast_discovery=True)
 
 
 if __name__ == '__main__':

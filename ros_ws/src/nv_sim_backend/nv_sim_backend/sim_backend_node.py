@@ -410,7 +410,7 @@ class SimBackendNode(Node):
 def main(args: Optional[List[str]] = None) -> int:
     """Entry point of ``ros2 run nv_sim_backend nv-sim-backend``."""
     return run_node(SimBackendNode, program=PROGRAM, description=DESCRIPTION,
-                    parameters=PARAMETERS, args=args)
+                    parameters=PARAMETERS, args=args, fast_discovery=True)
 
 
 if __name__ == '__main__':
