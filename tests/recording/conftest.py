@@ -53,7 +53,7 @@ START_NS = 1_767_000_000 * 10 ** 9
 #: The estimator's settings of the recorded run (not the node's defaults).
 ESTIMATOR = {'prior_low_k': 304.9, 'prior_high_k': 305.1, 'grid_points': 512,
              'drift_k2_per_s': 2e-4, 'credible_level': 0.9, 'jump_batches': 3,
-             'jump_scan_s': 1.5, 'publish_period_s': 0.012}
+             'jump_scan_s': 1.5, 'publish_period_s': 0.012, 'fisher_period_s': 0.05}
 BATCHES_PER_PROGRAM = 30
 SHOTS = 2000
 LOST_BATCH = 17          # batch_seq missing from the counts (a gap)
@@ -184,7 +184,8 @@ def write_bag(bag_dir: Path, share_prefix: Path) -> RecordedRun:
         jump_scan_s=ESTIMATOR['jump_scan_s'])
     wall = START_NS
     estimates, fisher, truth, batches = [], [], [], []
-    last_published = None
+    last_published = last_fisher = None
+    last_hash = ''
     for index, program in enumerate(programs):
         program_id = f'target/{index}'
         wall += 5_000_000
@@ -235,11 +236,16 @@ def write_bag(bag_dir: Path, share_prefix: Path) -> RecordedRun:
             out.write('/nv/temperature', TYPES['temperature'], {
                 'header': header(stamp), 'temperature': summary.mean_k - ZERO_CELSIUS_K,
                 'variance': summary.std_k ** 2}, log + 10)
-            record = fisher_record(fisher_diagnostics(program, summary.mean_k), summary)
-            out.write('/nv/fisher', TYPES['fisher'], {'header': header(stamp), **record},
-                      log + 20)
             estimates.append({'stamp_ns': stamp, **fields})
-            fisher.append({'stamp_ns': stamp, **record})
+            # The Fisher diagnostics: every fisher_period_s of lab time, and with each new
+            # program (the same rule, written out: first, period reached, program changed).
+            if (last_fisher is None or end - last_fisher >= ESTIMATOR['fisher_period_s']
+                    or program.content_hash() != last_hash):
+                last_fisher, last_hash = end, program.content_hash()
+                record = fisher_record(fisher_diagnostics(program, summary.mean_k), summary)
+                out.write('/nv/fisher', TYPES['fisher'], {'header': header(stamp), **record},
+                          log + 20)
+                fisher.append({'stamp_ns': stamp, **record})
             if len(estimates) % 10 == 1:
                 out.write('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', {
                     'header': header(log), 'status': [{

@@ -88,6 +88,17 @@ class TestLabSpanAndSchedule:
     def test_publication_due(self, end, period, last_published, last_end, due):
         assert streams.publication_due(end, period, last_published, last_end) is due
 
+    @pytest.mark.parametrize('end, period, last, last_end, changed, due', [
+        pytest.param(1.0, 0.1, None, None, False, True, id='first'),
+        pytest.param(1.05, 0.1, 1.0, 1.04, False, False, id='too-soon'),
+        pytest.param(1.05, 0.1, 1.0, 1.04, True, True, id='new-program'),
+        pytest.param(1.1, 0.1, 1.0, 1.09, False, True, id='period-reached'),
+        pytest.param(1.01, 0.0, 1.0, 1.0, False, True, id='with-every-estimate'),
+        pytest.param(0.1, 0.1, 1.0, 1.09, False, True, id='clock-went-back'),
+    ])
+    def test_fisher_due(self, end, period, last, last_end, changed, due):
+        assert streams.fisher_due(end, period, last, last_end, changed) is due
+
 
 class TestSettings:
 
@@ -95,7 +106,7 @@ class TestSettings:
         assert streams.FILTER_DEFAULTS == {
             name: s.default for name, s in streams.ESTIMATOR_SETTINGS.items()}
         assert set(streams.FILTER_PARAMETERS) == set(streams.FILTER_DEFAULTS) - {
-            'publish_period_s'}
+            'publish_period_s', 'fisher_period_s'}
         filt = streams.build_filter(streams.FILTER_DEFAULTS)
         assert isinstance(filt, TemperatureFilter)
         streams.check_settings(streams.FILTER_DEFAULTS)

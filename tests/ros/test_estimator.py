@@ -183,10 +183,18 @@ def test_estimate_converges_to_the_true_temperature(ros_processes, ros_probe):
     same = [t for t in outputs.temperatures if t.header.stamp == estimate.header.stamp]
     assert math.isclose(same[0].temperature, estimate.mean_k - 273.15, rel_tol=1e-12)
     assert math.isclose(same[0].variance, estimate.std_k ** 2, rel_tol=1e-12)
-    # Fisher diagnostics of the same update: at the Cramer-Rao bound.
-    ros_probe.spin_until(lambda: any(f.header.stamp == estimate.header.stamp
-                                     for f in outputs.fisher), what='the Fisher diagnostics')
-    fisher = [f for f in outputs.fisher if f.header.stamp == estimate.header.stamp][0]
+    # Fisher diagnostics: with an estimate of the same stamp, every fisher_period_s (0.1 s)
+    # of lab time for one program (the first estimate at least that long after the last).
+    ros_probe.spin_until(lambda: any(_lab_s(f.header.stamp) >= lab for f in outputs.fisher),
+                         what='the Fisher diagnostics')
+    fisher = [f for f in outputs.fisher if _lab_s(f.header.stamp) >= lab][0]
+    ros_probe.spin_until(lambda: any(e.header.stamp == fisher.header.stamp
+                                     for e in outputs.estimates), what='its estimate')
+    estimate = [e for e in outputs.estimates if e.header.stamp == fisher.header.stamp][0]
+    stamps = [_lab_s(f.header.stamp) for f in outputs.fisher]
+    steps = np.diff(stamps)
+    assert steps.size >= 3 and np.all(steps >= 0.1 - 1e-9), steps
+    assert np.all(steps < 0.1 + 4 * span), steps      # (a batch may reach it late or not)
     assert fisher.efficiency >= 0.9
     assert fisher.shots_used == estimate.shots_used
     assert math.isclose(fisher.temperature_k, estimate.mean_k, rel_tol=1e-12)

@@ -32,7 +32,7 @@ from nv_bridge.program_sources import ProgramSources, sender_of
 from nv_bridge.publisher_gid import GidSubscription
 from nv_bridge.qos import PROGRAM_SUBSCRIPTION_QOS
 from nv_bridge.to_msg import (judge_program, lab_time_msg, photon_counts_to_msg,
-                              program_status_to_msg, ProgramVerdict)
+                              program_status_to_msg, program_to_msg, ProgramVerdict)
 from nv_core.errors import FieldError, NVCoreError
 from nv_core.parameters import ZERO_CELSIUS_K
 from nv_core.programs import PulseProgram
@@ -183,13 +183,23 @@ class ProgramDesk:
                 + (f' ({kinds})' if kinds else ''))
 
 
+#: The embedded program message of the last (program, program_id) of :func:`counts_msg`.
+_LAST_PROGRAM_MSG: Dict[Tuple[str, str], PulseProgramMsg] = {}
+
+
 def counts_msg(program: PulseProgram, batch: Any, *, instance_id: str, program_id: str,
                frame_id: str, stamp: Any) -> PhotonCounts:
     """Return the ``PhotonCounts`` of ``batch`` (a :class:`nv_core.simulation.Batch`)."""
+    key = (program.content_hash(), program_id)
+    program_msg = _LAST_PROGRAM_MSG.get(key)
+    if program_msg is None:          # a new program: its message once, for all its batches
+        program_msg = program_to_msg(program, program_id=program_id)
+        _LAST_PROGRAM_MSG.clear()
+        _LAST_PROGRAM_MSG[key] = program_msg
     msg = photon_counts_to_msg(
         program, batch.histogram, batch_seq=batch.batch_seq, backend_instance_id=instance_id,
         lab_time_start_s=batch.lab_start_s, lab_time_end_s=batch.lab_end_s,
-        program_id=program_id)
+        program_id=program_id, program_msg=program_msg)
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
     return msg

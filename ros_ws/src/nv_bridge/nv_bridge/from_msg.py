@@ -43,6 +43,7 @@ the first field named is the first one the sender got wrong.
 """
 
 import array
+from collections import OrderedDict
 import math
 import numbers
 from typing import Any, Callable, Dict, List, NamedTuple, Tuple
@@ -214,6 +215,8 @@ def read_value(name: str, value: Any, kind: str, error: type = ConversionError) 
         return [_real(f'{name}[{k}]', v, error) for k, v in enumerate(
             _sequence(name, value, error))]
     if kind == 'sequence<uint64>':
+        if isinstance(value, array.array) and value.typecode in 'BHILQ':
+            return value.tolist()    # what rclpy hands over: unsigned, in range by its type
         return [_uint(f'{name}[{k}]', v, 'uint64', error) for k, v in enumerate(
             _sequence(name, value, error))]
     raise ValueError(f'unknown field type {kind!r}')   # a bug of MESSAGE_FIELDS, not of data
@@ -296,6 +299,19 @@ def _slot(field: str) -> int:
     return PROGRAM_FIELDS.index(base) if base in PROGRAM_FIELDS else -1
 
 
+#: Programs validated by :func:`program_from_msg`, by the values their messages hold (the
+#: most recent first out): every count batch embeds its program, and a run uses few.
+_PROGRAMS: 'OrderedDict[Tuple[Any, ...], PulseProgram]' = OrderedDict()
+#: Most programs kept in :data:`_PROGRAMS`.
+PROGRAM_CACHE_SIZE = 64
+
+
+def _program_key(values: Dict[str, Any], params: NVParameters) -> Tuple[Any, ...]:
+    # What the program is made of: the message's values (arrays as tuples) and the sensor.
+    return (params,) + tuple(tuple(v) if isinstance(v, (list, tuple, array.array)) else v
+                             for v in values.values())
+
+
 def program_from_msg(msg: Any, *, params: NVParameters = DEFAULT_PARAMETERS) -> PulseProgram:
     """
     Validate a ``PulseProgram`` message (or any object with its attributes) as a program.
@@ -317,6 +333,11 @@ def program_from_msg(msg: Any, *, params: NVParameters = DEFAULT_PARAMETERS) -> 
     for name, kind in _PROGRAM_MSG_FIELDS:
         values[name] = read_value(name, _attribute(msg, name, ProgramConversionError), kind,
                                   ProgramConversionError)
+    key = _program_key(values, params)
+    known = _PROGRAMS.get(key)
+    if known is not None:            # validated before (only valid programs are kept)
+        _PROGRAMS.move_to_end(key)
+        return known
     depth = values['depth']
     columns = [values.pop(name) for name in ANGLE_COLUMNS]
     for name, column in zip(ANGLE_COLUMNS, columns):
@@ -354,6 +375,9 @@ def program_from_msg(msg: Any, *, params: NVParameters = DEFAULT_PARAMETERS) -> 
             break
     if errors:
         raise min(errors, key=lambda e: _slot(e.field))   # the first of a slot: wire rules
+    _PROGRAMS[key] = result
+    if len(_PROGRAMS) > PROGRAM_CACHE_SIZE:
+        _PROGRAMS.popitem(last=False)
     return result
 
 

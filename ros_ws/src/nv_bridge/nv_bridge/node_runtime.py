@@ -178,6 +178,32 @@ def check_new_values(node: Node, table: ParameterTable, check: Optional[Paramete
     return SetParametersResult(successful=True)
 
 
+#: Most messages :func:`drain` takes after the one the executor handed over.
+DRAIN_LIMIT = 100
+
+
+def drain(subscription: Any, on_message: Callable[[Any], None],
+          limit: int = DRAIN_LIMIT) -> int:
+    """
+    Take up to ``limit`` more messages that wait in ``subscription``; return how many.
+
+    Each goes to ``on_message(msg)`` in the order received, in the calling thread. Called
+    from the subscription's own callback, it spares each waiting message a round through the
+    executor (rclpy rebuilds its wait set and wraps each callback in a task: ~0.3-0.5 ms per
+    message here, more than an estimator's update). Timers and other callbacks run after it
+    returns, within ``limit`` messages.
+    """
+    taken = 0
+    while taken < limit:
+        with subscription.handle:
+            got = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+        if got is None:
+            break
+        on_message(got[0])
+        taken += 1
+    return taken
+
+
 def health(node: Node, level: bytes, message: str, hardware_id: str) -> DiagnosticArray:
     """Return a one-status ``DiagnosticArray`` describing ``node`` (for ``/diagnostics``)."""
     array = DiagnosticArray()

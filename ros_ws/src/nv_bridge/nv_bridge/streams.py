@@ -64,8 +64,13 @@ ESTIMATOR_SETTINGS: Dict[str, Setting] = {
         'weigh the short-tau (check) batches for a jump far outside the fringe window [s] '
         '(0: none).', (0.0, 3600.0)),
     'publish_period_s': Setting(
-        0.0, 'Least lab time between two publications of estimate, temperature and fisher '
-        '[s] (0: every batch).', (0.0, 1e6)),
+        0.0, 'Least lab time between two publications of estimate and temperature [s] (0: '
+        'every batch).', (0.0, 1e6)),
+    'fisher_period_s': Setting(
+        0.1, 'Least lab time between two publications of fisher, the Fisher diagnostics of '
+        'the running program at the estimate, which come with an estimate, and with the '
+        'first estimate after each change of program [s] (0: with every estimate).',
+        (0.0, 1e6)),
 }
 #: The defaults of :data:`ESTIMATOR_SETTINGS`.
 FILTER_DEFAULTS: Dict[str, Any] = {name: s.default for name, s in ESTIMATOR_SETTINGS.items()}
@@ -154,6 +159,20 @@ def lab_span(start_s: float, end_s: float) -> float:
         raise BatchRejected('lab_time_end_s', f'expected finite lab times with end >= start, '
                                               f'got [{start!r}, {end!r}] s')
     return end - start
+
+
+def fisher_due(end_s: float, period_s: float, last_fisher_s: Optional[float],
+               last_end_s: Optional[float], program_changed: bool) -> bool:
+    """
+    Return whether the Fisher diagnostics are published with the estimate of ``end_s``.
+
+    As :func:`publication_due` with ``fisher_period_s`` (``last_fisher_s``: the lab end of
+    the batch of the last diagnostics), and also whenever the program differs from that of
+    the last diagnostics (``program_changed``): the figures change with the program at once,
+    with the estimate only slowly. The diagnostics cost ~1 ms (several propagations and the
+    optimal Ramsey's readout phase), more than the rest of a publication together.
+    """
+    return program_changed or publication_due(end_s, period_s, last_fisher_s, last_end_s)
 
 
 def publication_due(end_s: float, period_s: float, last_published_s: Optional[float],

@@ -28,6 +28,7 @@ shapes only; a received program is validated by :func:`program_from_msg` (the wi
 :data:`nv_bridge.from_msg.UNSET_IF_ZERO`, then nv_core's).
 """
 
+import array
 from typing import Any, Callable, Dict, Mapping, NamedTuple, Optional
 
 from builtin_interfaces.msg import Time as TimeMsg
@@ -275,19 +276,28 @@ def photon_counts_to_msg(program: PulseProgram, histogram: Any, *, batch_seq: in
                          backend_instance_id: str = '',
                          lab_time_start_s: float = 0.0, lab_time_end_s: float = 0.0,
                          program_id: str = '',
-                         msg: Optional[PhotonCounts] = None) -> PhotonCounts:
+                         msg: Optional[PhotonCounts] = None,
+                         program_msg: Optional[PulseProgramMsg] = None) -> PhotonCounts:
     """
     Return the ``PhotonCounts`` message of a histogram of photons per shot of ``program``.
 
     ``shots`` and ``total_photons`` are computed from the histogram (validated by
     :func:`nv_core.photons.validate_histogram`); the header is left to the caller.
+    ``program_msg``: the message of ``program`` (and ``program_id``) made before by
+    :func:`program_to_msg`, embedded as it is (a backend makes it once per program, not once
+    per batch; it must not be changed afterwards).
     """
     hist = validate_histogram(histogram)
     msg = PhotonCounts() if msg is None else msg
-    program_to_msg(program, program_id=program_id, msg=msg.program)
+    if program_msg is None:
+        program_to_msg(program, program_id=program_id, msg=msg.program)
+    else:
+        msg.program = program_msg
     msg.backend_instance_id = read_value('backend_instance_id', backend_instance_id, 'string')
     msg.batch_seq = read_value('batch_seq', batch_seq, 'uint64')
-    msg.count_histogram = [int(n) for n in hist]
+    counts = array.array('Q')
+    counts.frombytes(np.ascontiguousarray(hist, dtype='=u8').tobytes())
+    msg.count_histogram = counts
     msg.shots = int(hist.sum())
     msg.total_photons = int(np.dot(np.arange(hist.size, dtype=np.int64), hist))
     msg.lab_time_start_s = read_value('lab_time_start_s', lab_time_start_s, 'double')

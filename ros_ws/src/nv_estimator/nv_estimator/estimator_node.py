@@ -32,7 +32,9 @@ Topics (relative to the node's namespace, default ``/nv``):
   Celsius, ``variance`` = std^2 [K^2 = degC^2]
 - publishes ``fisher`` (``nv_msgs_py/msg/FisherDiagnostics``, ``RESULTS_PUBLISHER_QOS``): the
   figures of the last batch's program at the posterior mean, with the Cramer-Rao variance, the
-  posterior variance and the efficiency of the filter
+  posterior variance and the efficiency of the filter; with an estimate (the same stamp), at
+  most every ``fisher_period_s`` of lab time (0.1 s) and with the first estimate after each
+  change of program (:func:`nv_bridge.streams.fisher_due`)
 - publishes ``/diagnostics`` (``diagnostic_msgs/msg/DiagnosticArray``), once per second: a
   summary line and key/values (batches, shots, gaps, lost batches, backend restarts,
   rejected batches by kind, efficiency, eta_T); at WARN a backend silent for longer than
@@ -50,9 +52,13 @@ backend running faster than real time, gives the same estimates at the same stam
 batch whose lab clock went backwards (a restarted backend) is always published. Measured as
 real processes (``bench/bench_estimator_node.py``, 1000-shot batches, a loaded 2-core
 machine): ~220-290 batches/s sustained without loss when every batch is published, ~600-800
-with ``publish_period_s`` 0.01-0.1 (a publication, with the posterior summary and the Fisher
-diagnostics, costs ~1 ms; the filter update ~0.3-0.6 ms). At 10^4 shots per batch the real
-sensor makes ~40 batches/s, far below either.
+with ``publish_period_s`` 0.01-0.1 (before issue 21's cuts). The node's own work per batch,
+publication included, is ~0.5 ms (``bench/bench_estimator_callback.py``; 1.6 ms before the
+Fisher diagnostics followed ``fisher_period_s``, the validated programs were kept by
+:func:`nv_bridge.from_msg.program_from_msg` and the log line was throttled without rclpy's
+caller lookup); the batches waiting behind the one the executor hands over are taken in the
+same callback (:func:`nv_bridge.node_runtime.drain`). At 10^4 shots per batch the real
+sensor makes ~40 batches/s.
 
 The stream. Batches of one backend instance (``backend_instance_id``) carry consecutive
 ``batch_seq``: a jump forward is counted as a gap (and the batches missing as lost); a batch
@@ -70,8 +76,8 @@ Parameters of the filter (``prior_low_k``, ``prior_high_k``, ``grid_points``,
 checked as at start) starts a new filter from the new prior; a restarted estimator starts
 from its prior too. ``drift_k2_per_s``: 0 for a constant temperature; for a truth that may
 ramp at r K/s, :func:`nv_core.inference.recommended_drift_k2_per_s` (r, the
-``info_per_second_k2_s`` published on ``fisher``). ``publish_period_s`` takes effect at the
-next batch.
+``info_per_second_k2_s`` published on ``fisher``). ``publish_period_s`` and
+``fisher_period_s`` take effect at the next batch.
 
 Silence. ``silence_timeout_s`` (wall time, settable at run time): once a first batch has
 arrived, a ``/diagnostics`` message later than that without a new batch (received, used or
@@ -92,14 +98,14 @@ from typing import Any, Dict, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nv_bridge.from_msg import photon_counts_from_msg
-from nv_bridge.node_runtime import declare_parameters, health, parameter_values, \
+from nv_bridge.node_runtime import declare_parameters, drain, health, parameter_values, \
     ParameterSpec, run_node
 from nv_bridge.qos import (COUNTS_QOS, DEFAULT_QOS, RESULTS_PUBLISHER_QOS,
                            TEMPERATURE_PUBLISHER_QOS)
 # The stream rules and settings, shared with the ROS-free replay.
 from nv_bridge.streams import BatchRejected  # noqa: F401  (re-exported)
 from nv_bridge.streams import build_filter, check_settings, ESTIMATOR_SETTINGS, \
-    FILTER_PARAMETERS, lab_span, publication_due, StreamTracker
+    FILTER_PARAMETERS, fisher_due, lab_span, publication_due, StreamTracker
 from nv_bridge.to_msg import estimate_to_msg, lab_time_msg
 from nv_core.errors import NVCoreError
 from nv_core.inference.diagnostics import fisher_diagnostics, fisher_record
@@ -114,6 +120,8 @@ PROGRAM = 'nv-estimator'
 DESCRIPTION = 'NV thermometry estimator node: <ns>/counts in, <ns>/estimate out.'
 #: Period of the ``/diagnostics`` messages [s] (wall clock).
 DIAGNOSTICS_PERIOD_S = 1.0
+#: Least wall time between two log lines of the estimate [s].
+ESTIMATE_LOG_PERIOD_S = 2.0
 
 #: Parameters of the node: the estimator settings shared with the replay
 #: (:data:`nv_bridge.streams.ESTIMATOR_SETTINGS`; a change of any but ``publish_period_s``
@@ -141,11 +149,14 @@ class EstimatorNode(Node):
         self._rejected: Dict[str, int] = {}
         self._fisher_errors = 0
         self._last_published_lab: Optional[float] = None
+        self._last_fisher_lab: Optional[float] = None
+        self._last_fisher_hash = ''
         self._last_lab_end: Optional[float] = None
         self._last_figures: Optional[Dict[str, Any]] = None
         self._mark = (0, 0, 0)      # (rejected, gaps, restarts) at the last /diagnostics
         self._last_counts_wall: Optional[float] = None     # time.monotonic() of the last batch
         self._silent_reported = False
+        self._next_estimate_log = 0.0      # time.monotonic() of the next estimate log line
         self._estimate_pub = self.create_publisher(TemperatureEstimate, 'estimate',
                                                    RESULTS_PUBLISHER_QOS)
         self._temperature_pub = self.create_publisher(Temperature, 'temperature',
@@ -154,8 +165,8 @@ class EstimatorNode(Node):
                                                  RESULTS_PUBLISHER_QOS)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                       DEFAULT_QOS)
-        self._counts_sub = self.create_subscription(PhotonCounts, 'counts', self._on_counts,
-                                                    COUNTS_QOS)
+        self._counts_sub = self.create_subscription(PhotonCounts, 'counts',
+                                                    self._on_counts_ready, COUNTS_QOS)
         self._diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S,
                                                     self._publish_diagnostics)
         self.get_logger().info(
@@ -170,10 +181,15 @@ class EstimatorNode(Node):
         if any(p.name in FILTER_PARAMETERS for p in parameters):
             values = parameter_values(self, PARAMETERS)
             self._filter = build_filter(values)
-            self._last_published_lab = None
+            self._last_published_lab = self._last_fisher_lab = None
             self.get_logger().info(
                 f'filter parameters changed: restarted from the prior '
                 f'[{values["prior_low_k"]}, {values["prior_high_k"]}] K')
+
+    def _on_counts_ready(self, msg: PhotonCounts) -> None:
+        # The batch the executor took, then those waiting behind it (nv_bridge's drain).
+        self._on_counts(msg)
+        drain(self._counts_sub, self._on_counts)
 
     def _on_counts(self, msg: PhotonCounts) -> None:
         # Only the suite's own errors mean a bad batch; anything else is a bug and propagates.
@@ -248,11 +264,23 @@ class EstimatorNode(Node):
             msg.header.frame_id = frame_id
         self._estimate_pub.publish(estimate)
         self._temperature_pub.publish(temperature)
-        self.get_logger().info(
-            f'T = {summary.mean_k:.4f} +- {summary.std_k:.4f} K ({summary.credible_level:.0%} '
-            f'[{summary.credible_low_k:.4f}, {summary.credible_high_k:.4f}] K, '
-            f'{summary.modes} mode(s), main {summary.main_mode_probability:.2f}; '
-            f'{summary.shots_used} shots)', throttle_duration_sec=2.0)
+        now = time.monotonic()
+        if now >= self._next_estimate_log:
+            # Throttled here: rclpy's throttle_duration_sec looks the caller up in the source
+            # files at every call (~0.7 ms, most of a publication's cost).
+            self._next_estimate_log = now + ESTIMATE_LOG_PERIOD_S
+            self.get_logger().info(
+                f'T = {summary.mean_k:.4f} +- {summary.std_k:.4f} K '
+                f'({summary.credible_level:.0%} '
+                f'[{summary.credible_low_k:.4f}, {summary.credible_high_k:.4f}] K, '
+                f'{summary.modes} mode(s), main {summary.main_mode_probability:.2f}; '
+                f'{summary.shots_used} shots)')
+        content_hash = program.content_hash()
+        if not fisher_due(lab_end_s, self.get_parameter('fisher_period_s').value,
+                          self._last_fisher_lab, self._last_lab_end,
+                          content_hash != self._last_fisher_hash):
+            return
+        self._last_fisher_lab, self._last_fisher_hash = lab_end_s, content_hash
         try:
             record = fisher_record(fisher_diagnostics(program, summary.mean_k), summary)
         except NVCoreError as error:

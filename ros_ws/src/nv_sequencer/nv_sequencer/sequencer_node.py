@@ -66,7 +66,7 @@ from typing import Any, Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nv_bridge.from_msg import program_from_msg
-from nv_bridge.node_runtime import declare_parameters, health, parameter_values, \
+from nv_bridge.node_runtime import declare_parameters, drain, health, parameter_values, \
     ParameterSpec, run_node
 from nv_bridge.program_sources import played_from
 from nv_bridge.publisher_gid import GidSubscription
@@ -237,7 +237,7 @@ class SequencerNode(Node):
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                       DEFAULT_QOS)
         self._estimate_sub = self.create_subscription(
-            TemperatureEstimate, 'estimate', self._on_estimate, RESULTS_QOS)
+            TemperatureEstimate, 'estimate', self._on_estimate_ready, RESULTS_QOS)
         self._status_sub = self.create_subscription(ProgramStatus, 'program_status',
                                                     self._on_status, STATUS_QOS)
         # What the backend runs: the newest batch, taken by a timer (none per batch).
@@ -401,6 +401,11 @@ class SequencerNode(Node):
         self._rejected[kind] = self._rejected.get(kind, 0) + 1
 
     # ---------------------------------------------------------------- estimates
+    def _on_estimate_ready(self, msg: TemperatureEstimate) -> None:
+        # The estimate the executor took, then those waiting behind it (nv_bridge's drain).
+        self._on_estimate(msg)
+        drain(self._estimate_sub, self._on_estimate)
+
     def _on_estimate(self, msg: TemperatureEstimate) -> None:
         self._estimates += 1
         self._last_estimate = msg

@@ -116,8 +116,10 @@ PROGRAM = 'nv-sim-backend'
 #: What the executable does (its ``--help``).
 DESCRIPTION = 'NV thermometry simulated backend node: <ns>/program in, <ns>/counts out.'
 
-#: Period of the batch timer [s] (wall clock).
-TICK_S = 0.005
+#: Period of the batch timer [s] (wall clock): in real time the batches due in a tick go out
+#: together (~4 of 1000 shots), so the nodes downstream wake once for them (an rclpy wake-up
+#: costs more than a batch's numerical work); a batch leaves at most this late.
+TICK_S = 0.02
 #: At most this many batches per timer callback.
 MAX_BATCHES_PER_TICK = 50
 #: At most this much wall time of batches per timer callback [s].

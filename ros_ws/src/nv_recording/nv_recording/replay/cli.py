@@ -239,6 +239,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help='longest lab time between two scheduled jump hypotheses [s] (0: none)')
     est.add_argument('--publish-period-s', type=float,
                      help='least lab time between two estimates [s] (0: every batch)')
+    est.add_argument('--fisher-period-s', type=float,
+                     help='least lab time between two Fisher diagnostics [s] (0: with every '
+                     'estimate; the report computes them when the recording has none)')
     est.add_argument('--out', help='CSV file of the replayed estimate of every batch')
     exp = sub.add_parser('export', parents=[common], help='CSV files of the recording')
     exp.add_argument('--out', required=True, help='output directory')

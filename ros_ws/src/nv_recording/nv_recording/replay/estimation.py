@@ -21,7 +21,8 @@ metadata (the estimator's parameters), else the node's defaults; :class:`Replay`
 exactly as the estimator node does (:mod:`nv_bridge.streams`: the validation,
 :func:`nv_bridge.from_msg.photon_counts_from_msg`, the stream rule on ``batch_seq``, the
 ``update(program, histogram, lab_time_end_s=, lab_span_s=)``, a summary where the node
-publishes one: every batch, or at ``publish_period_s`` of lab time).
+publishes one: every batch, or at ``publish_period_s`` of lab time; the Fisher diagnostics,
+when asked for, where the node publishes them: ``fisher_period_s``, and each new program).
 :func:`compare_with_recorded` pairs the replayed and the recorded estimates by their lab-time
 stamp (the end of the batch); :func:`truth_statistics` compares estimates with the ground
 truth (stamped at the batch midpoint).
@@ -33,8 +34,8 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 from nv_bridge import streams
 from nv_bridge.from_msg import photon_counts_from_msg
-from nv_bridge.streams import check_settings, FILTER_DEFAULTS, lab_span, publication_due, \
-    StreamTracker
+from nv_bridge.streams import check_settings, FILTER_DEFAULTS, fisher_due, lab_span, \
+    publication_due, StreamTracker
 from nv_core.errors import FieldError, NVCoreError
 from nv_core.inference import TemperatureFilter
 from nv_recording.replay.errors import ReplayError
@@ -126,6 +127,8 @@ class Replay:
         self._filter = build_filter(settings)
         self._stream = StreamTracker()
         self._last_published: Optional[float] = None
+        self._last_fisher: Optional[float] = None
+        self._last_fisher_hash = ''
         self._last_end: Optional[float] = None
         self._batch_index = array.array('q')     # the batch of each row
         self.gaps = self.lost_batches = self.restarts = 0
@@ -167,7 +170,11 @@ class Replay:
             self._last_published = end
             summary = self._filter.summary()
             row.update(summary.as_dict())
-            if self._want_fisher:
+            content_hash = checked.program.content_hash()
+            if self._want_fisher and fisher_due(
+                    end, self.settings['fisher_period_s'], self._last_fisher, self._last_end,
+                    content_hash != self._last_fisher_hash):
+                self._last_fisher, self._last_fisher_hash = end, content_hash
                 try:
                     record = fisher_record(fisher_diagnostics(checked.program,
                                                               summary.mean_k), summary)
