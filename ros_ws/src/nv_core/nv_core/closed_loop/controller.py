@@ -225,6 +225,13 @@ def _posterior(posterior: Any) -> Optional[Tuple[np.ndarray, np.ndarray]]:
     return xs, ms / ms.sum()
 
 
+def _has_outer_interval(est: Dict[str, float]) -> bool:
+    # Whether the estimate has an outer (99.9 %) interval that holds its credible interval
+    # (not a message's default zeros; False for NaN).
+    return (est['outer_low_k'] <= est['credible_low_k']
+            and est['credible_high_k'] <= est['outer_high_k'])
+
+
 # --------------------------------------------------------------------------- the controller
 class LoopController:
     """
@@ -444,8 +451,7 @@ class LoopController:
         # Whether the window of ``program`` holds the estimate's outer (99.9 %) interval,
         # every mode (False without it): the stage tells them apart, no need to step down.
         low, high = self.window(program)
-        return (est['outer_low_k'] <= est['credible_low_k']
-                and est['credible_high_k'] <= est['outer_high_k']
+        return (_has_outer_interval(est)
                 and low < est['outer_low_k'] and est['outer_high_k'] < high)
 
     def _check_due(self, now: float) -> bool:
@@ -498,9 +504,8 @@ class LoopController:
         # filter's jump scan weighs, show it wrong (seen: alias hand-overs in 3 of 48 runs
         # of bench/bench_jump_steps.py when any stage could be skipped to).
         credible = est['credible_high_k'] - est['credible_low_k']
-        if modes and not (est['outer_low_k'] <= est['credible_low_k']
-                          and est['credible_high_k'] <= est['outer_high_k']):
-            return None           # no outer interval (False for NaN): the modes' reach unknown
+        if modes and not _has_outer_interval(est):
+            return None           # the modes' reach unknown
         held = self._reach(est) if modes else (est['credible_low_k'], est['credible_high_k'])
         found = None
         for k in range(above + 1, min(above + 2, len(self.taus)) if modes else len(self.taus)):
@@ -609,8 +614,7 @@ class LoopController:
         # has it (and it holds the credible interval: not a message's default zeros), else
         # the credible interval widened by handover_margin about its centre and clipped to
         # the search range (the prior: no probability lies beyond it).
-        if est['outer_low_k'] <= est['credible_low_k'] and (
-                est['credible_high_k'] <= est['outer_high_k']):   # False for NaN
+        if _has_outer_interval(est):
             return est['outer_low_k'], est['outer_high_k']
         cfg = self.config
         centre = 0.5 * (est['credible_high_k'] + est['credible_low_k'])

@@ -60,7 +60,7 @@ from nv_core.inference.drift import (diffuse, faded_information, FISHER_MEMO_SIZ
 from nv_core.inference.grid import (cell_masses, Cluster, find_clusters, Grid, ideal_layout,
                                     interpolate, LOG_TAIL, too_coarse, touches_edge)
 from nv_core.inference.jump import (DEFAULT_JUMP_SCAN_S, DEFAULT_LOG_BAYES_FACTOR, JumpCheck,
-                                    JumpScan, predictive_z, SCAN_MAX_PHASE_RAD,
+                                    JumpScan, log_sum_exp, predictive_z, SCAN_MAX_PHASE_RAD,
                                     SCAN_MAX_SD_FRACTION)
 from nv_core.inference.summary import (count_modes, mode, OUTER_LEVEL, PosteriorSummary,
                                        quantile)
@@ -264,6 +264,13 @@ class TemperatureFilter:
         """Return the grid points [K] and the normalised probability of each cell."""
         return self._grid.x.copy(), self._mass()
 
+    def _moments(self) -> Tuple[float, float]:
+        # The posterior mean [K] and variance [K^2] on the grid.
+        m = self._mass()
+        x = self._grid.x
+        mean = float(np.dot(m, x))
+        return mean, float(np.dot(m, (x - mean) ** 2))
+
     def _mass(self) -> np.ndarray:
         return cell_masses(self._grid, self._log_p)
 
@@ -464,16 +471,13 @@ class TemperatureFilter:
     def _fisher_per_shot(self, program: PulseProgram, key: str) -> float:
         # The photon Fisher information per shot of ``program`` at the posterior mean, kept
         # until the mean moves by more than FISHER_REFRESH_SD posterior sd.
-        m = self._mass()
-        mean = float(np.dot(m, self._grid.x))
-        sd = math.sqrt(max(float(np.dot(m, (self._grid.x - mean) ** 2)), 0.0))
+        mean, var = self._moments()
+        sd = math.sqrt(max(var, 0.0))
         memo = self._fisher_memo.get(key)
         if memo is not None and abs(memo[0] - mean) <= FISHER_REFRESH_SD * sd:
             self._fisher_memo.move_to_end(key)
             return memo[1]
-        res = response(program, mean, self.params)
-        fisher = float(fisher_photon_exact(np.clip(res.z, -1.0, 1.0), res.dz_dt_per_k,
-                                           self.params))
+        fisher = self._fisher_at(program, mean)
         self._fisher_memo[key] = (mean, fisher)
         self._fisher_memo.move_to_end(key)
         while len(self._fisher_memo) > FISHER_MEMO_SIZE:
@@ -556,10 +560,7 @@ class TemperatureFilter:
 
     def _narrow(self) -> bool:
         # Whether the posterior sd is below SCAN_MAX_SD_FRACTION of the prior's width.
-        m = self._mass()
-        x = self._grid.x
-        mean = float(np.dot(m, x))
-        var = float(np.dot(m, (x - mean) ** 2))
+        var = self._moments()[1]
         return var < (SCAN_MAX_SD_FRACTION * (self.prior_high_k - self.prior_low_k)) ** 2
 
     def _fresh(self) -> 'TemperatureFilter':
@@ -591,8 +592,7 @@ class TemperatureFilter:
     def _summarise(self) -> PosteriorSummary:
         g = self._grid
         m = self._mass()
-        mean = float(np.dot(m, g.x))
-        var = float(np.dot(m, (g.x - mean) ** 2))
+        mean, var = self._moments()
         tail = 0.5 * (1.0 - self.credible_level)
         low, high = quantile(g, m, tail), quantile(g, m, 1.0 - tail)
         outer = 0.5 * (1.0 - OUTER_LEVEL)
@@ -619,8 +619,7 @@ class TemperatureFilter:
         key, (program, shots) = next(iter(self._programs.items()))
         del self._programs[key]
         self._fisher_new.pop(key, None)
-        m = self._mass()
-        self._fisher_folded += shots * self._fisher_at(program, float(np.dot(m, self._grid.x)))
+        self._fisher_folded += shots * self._fisher_at(program, self._moments()[0])
         self._fisher_cache = None
 
     def _static_fisher(self, mean: float, sd: float) -> float:
@@ -655,7 +654,4 @@ class TemperatureFilter:
 def _log_evidence(w: np.ndarray, before: np.ndarray, after: np.ndarray) -> float:
     """Return log(sum_i w_i e^after_i / sum_i w_i e^before_i): a batch's log evidence."""
     log_w = np.log(w)
-    a, b = after + log_w, before + log_w
-    a_max, b_max = float(a.max()), float(b.max())
-    return (a_max + math.log(float(np.exp(a - a_max).sum()))
-            - b_max - math.log(float(np.exp(b - b_max).sum())))
+    return log_sum_exp(after + log_w) - log_sum_exp(before + log_w)

@@ -146,6 +146,12 @@ SCAN_MAX_PHASE_RAD = 10.0 * math.pi
 SCAN_MAX_SD_FRACTION = 0.1
 
 
+def log_sum_exp(values: np.ndarray) -> float:
+    """Return log(sum(exp(values))) of a 1-D array, without overflow."""
+    top = float(values.max())
+    return top + math.log(float(np.exp(values - top).sum()))
+
+
 def predictive_z(h: np.ndarray, mass: np.ndarray, mean_count: np.ndarray,
                  var_count: np.ndarray) -> float:
     """
@@ -291,15 +297,8 @@ class JumpScan:
         self._batches.append((self._taken - 1, batch, log_evidence))
         while self._batches[0][0] < first:
             self._batches.popleft()
-        best = -math.inf
-        for _, c_start, e_start in self._starts:
-            d = self._c - c_start
-            top = float(d.max())
-            value = (top + math.log(float(np.exp(d - top).sum())) + self._log_w
-                     - (self._e - e_start))
-            if value > best:
-                best = value
-        return best
+        return max(log_sum_exp(self._c - c_start) + self._log_w - (self._e - e_start)
+                   for _, c_start, e_start in self._starts)
 
     def locate(self, log_likelihood: Callable[[Tuple[Any, ...]], np.ndarray]
                ) -> List[Tuple[Any, ...]]:
