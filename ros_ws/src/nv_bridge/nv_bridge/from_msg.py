@@ -333,12 +333,15 @@ def program_from_msg(msg: Any, *, params: NVParameters = DEFAULT_PARAMETERS) -> 
     for name, kind in _PROGRAM_MSG_FIELDS:
         values[name] = read_value(name, _attribute(msg, name, ProgramConversionError), kind,
                                   ProgramConversionError)
-    key = _program_key(values, params)
-    known = _PROGRAMS.get(key)
+    depth = values['depth']
+    # Only a program of a valid shape is looked up (and kept): the key of a malformed one
+    # (depth 10^6, say) would cost a copy of its arrays for a program about to be rejected.
+    key = (_program_key(values, params) if 1 <= depth <= MAX_DEPTH and all(
+        len(values[name]) == depth + 1 for name in ANGLE_COLUMNS) else None)
+    known = None if key is None else _PROGRAMS.get(key)
     if known is not None:            # validated before (only valid programs are kept)
         _PROGRAMS.move_to_end(key)
         return known
-    depth = values['depth']
     columns = [values.pop(name) for name in ANGLE_COLUMNS]
     for name, column in zip(ANGLE_COLUMNS, columns):
         if len(column) != depth + 1:
@@ -375,9 +378,10 @@ def program_from_msg(msg: Any, *, params: NVParameters = DEFAULT_PARAMETERS) -> 
             break
     if errors:
         raise min(errors, key=lambda e: _slot(e.field))   # the first of a slot: wire rules
-    _PROGRAMS[key] = result
-    if len(_PROGRAMS) > PROGRAM_CACHE_SIZE:
-        _PROGRAMS.popitem(last=False)
+    if key is not None:
+        _PROGRAMS[key] = result
+        if len(_PROGRAMS) > PROGRAM_CACHE_SIZE:
+            _PROGRAMS.popitem(last=False)
     return result
 
 
