@@ -177,12 +177,20 @@ def test_estimate_converges_to_the_true_temperature(ros_processes, ros_probe):
     assert estimate.lab_time_used_s <= lab * (1.0 + 1e-9)
     assert estimate.header.frame_id == 'nv'
     assert estimate.content_hash == _program().content_hash()
-    # sensor_msgs/Temperature: the same estimate in Celsius, variance = std^2.
-    ros_probe.spin_until(lambda: any(t.header.stamp == estimate.header.stamp
-                                     for t in outputs.temperatures), what='the Temperature')
-    same = [t for t in outputs.temperatures if t.header.stamp == estimate.header.stamp]
-    assert math.isclose(same[0].temperature, estimate.mean_k - 273.15, rel_tol=1e-12)
-    assert math.isclose(same[0].variance, estimate.std_k ** 2, rel_tol=1e-12)
+    # sensor_msgs/Temperature: the estimate of the same stamp in Celsius, variance = std^2,
+    # every temperature_period_s (0.1 s) of lab time.
+    ros_probe.spin_until(lambda: len(outputs.temperatures) >= 4 and any(
+        _lab_s(t.header.stamp) >= lab for t in outputs.temperatures), what='the Temperature')
+    temperature = [t for t in outputs.temperatures if _lab_s(t.header.stamp) >= lab][0]
+    ros_probe.spin_until(lambda: any(e.header.stamp == temperature.header.stamp
+                                     for e in outputs.estimates), what='its estimate')
+    same = [e for e in outputs.estimates if e.header.stamp == temperature.header.stamp][0]
+    assert math.isclose(temperature.temperature, same.mean_k - 273.15, rel_tol=1e-12)
+    assert math.isclose(temperature.variance, same.std_k ** 2, rel_tol=1e-12)
+    steps = np.diff([_lab_s(t.header.stamp) for t in outputs.temperatures])
+    assert np.all(steps >= 0.1 - 1e-9), steps
+    assert np.all(steps < 0.1 + 4 * span), steps
+    assert len(outputs.temperatures) < len(outputs.estimates)
     # Fisher diagnostics: with an estimate of the same stamp, every fisher_period_s (0.1 s)
     # of lab time for one program (the first estimate at least that long after the last).
     ros_probe.spin_until(lambda: any(_lab_s(f.header.stamp) >= lab for f in outputs.fisher),

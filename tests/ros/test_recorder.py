@@ -124,20 +124,22 @@ def _stop_publishers(ros_probe, processes, inboxes, diagnostics):
     assert estimator.stop(signal.SIGINT) == 0
     assert sequencer.stop(signal.SIGINT) == 0
     # What the publishers report: a batch and a truth per batch_seq (from 0), an estimate
-    # and a temperature per batch the estimator used, and the Fisher messages the probe got
-    # (every fisher_period_s of lab time and with each new program: fewer than estimates).
+    # per batch the estimator used, and the Fisher and Temperature messages the probe got
+    # (every fisher_period_s, temperature_period_s of lab time: fewer than estimates).
     batches = inboxes['/nv/counts'].messages[-1].batch_seq + 1
     expected = {'/nv/counts': batches, '/nv/sim/true_temperature': batches,
-                '/nv/estimate': used, '/nv/temperature': used}
+                '/nv/estimate': used}
 
     def recorded_all():
         expected['/nv/fisher'] = len(inboxes['/nv/fisher'].messages)
+        expected['/nv/temperature'] = len(inboxes['/nv/temperature'].messages)
         counts = _recorder_counts(diagnostics)
         return all(counts.get(f'count {name}') == str(n) for name, n in expected.items())
 
     ros_probe.spin_until(recorded_all, timeout=20.0, what="every message in the recorder's "
                          f'diagnostics: {_recorder_counts(diagnostics)}, expected {expected}')
     assert 0 < expected['/nv/fisher'] < used
+    assert 0 < expected['/nv/temperature'] < used
     return expected
 
 

@@ -35,12 +35,15 @@ it published, logs :data:`RELEASING`, and is destroyed and rclpy shut down whate
 (A signal during the node's construction stops it once constructed.) SIGUSR1 writes the stack
 of every thread to stderr (:mod:`faulthandler`) and the node runs on: what ``nv-suite`` asks a
 node for that does not stop, before it kills it.
-With ``fast_discovery`` (the recorder and the backends) the participant announces itself
-every 0.1 s (:mod:`nv_bridge.discovery`), so that short-lived publishers are matched.
+The executor is rclpy's events executor (:func:`make_executor`;
+``NV_EXECUTOR=single_threaded`` for rclpy's single-threaded one). With ``fast_discovery`` (the
+recorder and the backends) the participant announces itself every 0.1 s
+(:mod:`nv_bridge.discovery`), so that short-lived publishers are matched.
 """
 
 import argparse
 import faulthandler
+import os
 import signal
 import sys
 import threading
@@ -62,6 +65,10 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
+#: The environment variable that chooses the executor of :func:`run_node`.
+EXECUTOR_VARIABLE = 'NV_EXECUTOR'
+#: Its values: rclpy's events executor (the default) or its single-threaded executor.
+EXECUTORS = ('events', 'single_threaded')
 #: Longest wait of the executor [s]: how soon a SIGINT or SIGTERM is acted upon.
 SPIN_PERIOD_S = 0.1
 #: Exit code of a node started with an invalid parameter (as argparse's for a bad option).
@@ -269,6 +276,38 @@ def flush_publishers(node: Node, timeout_s: float = FLUSH_TIMEOUT_S) -> bool:
     return done
 
 
+def executor_choice(choice: Optional[str] = None) -> str:
+    """Return ``choice`` or ``$NV_EXECUTOR`` (default ``events``); ``ValueError`` if unknown."""
+    choice = choice if choice is not None else os.environ.get(EXECUTOR_VARIABLE) or 'events'
+    if choice not in EXECUTORS:
+        raise ValueError(f'{EXECUTOR_VARIABLE}={choice!r} is not one of {", ".join(EXECUTORS)}')
+    return choice
+
+
+def make_executor(choice: Optional[str] = None, context: Optional[Any] = None) -> Any:
+    """
+    Return the executor a node runs in: ``choice``, else ``$NV_EXECUTOR``, else ``events``.
+
+    ``context``: the rclpy context (default: rclpy's default context).
+
+    ``events``: rclpy's ``EventsExecutor`` (``rclpy.experimental``, in C++ since rclpy 7.1.5
+    of Jazzy): the middleware's callbacks queue the ready entities, and no wait set is rebuilt
+    in Python at every wake-up, which is most of rclpy's cost per message (an empty
+    publisher / subscriber pair at 230 messages/s: 1.68 ms of CPU per message with the
+    single-threaded executor, 0.67 ms with this one). Like the single-threaded executor it
+    runs one callback at a time. ``single_threaded``: ``rclpy.executors.SingleThreadedExecutor``
+    (the fallback: an rclpy without the events executor uses it, and so does a user who sets
+    ``NV_EXECUTOR=single_threaded``). Anything else raises ``ValueError``.
+    """
+    if executor_choice(choice) == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            return SingleThreadedExecutor(context=context)
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
 def run_node(node_factory: Callable[[], Node], *, program: str, description: str,
              parameters: ParameterTable, args: Optional[List[str]] = None,
              body: Optional[Callable[[Node, SingleThreadedExecutor, threading.Event], None]]
@@ -287,12 +326,19 @@ def run_node(node_factory: Callable[[], Node], *, program: str, description: str
     backends, estimator) BLAS is limited to one thread first
     (:func:`nv_core.threads.limit_blas_threads`: their linear algebra is tiny; an explicit
     ``OPENBLAS_NUM_THREADS`` or similar wins); the others (recorder, player) do not load it.
+    The executor is :func:`make_executor`'s (``$NV_EXECUTOR``; an unknown value is one line
+    on stderr and exit code :data:`EXIT_INVALID_PARAMETER`).
     ``fast_discovery``: load the suite's Fast DDS profile first
     (:func:`nv_bridge.discovery.use_fast_discovery`; a profile file of the user's wins), and
     say on the log which.
     """
     argv = sys.argv if args is None else args
     parse_help(program, description, parameters, remove_ros_args(argv)[1:])
+    try:
+        choice = executor_choice()
+    except ValueError as error:
+        print(f'{program}: {error}', file=sys.stderr)
+        return EXIT_INVALID_PARAMETER
     if 'numpy' in sys.modules:
         limit_blas_threads()
     faulthandler.register(signal.SIGUSR1, all_threads=True)
@@ -310,7 +356,7 @@ def run_node(node_factory: Callable[[], Node], *, program: str, description: str
                 f'discovery: announcing this participant every {ANNOUNCEMENT_PERIOD_S:g} s '
                 f'({profile})' if profile else
                 "discovery: the environment's Fast DDS profile or RMW, not the suite's")
-        executor = SingleThreadedExecutor()
+        executor = make_executor(choice)
         executor.add_node(node)
         if body is not None:
             body(node, executor, _STOP)

@@ -22,7 +22,11 @@ takes the messages itself, with ``rcl_take_serialized_message`` through ``ctypes
 library rclpy has already loaded), and deserialises them with ``rclpy.serialization``:
 
 - the node creates an ordinary rclpy subscription (so QoS, matching, the graph and
-  ``ros2 topic info`` are as for any other), in a callback group the executor never runs;
+  ``ros2 topic info`` are as for any other), in a callback group the executor never runs,
+  and it is then taken off the node's list of subscriptions (``Node.subscriptions``): the
+  events executor (:func:`nv_bridge.node_runtime.make_executor`) would otherwise take its
+  messages itself, whatever its callback group; it is destroyed with
+  :meth:`GidSubscription.destroy`, or else with the object;
 - a :class:`rclpy.waitable.Waitable` puts that subscription in the executor's wait set, takes
   each message with its GID when it is ready, and calls ``callback(msg, gid)`` in the
   executor's thread, like any subscription callback (so a single-threaded executor still
@@ -36,7 +40,13 @@ library rclpy has already loaded), and deserialises them with ``rclpy.serializat
   up to :data:`TAKE_BATCH` messages are taken per wake-up of the executor instead of one (the
   recorder: the executor's per-message cost, not the take, bounds a raw subscription's rate).
   ``event_callbacks`` (``SubscriptionEventCallbacks``: matched, message lost, ...) run in the
-  node's default callback group.
+  node's default callback group;
+- with ``track_lost=True`` the middleware's count of lost messages is read when asked
+  (:meth:`GidSubscription.take_lost`: polled, no event callback). The recorder polls: in
+  rclpy's events executor a message-lost event callback can deadlock (seen at 2,000+
+  batches/s: the executor's thread blocked in ``DataReaderImpl::get_sample_lost_status`` of
+  Fast DDS 2.14 inside the event's ``take_data``, the recorder never stopping); a poll from a
+  timer registers nothing with the middleware's listener.
 
 The ``ctypes`` structures mirror ``rmw/types.h`` of Jazzy (``RMW_GID_STORAGE_SIZE`` = 16).
 When rclpy's ``MessageInfo`` carries ``publisher_gid`` (newer distributions), a plain
@@ -47,7 +57,9 @@ import ctypes
 from typing import Any, Callable, Optional
 
 from rclpy.callback_groups import CallbackGroup
-from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.event_handler import QoSSubscriptionEventType, SubscriptionEventCallbacks
+from rclpy.event_handler import UnsupportedEventTypeError
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
@@ -57,8 +69,12 @@ from rclpy.waitable import NumberOfEntities, Waitable
 GID_SIZE = 16
 #: ``RCL_RET_OK`` and ``RCL_RET_SUBSCRIPTION_TAKE_FAILED`` (nothing to take).
 _RET_OK, _RET_TAKE_FAILED = 0, 401
-#: Most messages taken per wake-up (the executor serves timers in between).
-TAKE_BATCH = 100
+#: Most messages taken per wake-up (the executor serves timers in between): as many as the
+#: recorder's subscriptions hold (keep last 1000), so one wake-up empties one. The events
+#: executor does not hand a waitable that still holds messages over again until a new one
+#: arrives: with 100, a burst of 1000 batches/s (``time_scale`` 0) left messages behind and
+#: the recorder's bag held 80 % of the batches; with 1000, 97-99 %.
+TAKE_BATCH = 1000
 #: Capacity of the reused serialisation buffer [bytes] (rmw grows it for a larger message).
 BUFFER_BYTES = 4096
 #: A buffer grown beyond this by a large message is shrunk back after it [bytes].
@@ -149,7 +165,8 @@ class GidSubscription(Waitable):
 
     def __init__(self, node: Node, msg_type: Any, topic: str,
                  callback: Optional[Callable[[Any, Any], None]], qos: QoSProfile, *,
-                 raw: bool = False, event_callbacks: Optional[Any] = None) -> None:
+                 raw: bool = False, event_callbacks: Optional[Any] = None,
+                 track_lost: bool = False) -> None:
         super().__init__(node.default_callback_group)
         self._rcl, self._rcutils = _libraries()
         self._msg_type = msg_type
@@ -158,6 +175,11 @@ class GidSubscription(Waitable):
         self.subscription = node.create_subscription(
             msg_type, topic, self._never_called, qos, callback_group=_NeverCallbackGroup(),
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+        # Not the node's to run (an events executor runs every subscription of the node's
+        # list): this object takes its messages and destroys it.
+        listed = getattr(node, '_subscriptions', None)
+        if listed is not None and self.subscription in listed:
+            listed.remove(self.subscription)
         # The events in a group the executor runs (the inner subscription's never runs).
         self.event_handlers = [] if event_callbacks is None else (
             event_callbacks.create_event_handlers(node.default_callback_group,
@@ -165,6 +187,15 @@ class GidSubscription(Waitable):
                                                   self.subscription.topic_name))
         for handler in self.event_handlers:
             node.add_waitable(handler)
+        self._lost_event: Optional[Any] = None
+        if track_lost:
+            try:
+                with self.subscription.handle:
+                    self._lost_event = _rclpy.EventHandle(
+                        self.subscription.handle,
+                        QoSSubscriptionEventType.RCL_SUBSCRIPTION_MESSAGE_LOST)
+            except UnsupportedEventTypeError:
+                pass                # the middleware cannot tell: take_lost() is 0
         self._buffer = _SerializedMessage()
         allocator = self._rcutils.rcutils_get_default_allocator()
         if self._rcutils.rcutils_uint8_array_init(ctypes.byref(self._buffer), BUFFER_BYTES,
@@ -242,6 +273,14 @@ class GidSubscription(Waitable):
         return (deserialize_message(data, self._msg_type),
                 bytes(info.publisher_gid.data))
 
+    def take_lost(self) -> int:
+        """Return the messages lost since the last call (0 where the middleware cannot tell)."""
+        if self._lost_event is None:
+            return 0
+        with self._lost_event:
+            info = self._lost_event.take_event()
+        return int(getattr(info, 'total_count_change', 0) or 0) if info is not None else 0
+
     def latest(self) -> Optional[Any]:
         """Take every message there is; return ``(msg, gid)`` of the newest, or None."""
         newest = None
@@ -258,6 +297,9 @@ class GidSubscription(Waitable):
         for handler in self.event_handlers:
             node.remove_waitable(handler)
             handler.destroy()
-        node.destroy_subscription(self.subscription)
+        if self._lost_event is not None:
+            self._lost_event.destroy_when_not_in_use()
+            self._lost_event = None
+        self.subscription.destroy()
         if self._buffer.buffer_capacity:
             self._rcutils.rcutils_uint8_array_fini(ctypes.byref(self._buffer))

@@ -64,8 +64,8 @@ ESTIMATOR_SETTINGS: Dict[str, Setting] = {
         'weigh the short-tau (check) batches for a jump far outside the fringe window [s] '
         '(0: none).', (0.0, 3600.0)),
     'publish_period_s': Setting(
-        0.0, 'Least lab time between two publications of estimate and temperature [s] (0: '
-        'every batch).', (0.0, 1e6)),
+        0.0, 'Least lab time between two publications of estimate [s] (0: every batch).',
+        (0.0, 1e6)),
     'fisher_period_s': Setting(
         0.1, 'Least lab time between two publications of fisher, the Fisher diagnostics of '
         'the running program at the estimate, which come with an estimate, and with the '

@@ -29,7 +29,9 @@ Topics (relative to the node's namespace, default ``/nv``):
   posterior summary (mean, std, mode, number of modes and probability of the main one,
   credible interval, shots and lab time used)
 - publishes ``temperature`` (``sensor_msgs/msg/Temperature``): the posterior mean in degrees
-  Celsius, ``variance`` = std^2 [K^2 = degC^2]
+  Celsius, ``variance`` = std^2 [K^2 = degC^2]; with an estimate (the same stamp and values),
+  at most every ``temperature_period_s`` of lab time (0.1 s: ten a second in real time, for
+  a plot in a generic ROS tool; ``estimate`` has them all)
 - publishes ``fisher`` (``nv_msgs_py/msg/FisherDiagnostics``, ``RESULTS_PUBLISHER_QOS``): the
   figures of the last batch's program at the posterior mean, with the Cramer-Rao variance, the
   posterior variance and the efficiency of the filter; with an estimate (the same stamp), at
@@ -124,10 +126,15 @@ DIAGNOSTICS_PERIOD_S = 1.0
 ESTIMATE_LOG_PERIOD_S = 2.0
 
 #: Parameters of the node: the estimator settings shared with the replay
-#: (:data:`nv_bridge.streams.ESTIMATOR_SETTINGS`; a change of any but ``publish_period_s``
-#: restarts the filter) and the node's own.
+#: (:data:`nv_bridge.streams.ESTIMATOR_SETTINGS`; a change of one of
+#: :data:`~nv_bridge.streams.FILTER_PARAMETERS` restarts the filter) and the node's own
+#: (``temperature_period_s``: a replay re-estimates from the batches, it has no use for it).
 PARAMETERS = {
     **{name: ParameterSpec(*setting) for name, setting in ESTIMATOR_SETTINGS.items()},
+    'temperature_period_s': ParameterSpec(
+        0.1, 'Least lab time between two publications of temperature (sensor_msgs/'
+        'Temperature: the estimate for generic ROS tools), which come with an estimate [s] '
+        '(0: with every estimate).', (0.0, 1e6)),
     'silence_timeout_s': ParameterSpec(
         5.0, 'Seconds of wall time without a count batch, after the first, before '
         '/diagnostics reports the backend silent (WARN).', (0.1, 3600.0)),
@@ -150,6 +157,7 @@ class EstimatorNode(Node):
         self._fisher_errors = 0
         self._last_published_lab: Optional[float] = None
         self._last_fisher_lab: Optional[float] = None
+        self._last_temperature_lab: Optional[float] = None
         self._last_fisher_hash = ''
         self._last_lab_end: Optional[float] = None
         self._last_figures: Optional[Dict[str, Any]] = None
@@ -182,6 +190,7 @@ class EstimatorNode(Node):
             values = parameter_values(self, PARAMETERS)
             self._filter = build_filter(values)
             self._last_published_lab = self._last_fisher_lab = None
+            self._last_temperature_lab = None
             self.get_logger().info(
                 f'filter parameters changed: restarted from the prior '
                 f'[{values["prior_low_k"]}, {values["prior_high_k"]}] K')
@@ -257,13 +266,17 @@ class EstimatorNode(Node):
         summary = self._filter.summary()
         stamp = lab_time_msg(lab_end_s)
         estimate = estimate_to_msg(summary)
-        temperature = Temperature(temperature=summary.mean_k - ZERO_CELSIUS_K,
-                                  variance=summary.std_k ** 2)
-        for msg in (estimate, temperature):
-            msg.header.stamp = stamp
-            msg.header.frame_id = frame_id
+        estimate.header.stamp = stamp
+        estimate.header.frame_id = frame_id
         self._estimate_pub.publish(estimate)
-        self._temperature_pub.publish(temperature)
+        if publication_due(lab_end_s, self.get_parameter('temperature_period_s').value,
+                           self._last_temperature_lab, self._last_lab_end):
+            self._last_temperature_lab = lab_end_s
+            temperature = Temperature(temperature=summary.mean_k - ZERO_CELSIUS_K,
+                                      variance=summary.std_k ** 2)
+            temperature.header.stamp = stamp
+            temperature.header.frame_id = frame_id
+            self._temperature_pub.publish(temperature)
         now = time.monotonic()
         if now >= self._next_estimate_log:
             # Throttled here: rclpy's throttle_duration_sec looks the caller up in the source

@@ -19,7 +19,7 @@ Every ``discovery_period_s`` the node looks at the ROS graph and subscribes to e
 under ``namespace_filter`` (default: its own namespace, ``/nv``) and to ``/diagnostics`` that
 has a publisher and is not yet recorded, so topics that appear later are picked up. Each
 subscription is raw (:class:`nv_bridge.publisher_gid.GidSubscription` with ``raw=True``: the
-CDR bytes as the publisher serialised them, written unchanged, taken up to a hundred per wake-up
+CDR bytes as the publisher serialised them, written unchanged, taken up to a thousand per wake-up
 of the executor) and has a QoS compatible with every publisher: reliable if all of them are,
 transient-local if all of them are (so the latched ``program`` is recorded), keep last
 :data:`SUBSCRIPTION_DEPTH`.
@@ -62,8 +62,8 @@ Data is handed to the operating system at each chunk (it survives the process, n
 cut: no fsync).
 
 ``/diagnostics`` (once a second): the file, topics recorded, messages, bytes, messages lost
-(the middleware's message-lost events, where supported), the writer's backlog (messages
-queued for the disk, and its peak), and the same as key/values (``files``, ``backlog``,
+(the middleware's count, read at each discovery look, where supported), the writer's backlog
+(messages queued for the disk, and its peak), and the same as key/values (``files``, ``backlog``,
 ``peak_backlog``, ``count <topic>``, ...); ERROR if the bag cannot be written (a full disk).
 """
 
@@ -86,7 +86,6 @@ from nv_recording import bag
 from nv_recording.bag_writer import BackgroundWriter, BagWriter
 from rcl_interfaces.srv import GetParameters, ListParameters
 import rclpy
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -215,6 +214,7 @@ class RecorderNode(Node):
         output = Path(values['output'] or default_output())
         flush_period = values['flush_period_s']
         self._recorded: Dict[str, Any] = {}
+        self._matched: Dict[str, int] = {}      # publishers matched, as last logged
         self._skipped: Set[str] = set()
         self._nodes: Set[str] = set()
         self._pending: Dict[str, Any] = {}
@@ -267,6 +267,7 @@ class RecorderNode(Node):
             publishers = self.get_publishers_info_by_topic(topic)
             if publishers:
                 self._subscribe(topic, types[0], publishers)
+        self._poll_subscriptions()
         self._discover_nodes()
 
     def _subscribe(self, topic: str, type_name: str, publishers: List[Any]) -> None:
@@ -284,16 +285,14 @@ class RecorderNode(Node):
         self._writer.submit('add_topic', topic, type_name, definition, bag.channel_metadata(
             [qos_to_dict(q) for q in offered], type_hash))
         qos = subscription_qos(offered)
-        callbacks = SubscriptionEventCallbacks(
-            message_lost=lambda info, name=topic: self._on_lost(name, info),
-            matched=lambda info, name=topic: self._on_matched(name, info))
-        # (rclpy skips the message-lost event where the middleware does not support it.)
-        # Raw CDR bytes, taken up to a hundred per wake-up of the executor (GidSubscription:
-        # an rclpy subscription hands over one message per spin, which bounds the rate).
+        # Raw CDR bytes, taken up to a thousand per wake-up of the executor (GidSubscription:
+        # an rclpy subscription hands over one message per spin, which bounds the rate); the
+        # messages lost and the publishers matched are polled (no event callbacks: see
+        # nv_bridge.publisher_gid, the events executor), at each discovery look.
         subscription = GidSubscription(
             self, msg_type, topic,
             lambda data, info, name=topic: self._on_message(name, data, info), qos, raw=True,
-            event_callbacks=callbacks)
+            track_lost=True)
         self._recorded[topic] = subscription
         self.get_logger().info(
             f'recording {topic} ({type_name}, {qos.reliability.name.lower()}, '
@@ -370,14 +369,18 @@ class RecorderNode(Node):
         source = _info_time(info, 'source_timestamp') or received
         self._writer.submit('write', topic, data, received, source)
 
-    def _on_lost(self, topic: str, info: Any) -> None:
-        self._lost[topic] = self._lost.get(topic, 0) + int(getattr(info, 'total_count_change',
-                                                                   0))
-
-    def _on_matched(self, topic: str, info: Any) -> None:
-        # From here on the publishers' messages reach the bag (a test's barrier, too).
-        if int(getattr(info, 'current_count_change', 0)) > 0:
-            self.get_logger().info(f'matched {topic} ({info.current_count} publishers)')
+    def _poll_subscriptions(self) -> None:
+        # Messages lost (the middleware's count) and publishers matched, per subscription.
+        # "matched <topic>": from here on the publishers' messages reach the bag (a test's
+        # barrier, too); logged when more publishers are matched than last logged.
+        for topic, subscription in self._recorded.items():
+            lost = subscription.take_lost()
+            if lost:
+                self._lost[topic] = self._lost.get(topic, 0) + lost
+            count = subscription.subscription.get_publisher_count()
+            if count > self._matched.get(topic, 0):
+                self.get_logger().info(f'matched {topic} ({count} publishers)')
+            self._matched[topic] = count
 
     def _flush(self) -> None:
         if self._recording:
