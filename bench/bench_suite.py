@@ -27,7 +27,8 @@ estimate minus that of the batch it ends, matched by lab-time stamp: p50, p99); 
 the batches in each bag against the backend's last ``batch_seq``. The suite's CPU per batch
 is the sum over its four nodes. The floor of rclpy's per-message cost is measured beside it:
 an empty publisher / subscriber pair (``std_msgs/Empty`` at the suite's batch rate, two
-processes). Needs ``source scripts/env.sh``; not in ``run_all.py``. Results go to
+processes), in the nodes' executor (rclpy's events executor) and in rclpy's single-threaded
+executor. Needs ``source scripts/env.sh``; not in ``run_all.py``. Results go to
 ``bench/results/bench_suite.json``.
 """
 
@@ -62,10 +63,12 @@ CASES = {
     'rt-1000-k4': (4, 1.0, 1000), 'rt-1000-k8': (8, 1.0, 1000),
 }
 DEFAULT_CASES = ('rt-1000-k1', 'fast-1000-k1', 'rt-10000-k1', 'rt-1000-k2', 'rt-1000-k4')
-#: The floor's publisher and subscriber (std_msgs/Empty at RATE messages per second).
+#: The floor's publisher and subscriber (std_msgs/Empty at RATE messages per second), in the
+#: executor named by the third argument (the suite's make_executor: events, single_threaded).
 FLOOR = r"""
 import sys, time
 import rclpy
+from nv_bridge.node_runtime import make_executor
 from std_msgs.msg import Empty
 rclpy.init()
 node = rclpy.create_node('nv_bench_floor_' + sys.argv[1])
@@ -74,9 +77,12 @@ if sys.argv[1] == 'pub':
     node.create_timer(1.0 / float(sys.argv[2]), lambda: pub.publish(Empty()))
 else:
     node.create_subscription(Empty, '/nv_bench_floor', lambda m: None, 100)
+executor = make_executor(sys.argv[3])
+executor.add_node(node)
 try:
-    rclpy.spin(node)
-except KeyboardInterrupt:
+    while rclpy.ok():
+        executor.spin_once(timeout_sec=0.1)
+except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
     pass
 """
 
@@ -214,10 +220,11 @@ def run_case(label, workdir):
     return result
 
 
-def floor(rate, seconds=WINDOW_S):
+def floor(rate, executor, seconds=WINDOW_S):
     """Return the CPU ms per message of an empty publisher / subscriber pair at ``rate``."""
-    sub = subprocess.Popen([sys.executable, '-c', FLOOR, 'sub'], start_new_session=True)
-    pub = subprocess.Popen([sys.executable, '-c', FLOOR, 'pub', str(rate)],
+    sub = subprocess.Popen([sys.executable, '-c', FLOOR, 'sub', str(rate), executor],
+                           start_new_session=True)
+    pub = subprocess.Popen([sys.executable, '-c', FLOOR, 'pub', str(rate), executor],
                            start_new_session=True)
     try:
         time.sleep(WARMUP_S)
@@ -229,9 +236,9 @@ def floor(rate, seconds=WINDOW_S):
             process.send_signal(signal.SIGINT)
             process.wait(timeout=30)
     per_message = 1e3 * cpu / (rate * seconds)
-    print(f'  floor: empty pub/sub pair at {rate}/s: {per_message:.3f} ms CPU per message',
-          flush=True)
-    return {'rate_per_s': rate, 'cpu_ms_per_message': round(per_message, 4)}
+    print(f'  floor ({executor} executor): empty pub/sub pair at {rate}/s: {per_message:.3f} '
+          'ms CPU per message', flush=True)
+    return {'rate_per_s': rate, 'executor': executor, 'cpu_ms_per_message': round(per_message, 4)}
 
 
 def main():
@@ -249,7 +256,8 @@ def main():
     real_time = next((c for c in cases if c['label'] == 'rt-1000-k1'), None)
     rate = int(round(real_time['batches_per_s'])) if real_time else 200
     results = {'window_s': WINDOW_S, 'warmup_s': WARMUP_S, 'cases': cases,
-               'floor': floor(rate)}
+               'floor': floor(rate, 'events'),
+               'floor_single_threaded': floor(rate, 'single_threaded')}
     _common.write_json('bench_suite', results)
     return 0
 

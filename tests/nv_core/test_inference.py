@@ -249,6 +249,38 @@ def test_a_cluster_cut_by_the_prior_does_not_inflate_the_grid():
     assert max(sizes) <= 1.1 * filt.grid_points
 
 
+def test_an_enlarged_grid_shrinks_once_its_narrow_cluster_has_gone():
+    # A grid enlarged 16x for a narrow alias (its points spread by length, most of them on
+    # the main mode's segment) goes back to the ideal grid at the next update, the
+    # posterior unchanged: before, nothing shrank it and a run paid 16x per batch for life.
+    from nv_core.inference.grid import Grid, interpolate, MAX_GRID_FACTOR, OVERSIZE_FACTOR
+    program = ramsey_program(10_000)
+    s, control = sensor(program, 5), None
+    filt = TemperatureFilter(*CASES['ramsey'][1])
+    control = TemperatureFilter(*CASES['ramsey'][1])
+    for _ in range(30):
+        histogram = s.run().histogram
+        filt.update(program, histogram)
+        control.update(program, histogram)
+    ideal = filt._ideal()[1]
+    assert filt.grid.size <= OVERSIZE_FACTOR * ideal
+    # Enlarge it as an alias would have: 16x the points over 4x the span around the mode.
+    mean, sd = filt.summary().mean_k, filt.summary().std_k
+    wide = Grid([(mean - 40 * sd, mean + 40 * sd)], MAX_GRID_FACTOR * filt.grid_points)
+    log_p = interpolate(filt._grid, filt._log_p, wide)
+    filt._set_grid(wide, log_p - log_p.max())
+    assert filt.grid.size == MAX_GRID_FACTOR * filt.grid_points
+    histogram = s.run().histogram
+    report = filt.update(program, histogram)
+    control.update(program, histogram)
+    assert report.regridded
+    assert filt.grid.size <= OVERSIZE_FACTOR * filt._ideal()[1]
+    assert filt.grid.size < 2 * filt.grid_points
+    a, b = filt.summary(), control.summary()
+    assert abs(a.mean_k - b.mean_k) < 1e-3 * b.std_k
+    assert abs(a.std_k - b.std_k) < 1e-3 * b.std_k
+
+
 def test_a_seen_program_costs_no_propagation(monkeypatch):
     program = qsp_program(10_000)
     s = sensor(program, 3)

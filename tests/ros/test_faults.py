@@ -366,6 +366,12 @@ def test_a_killed_sequencer_leaves_the_last_program_running(ros_processes, ros_p
                                                             tmp_path):
     suite = Suite(ros_processes, ros_probe, tmp_path / 'bag')
     suite.wait_locked()
+    # The probe holds the program that runs: a latched program reaches a subscriber that
+    # matched the sequencer late only after the match's handshake, which a kill right after
+    # the lock (0.5 s after the sequencer's start) can cut.
+    ros_probe.spin_until(lambda: len(suite.programs) > 0 and (
+        suite.programs.messages[-1].program_id == suite.counts.messages[-1].program.program_id),
+        what='the running program at the probe')
     assert suite.sequencer.stop(signal.SIGKILL) == -signal.SIGKILL
     # A program published just before the kill may still take over at a batch boundary.
     suite.wait_batches(3)

@@ -58,7 +58,8 @@ from nv_core.errors import FieldError, HistogramError, OptionError, ProgramError
 from nv_core.inference.drift import (diffuse, faded_information, FISHER_MEMO_SIZE,
                                      FISHER_REFRESH_SD, recommended_drift_k2_per_s)
 from nv_core.inference.grid import (cell_masses, Cluster, find_clusters, Grid, ideal_layout,
-                                    interpolate, LOG_TAIL, too_coarse, touches_edge)
+                                    interpolate, LOG_TAIL, too_coarse, too_large,
+                                    touches_edge)
 from nv_core.inference.jump import (DEFAULT_JUMP_SCAN_S, DEFAULT_LOG_BAYES_FACTOR, JumpCheck,
                                     JumpScan, log_sum_exp, predictive_z, SCAN_MAX_PHASE_RAD,
                                     SCAN_MAX_SD_FRACTION)
@@ -243,6 +244,7 @@ class TemperatureFilter:
         self._clusters_memo: List[Tuple[float, float, int]] = []
         self._sig_memo = np.zeros(0, dtype=bool)
         self._coarse_memo: Optional[bool] = None
+        self._large_memo: Optional[bool] = None
 
     @property
     def grid(self) -> np.ndarray:
@@ -420,7 +422,7 @@ class TemperatureFilter:
         # memoised on its identity (the significance mask, the clusters, the coarse check).
         if self._clusters_of is not self._log_p:
             self._sig_memo = self._log_p > -LOG_TAIL
-            self._coarse_memo = None
+            self._coarse_memo = self._large_memo = None
             self._clusters_memo = find_clusters(self._grid, np.flatnonzero(self._sig_memo))
             self._clusters_of = self._log_p
 
@@ -442,10 +444,15 @@ class TemperatureFilter:
                                            *self._ideal())
         return self._coarse_memo
 
+    def _too_large(self) -> bool:
+        self._memo()
+        if self._large_memo is None:
+            self._large_memo = too_large(self._grid, self._ideal()[1])
+        return self._large_memo
+
     def _needs_regrid(self, extra_k: float = 0.0) -> bool:
-        return self._too_coarse() or touches_edge(self._grid, self._significant(),
-                                                  self.prior_low_k, self.prior_high_k,
-                                                  extra_k)
+        return self._too_coarse() or self._too_large() or touches_edge(
+            self._grid, self._significant(), self.prior_low_k, self.prior_high_k, extra_k)
 
     def _maybe_regrid(self, extra_k: float = 0.0) -> bool:
         if not self._needs_regrid(extra_k):

@@ -27,8 +27,10 @@ fewer than 24 points, or the ideal grid, every cluster [a, b] padded by (b - a) 
 side, more than 2.5x finer), the batch that made it so is evaluated again, exactly, on the
 finer grid (the previous posterior, which the old grid resolved, interpolated onto it by a
 cubic spline of log p), as often as needed: a batch of any size is resolved. Where the
-posterior touches the end of a segment (it moved or widened), the grid is rebuilt around the
-clusters and the log density interpolated onto it (a cubic spline of the resolved log p on
+posterior touches the end of a segment (it moved or widened), or the grid holds more than
+:data:`OVERSIZE_FACTOR` x the ideal grid's points (it was enlarged for a narrow cluster that
+has gone since), the grid is rebuilt around the clusters and the log density interpolated onto
+it (a cubic spline of the resolved log p on
 each old segment). So the resolution never limits the accuracy; a grid change costs one
 propagation per program at its next batch.
 
@@ -58,6 +60,9 @@ MIN_RESOLVED_POINTS = 24
 MAX_GRID_FACTOR = 16
 #: Regrid when the grid is coarser than the ideal grid by more than this factor.
 COARSE_FACTOR = 2.5
+#: Regrid when the grid has more points than the ideal grid by more than this factor (a grid
+#: enlarged for a narrow cluster that has gone since).
+OVERSIZE_FACTOR = 2.5
 #: Cells from a segment end within which probability triggers a regrid.
 EDGE_CELLS = 2
 
@@ -164,6 +169,21 @@ def too_coarse(grid: Grid, clusters: Sequence[Cluster], sig: np.ndarray,
         return True
     return any(h > COARSE_FACTOR * ideal_h and sig[first:end].any()
                for first, end, _, _, h in grid.segments)
+
+
+def too_large(grid: Grid, points: int) -> bool:
+    """
+    Return whether ``grid`` holds more than :data:`OVERSIZE_FACTOR` x the ideal ``points``.
+
+    A grid is enlarged (up to :data:`MAX_GRID_FACTOR` x ``grid_points``) while a narrow
+    cluster shares it with wide ones, e.g. a faint alias of the fringe next to a broad main
+    mode; the points are spread by length, so the main mode gets most of them. Once that
+    cluster has gone, nothing else would shrink the grid (it is not too coarse), and every
+    update and summary would go on costing up to 16x (seen: a run kept 16 384 points for its
+    whole life after an alias at log p ~ -22 lived 1500 batches, and its estimator took
+    2.75 ms per batch instead of 1.3).
+    """
+    return grid.x.size > OVERSIZE_FACTOR * points
 
 
 def touches_edge(grid: Grid, sig: np.ndarray, low_k: float, high_k: float,
