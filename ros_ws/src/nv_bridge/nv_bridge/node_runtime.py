@@ -293,11 +293,12 @@ def make_executor(choice: Optional[str] = None, context: Optional[Any] = None) -
     ``events``: rclpy's ``EventsExecutor`` (``rclpy.experimental``, in C++ since rclpy 7.1.5
     of Jazzy): the middleware's callbacks queue the ready entities, and no wait set is rebuilt
     in Python at every wake-up, which is most of rclpy's cost per message (an empty
-    publisher / subscriber pair at 230 messages/s: 1.68 ms of CPU per message with the
-    single-threaded executor, 0.67 ms with this one). Like the single-threaded executor it
-    runs one callback at a time. ``single_threaded``: ``rclpy.executors.SingleThreadedExecutor``
-    (the fallback: an rclpy without the events executor uses it, and so does a user who sets
-    ``NV_EXECUTOR=single_threaded``). Anything else raises ``ValueError``.
+    publisher / subscriber pair at 230 messages/s: 1.30 ms of CPU per message with the
+    single-threaded executor, 0.58 ms with this one: bench (s)). Like the single-threaded
+    executor it runs one callback at a time. ``single_threaded``:
+    ``rclpy.executors.SingleThreadedExecutor`` (the fallback: an rclpy without the events
+    executor uses it, and so does a user who sets ``NV_EXECUTOR=single_threaded``). Anything
+    else raises ``ValueError``.
     """
     if executor_choice(choice) == 'events':
         try:

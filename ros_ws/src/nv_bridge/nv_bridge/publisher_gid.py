@@ -73,7 +73,7 @@ _RET_OK, _RET_TAKE_FAILED = 0, 401
 #: recorder's subscriptions hold (keep last 1000), so one wake-up empties one. The events
 #: executor does not hand a waitable that still holds messages over again until a new one
 #: arrives: with 100, a burst of 1000 batches/s (``time_scale`` 0) left messages behind and
-#: the recorder's bag held 80 % of the batches; with 1000, 97-99 %.
+#: the recorder's bag held 80 % of the batches; with 1000, 90-99 % (bench (s)).
 TAKE_BATCH = 1000
 #: Capacity of the reused serialisation buffer [bytes] (rmw grows it for a larger message).
 BUFFER_BYTES = 4096
