@@ -188,7 +188,8 @@ def test_diagnostics_say_idle_until_a_first_program(ros_processes, ros_probe):
     running = [d.status[0].message for d in diagnostics.messages
                if 'running program' in d.status[0].message][0]
     assert ' batches' in running and 'no program yet' not in running
-    assert len(counts) > 0
+    # The batches that diagnostics counted reach the probe (perhaps after the diagnostics).
+    ros_probe.spin_until(lambda: len(counts) > 0, what='a batch at the probe')
     assert backend.returncode is None
 
 
