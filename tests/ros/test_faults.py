@@ -267,15 +267,21 @@ def estimate_batches(recorded_counts, estimates):
             instances.append(msg.backend_instance_id)
             ends[msg.backend_instance_id] = {}
         ends[msg.backend_instance_id][_lab_ns(msg.lab_time_end_s)] = msg.batch_seq
-    mapped, current = [], 0
+    mapped, current, last_seq = [], 0, -1
     for estimate in estimates:
         stamp = _stamp_ns(estimate)
-        later = [i for i in range(current, len(instances)) if stamp in ends[instances[i]]]
+        # Within an instance the batches only go forward: an estimate whose stamp is that of
+        # an earlier batch of the current instance belongs to a later instance (its lab clock
+        # restarted at 0), or to a batch not in the bag.
+        later = [i for i in range(current, len(instances)) if stamp in ends[instances[i]]
+                 and (i > current or ends[instances[i]][stamp] > last_seq)]
         if not later:
             mapped.append(None)
             continue
-        current = later[0]
-        mapped.append((instances[current], ends[instances[current]][stamp]))
+        if later[0] != current:
+            current, last_seq = later[0], -1
+        last_seq = ends[instances[current]][stamp]
+        mapped.append((instances[current], last_seq))
     return mapped
 
 
