@@ -34,7 +34,7 @@ from pathlib import Path
 import shutil
 import sys
 import types
-from typing import Any, Dict, List
+from typing import Any, Dict, List, Optional
 
 from mcap.writer import CompressionType, Writer
 from mcap_ros2._dynamic import serialize_dynamic
@@ -264,12 +264,17 @@ def write_bag(bag_dir: Path, share_prefix: Path) -> RecordedRun:
     return RecordedRun(bag_dir, estimates, fisher, truth, batches, programs, dict(out.counts))
 
 
-def write_long_bag(bag_dir: Path, share_prefix: Path, batches: int) -> int:
+def write_long_bag(bag_dir: Path, share_prefix: Path, batches: int, *, truth_every: int = 1,
+                   restart_at: Optional[int] = None,
+                   truths: Optional[List[float]] = None) -> int:
     """
     Write a bag of ``batches`` batches fast (no filter): counts, truth and an estimate each.
 
     The estimates are stand-ins (not the filter's): for measuring what the replay keeps in
-    memory per message. Returns the number of messages.
+    memory per message. Returns the number of messages. ``truth_every``: the truth of every
+    n-th batch only (a backend's ``truth_period_s``); ``restart_at``: from that batch on, a
+    restarted backend (a new instance, its lab clock and ``batch_seq`` from 0 again);
+    ``truths``: a list that receives each batch's own truth [K].
     """
     bag_dir.mkdir(parents=True)
     mcap_file = bag_dir / bag.split_file_name(bag_dir, 0)
@@ -280,20 +285,28 @@ def write_long_bag(bag_dir: Path, share_prefix: Path, batches: int) -> int:
     sensor = SimulatedSensor(RampTrajectory(*RAMP), np.random.default_rng(3))
     sensor.arm(program)
     wall = START_NS
-    for _ in range(batches):
+    instance = 'backend-1'
+    for index in range(batches):
+        if index == restart_at:
+            sensor = SimulatedSensor(RampTrajectory(*RAMP), np.random.default_rng(4))
+            sensor.arm(program)
+            instance = 'backend-2'
         batch = sensor.run()
         wall += 3_500_000
         hist = [int(n) for n in batch.histogram]
+        if truths is not None:
+            truths.append(batch.true_temperature_k)
         out.write('/nv/counts', TYPES['counts'], {
             'header': header(wall), 'program': program_msg(program, 'target/0', wall),
-            'backend_instance_id': 'backend-1', 'batch_seq': batch.batch_seq,
+            'backend_instance_id': instance, 'batch_seq': batch.batch_seq,
             'shots': batch.shots, 'count_histogram': hist,
             'total_photons': int(np.dot(np.arange(len(hist)), hist)),
             'lab_time_start_s': batch.lab_start_s, 'lab_time_end_s': batch.lab_end_s}, wall)
         mid = lab_ns(0.5 * (batch.lab_start_s + batch.lab_end_s))
-        out.write('/nv/sim/true_temperature', TYPES['sim/true_temperature'], {
-            'header': header(mid), 'variance': 0.0,
-            'temperature': batch.true_temperature_k - ZERO_CELSIUS_K}, wall + 10)
+        if index % truth_every == 0:
+            out.write('/nv/sim/true_temperature', TYPES['sim/true_temperature'], {
+                'header': header(mid), 'variance': 0.0,
+                'temperature': batch.true_temperature_k - ZERO_CELSIUS_K}, wall + 10)
         mean = batch.true_temperature_k + 1e-3 * np.sin(batch.batch_seq)
         out.write('/nv/estimate', TYPES['estimate'], {
             'header': header(lab_ns(batch.lab_end_s)), 'mean_k': mean, 'std_k': 0.01,
@@ -326,6 +339,12 @@ def long_recording(tmp_path_factory, share_prefix):
     """Return ``(bag path, messages)`` of :func:`write_long_bag` with 600 batches."""
     path = tmp_path_factory.mktemp('bags') / 'long'
     return path, write_long_bag(path, share_prefix, 600)
+
+
+@pytest.fixture
+def long_bag_writer():
+    """Return :func:`write_long_bag` (for tests writing a bag of their own)."""
+    return write_long_bag
 
 
 @pytest.fixture

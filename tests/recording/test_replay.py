@@ -396,6 +396,34 @@ def test_a_recording_is_read_into_compact_tables(long_recording):
         rec.truth.column('temperature_k')[-1], abs=1e-9)
 
 
+def test_a_truth_at_a_rate_is_interpolated_within_each_run_of_the_lab_clock(
+        tmp_path, share_prefix, long_bag_writer):
+    # A backend with truth_period_s: the truth of every 5th batch (a linear ramp), and a
+    # restart at batch 32 (its lab clock from 0 again). The batches between two truths get
+    # the interpolated truth, equal to their own for a linear truth; before the first and
+    # after the last truth of a run, none (nothing is extrapolated across a restart).
+    truths = []
+    long_bag_writer(tmp_path / 'bag', share_prefix, 60, truth_every=5, restart_at=32,
+                    truths=truths)
+    rec = replay.Recording(replay.Bag(str(tmp_path / 'bag')))
+    assert len(rec.truth) == 12
+    got = rec.batch_truth()
+    recorded = {i for i in range(60) if i % 5 == 0}
+    # Without a truth: the tail of the first run (31), the head of the second (32..34),
+    # the tail of the second (56..59).
+    none = {31, 32, 33, 34, 56, 57, 58, 59}
+    assert {i for i, value in enumerate(got) if value is None} == none
+    for i, value in enumerate(got):
+        if i in none:
+            continue
+        assert value == pytest.approx(truths[i], abs=1e-9), i
+        if i not in recorded:
+            assert value != truths[i - 1]       # interpolated, not held
+    # The estimates (one per batch here) take their batch's truth, interpolated or not.
+    with_truth = rec.estimates_with_truth().column('true_temperature_k')
+    assert [v is None for v in with_truth] == [i in none for i in range(60)]
+
+
 class TestTable:
 
     def test_columns_keep_their_type_and_order(self):

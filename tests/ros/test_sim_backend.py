@@ -26,6 +26,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nv_bridge.from_msg import program_from_msg
 from nv_bridge.node_runtime import InvalidParameterError
 from nv_bridge.qos import COUNTS_QOS, PROGRAM_QOS
+from nv_bridge.streams import publication_due
 from nv_bridge.to_msg import program_to_msg
 from nv_core.angle_table import load_default_angle_table
 from nv_core.programs import ramsey
@@ -154,6 +155,33 @@ def test_true_temperature_is_published_in_celsius_at_lab_time(ros_processes, ros
     mid = 0.5 * (batch.lab_time_start_s + batch.lab_time_end_s)
     assert mid > 0.0
     assert abs(stamp.sec + 1e-9 * stamp.nanosec - mid) <= 1e-9
+
+
+def test_truth_period_publishes_the_truth_of_the_batches_it_names(ros_processes, ros_probe):
+    # truth_period_s: the truth of the first batch, then of the first batch at least that much
+    # lab time after the last one with truth (the estimator's publish_period_s rule), with the
+    # value and the midpoint stamp of that batch. Real time: the probe misses no batch.
+    period = 0.012
+    _, counts, truth = _start_backend(ros_processes, ros_probe, '-p', 'ramp_k_per_s:=2.0',
+                                      '-p', f'truth_period_s:={period}', time_scale='1.0')
+    ros_processes.start('nv_sequencer', 'nv-sequencer', *RAMSEY_TARGET)
+    ros_probe.spin_until(lambda: len(truth) >= 8, what='eight true temperatures')
+    ros_probe.spin_until(lambda: counts and counts[-1].lab_time_end_s
+                         > truth[7].header.stamp.sec + 1e-9 * truth[7].header.stamp.nanosec,
+                         what='the batches up to the eighth truth')
+    assert [m.batch_seq for m in counts] == list(range(len(counts)))
+    expected, last_published, last_end = [], None, None
+    for batch in counts:
+        if publication_due(batch.lab_time_end_s, period, last_published, last_end):
+            last_published = batch.lab_time_end_s
+            expected.append(0.5 * (batch.lab_time_start_s + batch.lab_time_end_s))
+        last_end = batch.lab_time_end_s
+    stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in truth[:8]]
+    assert stamps == pytest.approx(expected[:8], abs=1e-9)
+    # Fewer truths than batches (~1 in 3 here), each the ramp's value at its stamp.
+    assert len(expected) < 0.5 * len(counts)
+    for stamp, msg in zip(stamps, truth):
+        assert msg.temperature + 273.15 == pytest.approx(305.0 + 2.0 * stamp, abs=1e-9)
 
 
 def test_a_step_of_the_true_temperature_at_its_lab_time(ros_processes, ros_probe):

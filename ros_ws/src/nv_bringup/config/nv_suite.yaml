@@ -15,11 +15,18 @@
     seed: 0
     # Only the sequencer of this namespace may send programs (['*']: any sender).
     program_sources: [nv_sequencer]
+    # The truth (evaluation only) of the batches that end an estimate (the estimator's period):
+    # the replay interpolates the others (exact for a constant or linear truth).
+    truth_period_s: 0.02
 /**/nv_estimator:
   ros__parameters:
     prior_low_k: 295.0
     prior_high_k: 315.0
     credible_level: 0.95
+    # An estimate at most every 20 ms of lab time (~1 in 5 batches of 1000 shots, each with
+    # every batch before it; 0: every batch): the loop's pace (the backend's 20 ms tick), at a
+    # fifth of the suite's cost of an estimate per batch (bench (s)).
+    publish_period_s: 0.02
 # The recorder's output (the bag directory) is set per namespace by nv-suite (--record DIR:
 # DIR/<ns>) and by the launch file (output:=DIR); namespace_filter stays at its default, the
 # recorder's own namespace.

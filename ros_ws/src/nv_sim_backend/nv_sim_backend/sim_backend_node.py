@@ -33,8 +33,14 @@ Topics (relative to the node's namespace, default ``/nv``):
 - publishes ``counts`` (``nv_msgs_py/msg/PhotonCounts``), one per batch
   (``COUNTS_PUBLISHER_QOS``: transient-local, a late recorder gets the last 100),
   stamped with ROS time, carrying the lab-time span, ``batch_seq`` and ``backend_instance_id``
-- publishes ``sim/true_temperature`` (``sensor_msgs/msg/Temperature``, degrees Celsius), one
-  per batch, stamped with the lab time of the batch midpoint (evaluation only)
+- publishes ``sim/true_temperature`` (``sensor_msgs/msg/Temperature``, degrees Celsius), the
+  truth of a batch (its shot-weighted mean), stamped with the lab time of the batch midpoint
+  (evaluation only): of every batch, or with ``truth_period_s`` > 0 of the first batch, of
+  one whose lab clock went back (a restart) and of the first batch at least that much lab
+  time after the last one published (:func:`nv_bridge.streams.publication_due`, the rule of
+  the estimator's ``publish_period_s``: with equal periods the truth comes with the batches
+  that end an estimate); the replay interpolates the batches between
+  (:meth:`nv_recording.replay.Recording.batch_truth`)
 - publishes ``/diagnostics`` (``diagnostic_msgs/msg/DiagnosticArray``), once per second
 
 Lab time. A batch of N shots covers N t_cyc of lab time. With ``time_scale`` s > 0 a batch is
@@ -100,6 +106,7 @@ from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, ru
 from nv_bridge.qos import (COUNTS_PUBLISHER_QOS, COUNTS_QOS, DEFAULT_QOS,
                            STATUS_PUBLISHER_QOS)
 from nv_bridge.start_gate import DEFAULT_TOPICS, gate_parameters, StartGate
+from nv_bridge.streams import publication_due
 from nv_core.errors import FieldError, NVCoreError
 from nv_core.parameters import ZERO_CELSIUS_K
 from nv_core.simulation import (ArmReport, BackendLimits, ExternalTrajectory, Imperfections,
@@ -177,6 +184,9 @@ PARAMETERS = {
         1.0, 'Lab seconds per wall second (1: real time; 0: as fast as possible).',
         (0.0, 1e6), read_only=True),
     'shots_per_batch': SHOTS_PER_BATCH,
+    'truth_period_s': ParameterSpec(
+        0.0, 'Least lab time between two publications of sim/true_temperature [s] (0: every '
+        'batch; the launch files use 0.02, as the estimate).', (0.0, 1e6), read_only=True),
 }
 
 
@@ -268,6 +278,9 @@ class SimBackendNode(Node):
             imperfections=build_imperfections(values))
         self._time_scale = values['time_scale']
         self._shots_per_batch = values['shots_per_batch']
+        self._truth_period_s = values['truth_period_s']
+        self._truth_lab: Optional[float] = None      # lab end of the last batch with truth
+        self._last_lab_end: Optional[float] = None
         self.instance_id = uuid.uuid4().hex
         self._frame_id = self.get_namespace().strip('/')
         self._program_id = ''
@@ -373,8 +386,12 @@ class SimBackendNode(Node):
             report.program, batch, instance_id=self.instance_id, program_id=self._program_id,
             frame_id=self._frame_id, stamp=self.get_clock().now().to_msg()))
         self._shots_total += batch.shots
-        self._true_pub.publish(true_temperature_msg(batch, batch.true_temperature_k,
-                                                    self._frame_id))
+        if publication_due(batch.lab_end_s, self._truth_period_s, self._truth_lab,
+                           self._last_lab_end):
+            self._truth_lab = batch.lab_end_s
+            self._true_pub.publish(true_temperature_msg(batch, batch.true_temperature_k,
+                                                        self._frame_id))
+        self._last_lab_end = batch.lab_end_s
 
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()

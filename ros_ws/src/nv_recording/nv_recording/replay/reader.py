@@ -551,12 +551,47 @@ class Recording:
 
     # ------------------------------------------------------------------ derived
     def batch_truth(self) -> List[Optional[float]]:
-        """Return the truth of each batch (stamped at its lab midpoint), ``None`` if absent."""
-        table = MultiMap()
+        """
+        Return the truth of each batch, ``None`` where the recording cannot tell it.
+
+        A batch's own truth (``sim/true_temperature`` stamped at its lab midpoint), else, for
+        a backend publishing the truth at a rate (``truth_period_s``), the truth interpolated
+        linearly in lab time between the nearest batches before and after it that have one,
+        in the same run of the lab clock: exact for a constant or linear truth, else within
+        the truth's change over one period. A batch before the first or after the last truth
+        of its run has none. A run ends where the lab clock goes back (a restarted backend):
+        the k-th run of the truth's stamps is that of the k-th run of the batches (a
+        restarted backend's clock starts again from 0, so stamps repeat across runs).
+        """
+        runs: List[MultiMap] = []
+        previous = None
         for stamp, value in zip(self.truth.column('stamp_ns'),
                                 self.truth.column('temperature_k')):
-            table.add(stamp, value)
-        return [table.take(key) for key in self._batch_mid_ns]
+            if previous is None or stamp < previous:
+                runs.append(MultiMap())
+            runs[-1].add(stamp, value)
+            previous = stamp
+        mids = self._batch_mid_ns
+        truths: List[Optional[float]] = []
+        run = -1
+        last: Optional[int] = None      # the last batch with a truth in this run
+        waiting: List[int] = []         # the batches since, without one
+        for index, key in enumerate(mids):
+            if not index or key < mids[index - 1]:       # a run of the lab clock begins
+                run, last, waiting = run + 1, None, []
+            value = runs[run].take(key) if run < len(runs) else None
+            truths.append(value)
+            if value is None:
+                if last is not None:
+                    waiting.append(index)
+                continue
+            if waiting:
+                start, before = mids[last], truths[last]
+                slope = (value - before) / (key - start)
+                for between in waiting:
+                    truths[between] = before + slope * (mids[between] - start)
+            last, waiting = index, []
+        return truths
 
     def batch_programs(self) -> Sequence[int]:
         """Return, per batch, the index of its program in :meth:`programs_used`."""
