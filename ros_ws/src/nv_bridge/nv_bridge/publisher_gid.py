@@ -38,9 +38,7 @@ library rclpy has already loaded), and deserialises them with ``rclpy.serializat
   bytes and a dict of the message info (``source_timestamp``, ``received_timestamp`` [ns],
   ``publisher_gid``), as an rclpy ``raw`` subscription with a two-argument callback does, but
   up to :data:`TAKE_BATCH` messages are taken per wake-up of the executor instead of one (the
-  recorder: the executor's per-message cost, not the take, bounds a raw subscription's rate).
-  ``event_callbacks`` (``SubscriptionEventCallbacks``: matched, message lost, ...) run in the
-  node's default callback group;
+  recorder: the executor's per-message cost, not the take, bounds a raw subscription's rate);
 - with ``track_lost=True`` the middleware's count of lost messages is read when asked
   (:meth:`GidSubscription.take_lost`: polled, no event callback). The recorder polls: in
   rclpy's events executor a message-lost event callback can deadlock (seen at 2,000+
@@ -165,8 +163,7 @@ class GidSubscription(Waitable):
 
     def __init__(self, node: Node, msg_type: Any, topic: str,
                  callback: Optional[Callable[[Any, Any], None]], qos: QoSProfile, *,
-                 raw: bool = False, event_callbacks: Optional[Any] = None,
-                 track_lost: bool = False) -> None:
+                 raw: bool = False, track_lost: bool = False) -> None:
         super().__init__(node.default_callback_group)
         self._rcl, self._rcutils = _libraries()
         self._msg_type = msg_type
@@ -180,13 +177,6 @@ class GidSubscription(Waitable):
         listed = getattr(node, '_subscriptions', None)
         if listed is not None and self.subscription in listed:
             listed.remove(self.subscription)
-        # The events in a group the executor runs (the inner subscription's never runs).
-        self.event_handlers = [] if event_callbacks is None else (
-            event_callbacks.create_event_handlers(node.default_callback_group,
-                                                  self.subscription.handle,
-                                                  self.subscription.topic_name))
-        for handler in self.event_handlers:
-            node.add_waitable(handler)
         self._lost_event: Optional[Any] = None
         if track_lost:
             try:
@@ -294,9 +284,6 @@ class GidSubscription(Waitable):
         """Remove the waitable and the subscription from ``node``; free the buffer."""
         if self._callback is not None:
             node.remove_waitable(self)
-        for handler in self.event_handlers:
-            node.remove_waitable(handler)
-            handler.destroy()
         if self._lost_event is not None:
             self._lost_event.destroy_when_not_in_use()
             self._lost_event = None
