@@ -40,9 +40,11 @@ from mcap.writer import CompressionType, Writer
 from mcap_ros2._dynamic import serialize_dynamic
 import numpy as np
 from nv_core import library
+from nv_core.closed_loop import retune_program
 from nv_core.inference import TemperatureFilter
 from nv_core.inference.diagnostics import fisher_diagnostics, fisher_record
-from nv_core.simulation import RampTrajectory, SimulatedSensor
+from nv_core.programs import ramsey
+from nv_core.simulation import BackendLimits, RampTrajectory, SimulatedSensor
 from nv_recording import bag
 import pytest
 
@@ -319,6 +321,79 @@ def write_long_bag(bag_dir: Path, share_prefix: Path, batches: int, *, truth_eve
     return sum(out.counts.values())
 
 
+def write_loop_bag(bag_dir: Path, share_prefix: Path, lab_s: float, shots: int, *,
+                   check_every_s: float, stages: int = 6) -> Dict[str, int]:
+    """
+    Write a bag of a closed loop's programs over ``lab_s`` of lab time, fast (no filter).
+
+    The loop's shape as the sequencer runs it: ``stages`` localisation stages
+    (``stage<k>/<n>``: Ramsey, tau doubling), then the d = 3 QSP target retuned at every batch
+    (``retune/<n>``, the working point following a 0.5 mK/s ramp), a check block
+    (``check/<n>``: a short-tau Ramsey batch) every ``check_every_s``; stand-in estimates and
+    Fisher diagnostics (not the filter's) with every batch. Returns the number of programs of
+    each kind.
+    """
+    bag_dir.mkdir(parents=True)
+    out = BagWriter(bag_dir / bag.split_file_name(bag_dir, 0), share_prefix)
+    out.metadata(bag.RUN_METADATA_NAME, run_metadata())
+    target = library.build_program('qsp', depth=3, t_over_t2star=0.5, shots=shots,
+                                   operating_temperature_k=305.0)
+    check = ramsey(2e-8, shots=shots, operating_temperature_k=305.0)
+    # A program per batch, faster than a backend's 100 programs/s limit (wall time) allows.
+    sensor = SimulatedSensor(RampTrajectory(305.0, 5e-4), np.random.default_rng(5),
+                             limits=BackendLimits(max_programs_per_s=1e9))
+    kinds = {'stage': 0, 'retune': 0, 'check': 0}
+    wall, seq, next_check = START_NS, 0, check_every_s
+    while sensor.lab_time_s < lab_s:
+        now = sensor.lab_time_s
+        if seq < stages:
+            kind, program = 'stage', ramsey(2e-8 * 2 ** seq, shots=shots,
+                                            operating_temperature_k=305.0)
+            program_id = f'stage{seq}/{seq}'
+        elif now >= next_check:
+            kind, program, program_id = 'check', check, f'check/{seq}'
+            next_check += check_every_s
+        else:
+            kind = 'retune'
+            program = retune_program(target, 305.0 + 5e-4 * now)
+            program_id = f'retune/{seq}'
+        kinds[kind] += 1
+        sensor.arm(program)
+        batch = sensor.run()
+        wall += 3_500_000
+        hist = [int(n) for n in batch.histogram]
+        out.write('/nv/counts', TYPES['counts'], {
+            'header': header(wall), 'program': program_msg(program, program_id, wall),
+            'backend_instance_id': 'backend-1', 'batch_seq': batch.batch_seq,
+            'shots': batch.shots, 'count_histogram': hist,
+            'total_photons': int(np.dot(np.arange(len(hist)), hist)),
+            'lab_time_start_s': batch.lab_start_s, 'lab_time_end_s': batch.lab_end_s}, wall)
+        mid = lab_ns(0.5 * (batch.lab_start_s + batch.lab_end_s))
+        out.write('/nv/sim/true_temperature', TYPES['sim/true_temperature'], {
+            'header': header(mid), 'variance': 0.0,
+            'temperature': batch.true_temperature_k - ZERO_CELSIUS_K}, wall + 10)
+        stamp = lab_ns(batch.lab_end_s)
+        mean = batch.true_temperature_k + 1e-3 * np.sin(seq)
+        std = 0.5 / (1.0 + seq) ** 0.5
+        out.write('/nv/estimate', TYPES['estimate'], {
+            'header': header(stamp), 'mean_k': mean, 'std_k': std, 'mode_k': mean, 'modes': 1,
+            'main_mode_probability': 1.0, 'credible_level': 0.95,
+            'credible_low_k': mean - 2 * std, 'credible_high_k': mean + 2 * std,
+            'shots_used': shots * (seq + 1), 'lab_time_used_s': batch.lab_end_s,
+            'content_hash': program.content_hash()}, wall + 500_000)
+        out.write('/nv/fisher', TYPES['fisher'], {
+            'header': header(stamp), 'content_hash': program.content_hash(),
+            'temperature_k': mean, 'info_binary_per_shot_k2': 1.0,
+            'info_photon_per_shot_k2': 1.0, 'info_per_second_k2_s': 2e5 * (1 + 0.1 * np.cos(seq)),
+            'info_per_photon_k2': 1.0, 'eta_t_k_sqrt_hz': 2.2e-3 * (1 + 0.05 * np.sin(seq)),
+            'duty_cycle': 0.5, 'gain_over_ramsey': 1.05, 'cramer_rao_variance_k2': 0.8 * std ** 2,
+            'posterior_variance_k2': std ** 2, 'efficiency': 0.8,
+            'shots_used': shots * (seq + 1)}, wall + 600_000)
+        seq += 1
+    out.finish()
+    return kinds
+
+
 @pytest.fixture(scope='session')
 def share_prefix(tmp_path_factory) -> Path:
     """Return a prefix whose share/nv_msgs_py/msg holds the source tree's .msg files."""
@@ -339,6 +414,12 @@ def long_recording(tmp_path_factory, share_prefix):
     """Return ``(bag path, messages)`` of :func:`write_long_bag` with 600 batches."""
     path = tmp_path_factory.mktemp('bags') / 'long'
     return path, write_long_bag(path, share_prefix, 600)
+
+
+@pytest.fixture
+def loop_bag_writer():
+    """Return :func:`write_loop_bag`."""
+    return write_loop_bag
 
 
 @pytest.fixture

@@ -213,12 +213,18 @@ def test_report_writes_figures_and_a_summary_the_export_confirms(capsys, recorde
                                                                       rel=1e-5)
     assert float(table['eta_T last [K/sqrt(Hz)]']) == pytest.approx(expected['eta last'],
                                                                     rel=1e-5)
-    # The gain table: one line per program, the model's prediction beside the measured one.
-    rows = [line for line in text.splitlines() if line.startswith('| target/')]
-    assert len(rows) == 2
-    ramsey, qsp = ([c.strip() for c in row.strip('|').split('|')] for row in rows)
-    assert ramsey[1] == 'ramsey' and float(ramsey[8]) == 1.0
-    assert qsp[1] == 'qsp' and float(qsp[8]) == pytest.approx(1.0519, abs=5e-4)  # auto, d = 3
+    # The per-program table (programs.csv): one line per program, the model's prediction
+    # beside the measured gain; summary.md has one line per protocol.
+    ramsey, qsp = read_csv(out / 'programs.csv')
+    assert (ramsey['program_id'], ramsey['protocol']) == ('target/0', 'ramsey')
+    assert float(ramsey['model_gain_rate_over_ramsey']) == 1.0
+    assert (qsp['program_id'], qsp['protocol']) == ('target/1', 'qsp')
+    assert float(qsp['model_gain_rate_over_ramsey']) == pytest.approx(1.0519, abs=5e-4)
+    assert 0.0 < float(ramsey['gain_over_ramsey_at_truth']) <= 1.0 + 1e-9   # not retuned
+    assert float(qsp['eta_t_k_sqrt_hz_at_truth']) > 0.0
+    rows = [line for line in text.splitlines() if line.startswith('| qsp ')]
+    assert len(rows) == 1 and float(rows[0].strip('|').split('|')[7]) == pytest.approx(
+        1.0519, abs=5e-4)                                     # auto, d = 3
     summary = json.loads((out / 'summary.json').read_text(encoding='utf-8'))
     # The protocols table groups the programs by protocol, depth and tau.
     groups = {}

@@ -32,6 +32,7 @@ import subprocess
 from ament_index_python.packages import get_package_prefix
 import numpy as np
 from nv_bringup import demo
+from nv_recording import replay
 from nv_sim_backend.sim_backend_node import build_trajectory, PARAMETERS
 import pytest
 
@@ -106,6 +107,20 @@ def test_scenario_writes_bag_and_report_and_tracks(ros_domain, tmp_path):
     # The hold after the localisation: eta_T from the posterior against the model's.
     assert 0.85 < first['eta_ratio'] < 1.15, first
     assert check['coverage'] > 0.5, check
+    # The report's figures, drawn again from the bag as the report drew them: no text of any
+    # figure overlaps another (matplotlib's bounding boxes).
+    import matplotlib.pyplot as plt
+
+    rec = replay.Recording(replay.Bag(str(out / 'nv')))
+    summary = json.loads((out / 'report' / 'summary.json').read_text())
+    figures = replay.build_figures(rec, replay.recorded_with_truth(rec), rec.fisher,
+                                   replay.report.figure_model(summary))
+    try:
+        assert {name: replay.text_overlaps(fig) for name, fig in figures.items()} == {
+            name: [] for name in replay.REPORT_FIGURES}
+    finally:
+        for fig in figures.values():
+            plt.close(fig)
 
 
 def test_scenario_on_the_pulse_streamer_driver_and_its_simulated_device(ros_domain, tmp_path):

@@ -28,7 +28,7 @@ import signal
 import time
 from typing import Dict, List
 
-from nv_bridge.qos import COUNTS_QOS, PROGRAM_QOS, STATUS_QOS
+from nv_bridge.qos import COUNTS_PUBLISHER_QOS, COUNTS_QOS, PROGRAM_QOS, STATUS_QOS
 from nv_bridge.to_msg import program_to_msg
 from nv_core.programs import MAX_SHOTS, qsp, ramsey
 from nv_msgs_py.msg import PhotonCounts, ProgramStatus
@@ -269,7 +269,9 @@ def test_fuzzed_programs_are_answered_and_the_backend_survives(ros_processes, ro
 
 def test_a_restarted_backend_picks_up_the_latched_program(ros_processes, ros_probe):
     programs = ros_probe.subscribe(PulseProgramMsg, '/nv/program', qos=PROGRAM_QOS)
-    counts = ros_probe.subscribe(PhotonCounts, '/nv/counts', qos=COUNTS_QOS)
+    # Transient-local, as the backends publish counts: a batch published before the probe
+    # matched backend B is still delivered (it was not, once, in a fresh-clone run).
+    counts = ros_probe.subscribe(PhotonCounts, '/nv/counts', qos=COUNTS_PUBLISHER_QOS)
     sequencer = ros_processes.start('nv_sequencer', 'nv-sequencer', '-p', 'protocol:=ramsey',
                                     '-p', 'closed_loop:=false')
     sequencer.wait_for_log('published target/0')

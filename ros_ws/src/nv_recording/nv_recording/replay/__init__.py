@@ -36,7 +36,8 @@
   estimates (max |difference| of mean and std) and with the ground truth when recorded
   (error, coverage of the credible interval). JSON on stdout, per-batch CSV with ``--out``.
 - ``export``: CSV files of the recording (:data:`EXPORT_FILES`).
-- ``report``: PNG figures (:data:`REPORT_FIGURES`), ``summary.md`` and ``summary.json``.
+- ``report``: PNG figures (:data:`REPORT_FIGURES`), ``summary.md``, ``summary.json`` and
+  ``programs.csv`` (one line per program run).
 - ``repair``: rebuilds an unfinished recording (:func:`nv_recording.bag.repair`).
 
 A bad input prints one line ``error: ...`` on stderr and exits with code 2; stdout holds the
@@ -46,7 +47,8 @@ One module per part: :mod:`~nv_recording.replay.reader` (:class:`Bag`, :class:`R
 :mod:`~nv_recording.replay.table` (:class:`Table`), :mod:`~nv_recording.replay.estimation`
 (:func:`resolve_settings`, :class:`Replay`, :func:`compare_with_recorded`),
 :mod:`~nv_recording.replay.csv_export` (:func:`export`), :mod:`~nv_recording.replay.report`
-(:func:`summarise`, the figures) and :mod:`~nv_recording.replay.cli` (:func:`main`).
+(:func:`summarise`), :mod:`~nv_recording.replay.figures` (the figures, :func:`text_overlaps`)
+and :mod:`~nv_recording.replay.cli` (:func:`main`).
 """
 
 from nv_recording.replay.cli import build_parser, COMMANDS, main
@@ -54,16 +56,18 @@ from nv_recording.replay.csv_export import export, EXPORT_FILES, write_csv
 from nv_recording.replay.errors import PROGRAM, ReplayError
 from nv_recording.replay.estimation import build_filter, compare_with_recorded, \
     COMPARED_FIELDS, FILTER_DEFAULTS, Replay, resolve_settings, truth_statistics
+from nv_recording.replay.figures import build_figures, REPORT_FIGURES, text_overlaps, \
+    write_figures
 from nv_recording.replay.reader import Bag, DIAGNOSTIC_ARRAY, MCAP_MAGIC, recorded_with_truth, \
     Recording, RUN_METADATA, TEMPERATURE
-from nv_recording.replay.report import REPORT_FIGURES, summarise, summary_markdown, \
-    write_figures
+from nv_recording.replay.report import summarise, summary_markdown
 from nv_recording.replay.table import Table
 
 __all__ = [
-    'Bag', 'build_filter', 'build_parser', 'COMMANDS', 'compare_with_recorded',
+    'Bag', 'build_figures', 'build_filter', 'build_parser', 'COMMANDS', 'compare_with_recorded',
     'COMPARED_FIELDS', 'DIAGNOSTIC_ARRAY', 'export', 'EXPORT_FILES', 'FILTER_DEFAULTS', 'main',
     'MCAP_MAGIC', 'PROGRAM', 'recorded_with_truth', 'Recording', 'Replay', 'ReplayError',
     'REPORT_FIGURES', 'resolve_settings', 'RUN_METADATA', 'summarise', 'summary_markdown',
-    'Table', 'TEMPERATURE', 'truth_statistics', 'write_csv', 'write_figures',
+    'Table', 'TEMPERATURE', 'text_overlaps', 'truth_statistics', 'write_csv',
+    'write_figures',
 ]

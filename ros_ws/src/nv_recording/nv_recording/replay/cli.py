@@ -43,9 +43,10 @@ from nv_recording.replay.csv_export import export, write_csv
 from nv_recording.replay.errors import one_line, PROGRAM, ReplayError
 from nv_recording.replay.estimation import compare_with_recorded, FILTER_DEFAULTS, Replay, \
     resolve_settings, truth_statistics
+from nv_recording.replay.figures import REPORT_FIGURES, write_figures
 from nv_recording.replay.reader import Bag, NS_PER_S, recorded_with_truth, Recording
-from nv_recording.replay.report import REPORT_FIGURES, summarise, summary_markdown, \
-    write_figures
+from nv_recording.replay.report import figure_model, PROGRAM_COLUMNS, PROGRAMS_CSV, \
+    summarise, summary_markdown
 
 #: Exit code of ``--strict`` when a message was invalid or a file was not read whole.
 EXIT_INCOMPLETE = 3
@@ -171,8 +172,9 @@ def _report(args) -> int:
             fisher = replay.fisher
         source = 'recomputed by the replay where not recorded'
     export(rec, out)
-    write_figures(rec, estimates, fisher, out)
     summary = summarise(rec, fisher, estimates)
+    write_figures(rec, estimates, fisher, out, model=figure_model(summary))
+    write_csv(out / PROGRAMS_CSV, summary['programs'], PROGRAM_COLUMNS)
     summary['invalid_messages'] = rec.invalid_summary()
     summary['warnings'] = list(bag.warnings)
     (out / 'summary.md').write_text(summary_markdown(bag, summary, source), encoding='utf-8')

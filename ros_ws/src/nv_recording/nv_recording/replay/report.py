@@ -13,31 +13,43 @@
 # limitations under the License.
 
 """
-The report of ``nv-replay report``: ``summary.md``, ``summary.json`` and PNG figures.
+The report of ``nv-replay report``: ``summary.md``, ``summary.json`` and ``programs.csv``.
 
-The figures (matplotlib, Agg; :data:`REPORT_FIGURES`): the estimate with its credible band
-against the truth; the posterior width against the Cramér-Rao bound; the Fisher-information
-rate and eta_T; the programs on the time axis. The summary: eta_T, efficiency, coverage and,
-per program, the measured gain over Ramsey beside the model's prediction
+The summary: eta_T, efficiency, coverage and, per protocol (``summary.md``) and per program
+(``programs.csv``), the measured gain over Ramsey beside the model's prediction
 (:func:`nv_core.inference.diagnostics.fisher_diagnostics` at the truth and
-:func:`nv_core.library.choose_protocol` for the program's overhead).
+:func:`nv_core.library.choose_protocol` for the program's overhead). The figures:
+:mod:`nv_recording.replay.figures`.
 """
 
 import collections
 import math
-from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from nv_bridge.from_msg import photon_counts_from_msg
 from nv_core.errors import NVCoreError
 from nv_recording.replay.estimation import truth_statistics
-from nv_recording.replay.reader import Bag, NS_PER_S, Recording
+from nv_recording.replay.reader import Bag, Recording
 from nv_recording.replay.table import Table
 
-#: Figures written by ``report``.
-REPORT_FIGURES = ('estimate.png', 'width_vs_cramer_rao.png', 'fisher_rate.png',
-                  'programs.png')
+#: The per-program table of the report (``summary.json``'s ``programs``).
+PROGRAMS_CSV = 'programs.csv'
+#: Its columns.
+PROGRAM_COLUMNS = ('program_id', 'protocol', 'depth', 'tau_s', 'batches', 'content_hash',
+                   'eta_t_k_sqrt_hz_median', 'gain_over_ramsey_median',
+                   'eta_t_k_sqrt_hz_at_truth', 'gain_over_ramsey_at_truth',
+                   'model_gain_rate_over_ramsey')
+
+
+def figure_model(summary: Dict[str, Any]) -> Dict[str, Tuple[float, float]]:
+    """Return per content hash the model's eta_T at the truth and its Ramsey reference."""
+    model = {}
+    for row in summary['programs']:
+        eta, gain = row['eta_t_k_sqrt_hz_at_truth'], row['gain_over_ramsey_at_truth']
+        if eta is not None and gain is not None and gain > 0:
+            model[row['content_hash']] = (eta, eta * math.sqrt(gain))
+    return model
 
 
 def _median(values: Sequence[Optional[float]]) -> Optional[float]:
@@ -71,8 +83,10 @@ def _model_gain(row: Dict[str, Any], cache: Dict[Any, Optional[float]]) -> Optio
     return cache[key]
 
 
-def _gain_at_truth(recording: Recording, index: int, row: Dict[str, Any],
-                   truths: Sequence[Optional[float]]) -> Optional[float]:
+def _model_at_truth(recording: Recording, index: int, row: Dict[str, Any],
+                    truths: Sequence[Optional[float]]) -> Tuple[Optional[float],
+                                                                Optional[float]]:
+    # The model's (eta_T, gain over Ramsey) of the program at the median truth of its batches.
     from nv_core.inference.diagnostics import fisher_diagnostics
 
     values = [t for p, t in zip(recording.batch_programs(), truths)
@@ -80,10 +94,11 @@ def _gain_at_truth(recording: Recording, index: int, row: Dict[str, Any],
     try:
         program = photon_counts_from_msg(recording.first_batch(row['content_hash'])).program
         if not values:
-            return None
-        return float(fisher_diagnostics(program, float(np.median(values))).gain_over_ramsey)
+            return None, None
+        figures = fisher_diagnostics(program, float(np.median(values)))
+        return float(figures.eta_t_k_sqrt_hz), float(figures.gain_over_ramsey)
     except NVCoreError:
-        return None
+        return None, None
 
 
 def summarise(recording: Recording, fisher: Table, estimates: Table) -> Dict[str, Any]:
@@ -120,13 +135,15 @@ def summarise(recording: Recording, fisher: Table, estimates: Table) -> Dict[str
         group['programs'] += 1
         group['batches'] += row['batches']
         group['rows'] += rows
+        eta_at_truth, gain_at_truth = _model_at_truth(recording, index, row, truths)
         programs.append({
             'program_id': row['program_id'], 'protocol': row['protocol'],
             'depth': row['depth'], 'tau_s': row['tau_s'], 'batches': row['batches'],
             'content_hash': row['content_hash'],
             'eta_t_k_sqrt_hz_median': _median([eta[i] for i in rows]),
             'gain_over_ramsey_median': _median([gain[i] for i in rows]),
-            'gain_over_ramsey_at_truth': _gain_at_truth(recording, index, row, truths),
+            'eta_t_k_sqrt_hz_at_truth': eta_at_truth,
+            'gain_over_ramsey_at_truth': gain_at_truth,
             'model_gain_rate_over_ramsey': _model_gain(row, cache)})
     summary['programs'] = programs
     # The same protocol, depth and tau with another working point or drive frequency (the
@@ -183,20 +200,10 @@ def summary_markdown(bag: Bag, summary: Dict[str, Any], source: str) -> str:
             f'{_fmt(row["gain_over_ramsey_median"])} | '
             f'{_fmt(row["model_gain_rate_over_ramsey"])} |')
     lines += ['', 'One line per protocol, depth and tau: the programs of a line differ only in '
-              "their working point and drive frequency (the loop's retunes).", '',
-              '## Programs', '',
-              '| program | protocol | depth | tau [s] | batches | eta_T median [K/sqrt(Hz)] | '
-              'gain over Ramsey (median, live) | gain at the truth (fisher_diagnostics) | '
-              'model: auto gain (choose_protocol) |',
-              '|---|---|---|---|---|---|---|---|---|']
-    for row in summary['programs']:
-        lines.append(
-            f'| {row["program_id"] or row["content_hash"][:12]} | {row["protocol"]} | '
-            f'{row["depth"]} | {_fmt(row["tau_s"])} | {row["batches"]} | '
-            f'{_fmt(row["eta_t_k_sqrt_hz_median"])} | {_fmt(row["gain_over_ramsey_median"])} | '
-            f'{_fmt(row["gain_over_ramsey_at_truth"])} | '
-            f'{_fmt(row["model_gain_rate_over_ramsey"])} |')
-    lines += ['', 'The live gain is the photon-counting information rate over that of the '
+              "their working point and drive frequency (the loop's retunes); "
+              f'{len(summary["programs"])} programs, one line each in {PROGRAMS_CSV} (with '
+              "the model's eta_T and gain at the truth, fisher_diagnostics).", '',
+              'The live gain is the photon-counting information rate over that of the '
               'phase-optimised Ramsey program of the same overhead at the estimate; the '
               "model's is auto's binary-readout rate gain of the same protocol and depth at "
               'its optimal interrogation time for the same overhead, pulse length and dose '
@@ -216,102 +223,3 @@ def summary_markdown(bag: Bag, summary: Dict[str, Any], source: str) -> str:
                 lines.append(f'| ... | {invalid["count"] - 20} more | | |')
         lines.append('')
     return '\n'.join(lines)
-
-
-def write_figures(recording: Recording, estimates: Table, fisher: Table, out: Path) -> None:
-    """Write the PNG figures of :data:`REPORT_FIGURES` into ``out``."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
-    changes = recording.program_changes()
-
-    def mark_changes(ax):
-        for change in changes[1:]:
-            ax.axvline(change['lab_time_s'], color='0.6', lw=0.6, ls=':')
-
-    t = estimates.floats('stamp_ns') / NS_PER_S
-    mean = estimates.floats('mean_k')
-    low, high = estimates.floats('credible_low_k'), estimates.floats('credible_high_k')
-    truth_t = recording.truth.floats('stamp_ns') / NS_PER_S if len(recording.truth) else None
-    truth = recording.truth.floats('temperature_k') if len(recording.truth) else None
-    fig, (ax, ax_err) = plt.subplots(2, 1, sharex=True, figsize=(8, 6.5),
-                                     gridspec_kw={'height_ratios': [3, 2]})
-    if len(estimates):
-        ax.fill_between(t, low, high, color='C0', alpha=0.3, step='post',
-                        label='credible interval')
-        ax.plot(t, mean, color='C0', lw=1, label='estimate')
-    if truth is not None:
-        ax.plot(truth_t, truth, color='k', lw=1, ls='--', label='truth')
-    # The temperature axis spans the truth and the settled estimates, not the prior-wide
-    # intervals of the first batches (which would flatten the whole run).
-    span = np.concatenate([truth if truth is not None else np.zeros(0),
-                           np.percentile(mean, [2, 98]) if len(estimates) else np.zeros(0)])
-    if span.size:
-        pad = max(0.15 * float(np.ptp(span)), 0.05)
-        ax.set_ylim(float(span.min()) - pad, float(span.max()) + pad)
-    ax.set(ylabel='temperature [K]',
-           title='Estimate with its credible interval against the truth')
-    ax.legend(loc='best')
-    if len(estimates) and truth is not None:
-        order = np.argsort(truth_t, kind='stable')
-        at = np.interp(t, truth_t[order], truth[order])
-        ax_err.fill_between(t, (low - at) * 1e3, (high - at) * 1e3, color='C0', alpha=0.3,
-                            step='post', label='credible interval - truth')
-        ax_err.plot(t, (mean - at) * 1e3, color='C0', lw=1, label='estimate - truth')
-        ax_err.axhline(0.0, color='k', lw=0.8, ls='--')
-        half = np.median((high - low) / 2.0) * 1e3
-        ax_err.set_ylim(-6.0 * half, 6.0 * half)
-        ax_err.legend(loc='best')
-    ax_err.set(xlabel='lab time [s]', ylabel='error [mK]')
-    mark_changes(ax_err)
-    fig.tight_layout()
-    fig.savefig(out / 'estimate.png', dpi=100)
-    plt.close(fig)
-
-    tf = fisher.floats('stamp_ns') / NS_PER_S
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    if len(fisher):
-        ax.semilogy(tf, np.sqrt(fisher.floats('posterior_variance_k2')), label='posterior sd')
-        ax.semilogy(tf, np.sqrt(fisher.floats('cramer_rao_variance_k2')), ls='--',
-                    label='Cramér-Rao bound')
-    mark_changes(ax)
-    ax.set(xlabel='lab time [s]', ylabel='width [K]',
-           title='Posterior width against the Cramér-Rao bound')
-    ax.legend(loc='best')
-    fig.tight_layout()
-    fig.savefig(out / 'width_vs_cramer_rao.png', dpi=100)
-    plt.close(fig)
-
-    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
-    if len(fisher):
-        ax1.semilogy(tf, fisher.floats('info_per_second_k2_s'), color='C2')
-        ax2.semilogy(tf, fisher.floats('eta_t_k_sqrt_hz'), color='C3')
-    for ax in (ax1, ax2):
-        mark_changes(ax)
-    ax1.set(ylabel='Fisher rate [1/(K^2 s)]', title='Fisher-information rate and eta_T')
-    ax2.set(xlabel='lab time [s]', ylabel='eta_T [K/sqrt(Hz)]')
-    fig.tight_layout()
-    fig.savefig(out / 'fisher_rate.png', dpi=100)
-    plt.close(fig)
-
-    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(8, 5))
-    if changes:
-        end = recording.last_lab_end_s
-        times = [c['lab_time_s'] for c in changes] + [end]
-        ax1.step(times, [c['tau_s'] * 1e6 for c in changes] + [changes[-1]['tau_s'] * 1e6],
-                 where='post', color='C4')
-        ax2.step(times, [c['operating_temperature_k'] for c in changes]
-                 + [changes[-1]['operating_temperature_k']], where='post', color='C5')
-        for change in changes:
-            ax1.annotate(f'{change["protocol"]} d={change["depth"]}',
-                         (change['lab_time_s'], change['tau_s'] * 1e6), fontsize=7,
-                         rotation=45)
-    for ax in (ax1, ax2):
-        mark_changes(ax)
-    ax1.set(ylabel='tau [us]', title=f'Programs run ({len(changes)} programs, '
-            f'{max(len(changes) - 1, 0)} changes)')
-    ax2.set(xlabel='lab time [s]', ylabel='working point [K]')
-    fig.tight_layout()
-    fig.savefig(out / 'programs.png', dpi=100)
-    plt.close(fig)
