@@ -108,7 +108,7 @@ class ProgramDrawing:
                            alpha=0.25, hatch='//', edgecolor='0.4', lw=0, label=label)
             elif span['end_s'] - span['start_s'] < NARROW * self.duration:
                 # A span too narrow to see as an area (a check block of one batch): a line.
-                ax.axvline(span['start_s'], color=self.colour(key), alpha=0.7, lw=0.8,
+                ax.axvline(span['start_s'], color=self.colour(key), alpha=0.45, lw=0.7,
                            label=label)
             else:
                 ax.axvspan(span['start_s'], span['end_s'], color=self.colour(key), alpha=0.12,
