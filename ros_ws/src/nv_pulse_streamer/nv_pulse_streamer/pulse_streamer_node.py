@@ -359,7 +359,16 @@ class PulseStreamerNode(Node):
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    """Entry point of ``ros2 run nv_pulse_streamer nv-pulse-streamer``."""
+    """
+    Entry point of ``ros2 run nv_pulse_streamer nv-pulse-streamer``.
+
+    ``nv-pulse-streamer diagram ...`` draws a program's shot instead (no ROS:
+    :mod:`nv_pulse_streamer.diagram`).
+    """
+    argv = sys.argv if args is None else args
+    if len(argv) > 1 and argv[1] == 'diagram':
+        from nv_pulse_streamer.diagram import main as diagram
+        return diagram(argv[2:])
     return run_node(PulseStreamerNode, program=PROGRAM, description=DESCRIPTION,
                     parameters=PARAMETERS, args=args, fatal_errors=(DeviceError,),
                     fast_discovery=True)
