@@ -83,20 +83,11 @@ def test_no_text_of_a_figure_overlaps(tmp_path, share_prefix, loop_bag_writer, l
 
 
 def test_program_spans_merge_retunes_and_the_localisation():
-    changes = [
-        {'lab_time_s': 0.0, 'program_id': 'stage0/0', 'protocol': 'ramsey', 'depth': 1,
-         'tau_s': 2e-8},
-        {'lab_time_s': 1.0, 'program_id': 'stage1/1', 'protocol': 'ramsey', 'depth': 1,
-         'tau_s': 4e-8},
-        {'lab_time_s': 2.0, 'program_id': 'retune/2', 'protocol': 'qsp', 'depth': 3,
-         'tau_s': 1e-6},
-        {'lab_time_s': 3.0, 'program_id': 'retune/3', 'protocol': 'qsp', 'depth': 3,
-         'tau_s': 1e-6},
-        {'lab_time_s': 4.0, 'program_id': 'check/4', 'protocol': 'ramsey', 'depth': 1,
-         'tau_s': 2e-8},
-        {'lab_time_s': 4.5, 'program_id': 'retune/5', 'protocol': 'qsp', 'depth': 3,
-         'tau_s': 1e-6},
-    ]
+    keys = ('lab_time_s', 'program_id', 'protocol', 'depth', 'tau_s')
+    changes = [dict(zip(keys, row)) for row in (
+        (0.0, 'stage0/0', 'ramsey', 1, 2e-8), (1.0, 'stage1/1', 'ramsey', 1, 4e-8),
+        (2.0, 'retune/2', 'qsp', 3, 1e-6), (3.0, 'retune/3', 'qsp', 3, 1e-6),
+        (4.0, 'check/4', 'ramsey', 1, 2e-8), (4.5, 'retune/5', 'qsp', 3, 1e-6))]
     spans = program_spans(changes, 6.0)
     assert [(s['start_s'], s['end_s'], s['label'], s['programs']) for s in spans] == [
         (0.0, 2.0, 'fringe localisation', 2), (2.0, 4.0, 'qsp d=3, tau 1 us', 2),
