@@ -262,6 +262,9 @@ def test_a_played_recording_feeds_a_live_estimator(ros_processes, ros_probe, rec
     assert len(programs) == 0
 
 
+# Serial: a wall-clock pace of 5 ms per message at rate 10, on a machine the parallel tests
+# load (CI of 73ba64a: the probe, busy when the first batches came, saw them 24 ms late).
+@pytest.mark.serial
 @pytest.mark.parametrize('rate', [pytest.param(1.0, id='rate-1'),
                                   pytest.param(10.0, id='rate-10')])
 def test_play_follows_the_recorded_pace(ros_processes, ros_probe, recording, rate):
@@ -278,12 +281,15 @@ def test_play_follows_the_recorded_pace(ros_processes, ros_probe, recording, rat
     assert [data for _, data in counts.items] == [d for _, d in recording.cdr(COUNTS)]
     assert [data for _, data in truth.items] == [d for _, d in recording.cdr(TRUTH)]
     assert [data for _, data in program.items] == [d for _, d in recording.cdr(PROGRAM)]
-    # The pace: arrival offsets against the log-time offsets / rate (probe's clock).
+    # The pace: arrival offsets against the log-time offsets / rate (probe's clock), less
+    # their median latency (a probe busy when the first batches came delays those, not the
+    # pace: measured against the first arrival alone, such a start shifted every later one).
     log_s = np.array([log_ns for log_ns, _ in recording.cdr(COUNTS)], dtype=float) / NS
     expected = (log_s - log_s[0]) / rate
     arrived = np.array([t for t, _ in counts.items])
     arrived -= arrived[0]
-    deviation = np.abs(arrived - expected)
+    lateness = arrived - expected
+    deviation = np.abs(lateness - np.median(lateness))
     assert statistics.median(deviation) < 0.02, deviation
     assert deviation.max() < 0.08, deviation
     span = expected[-1]

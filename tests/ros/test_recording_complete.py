@@ -41,6 +41,7 @@ from nv_msgs_py.msg import PhotonCounts
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 from nv_msgs_py.msg import TemperatureEstimate
 from nv_recording import bag
+import pytest
 import rclpy
 
 #: Wall seconds of each suite run.
@@ -167,6 +168,9 @@ def test_a_killed_recorder_leaves_a_bag_the_replay_reads_as_it_is(run_suite, ros
         assert repaired[key] == info[key], key
 
 
+# Serial: discovery within ONE_SHOT_LIFE_S is what it checks, and on a machine loaded by the
+# parallel tests one publisher of 100 was once matched only after its second (CI of 4c44b30).
+@pytest.mark.serial
 def test_every_program_of_one_shot_publishers_is_recorded(ros_processes, ros_probe, ros_domain,
                                                           tmp_path):
     # Each a participant of its own (as a `ros2 topic pub --once` process), GROUP at a time:
