@@ -44,8 +44,11 @@ from nv_recording import bag
 import pytest
 import rclpy
 
-#: Wall seconds of each suite run.
-DURATION_S = 12.0
+#: Batches of each split run (~10 s at the defaults), then SIGINT: the data of several files
+#: whatever the machine's pace (a run of a fixed 12 s on a loaded machine once held two files of
+#: 64 kB).
+SPLIT_RUN_BATCHES = 2000
+SPLIT_RUN_TIMEOUT_S = 120.0
 #: The split by duration [s] and by size [bytes].
 SPLIT_S = 0.3
 SPLIT_BYTES = 64 * 1024
@@ -71,13 +74,10 @@ def _run_split(run_suite, ros_probe, tmp_path, split_parameter):
     counts = ros_probe.subscribe(PhotonCounts, '/nv/counts', COUNTS_QOS)
     estimates = ros_probe.subscribe(TemperatureEstimate, '/nv/estimate', RESULTS_QOS)
     record = tmp_path / 'rec'
-    run = run_suite('--record', str(record), '--duration', str(DURATION_S),
-                    '--param', f'recorder:{split_parameter}')
-    deadline = time.monotonic() + DURATION_S + 60.0
-    while run.popen.poll() is None:
-        assert time.monotonic() < deadline, run.log()
-        ros_probe.executor.spin_once(timeout_sec=0.05)
-    assert run.wait() == 0, run.log()
+    run = run_suite('--record', str(record), '--param', f'recorder:{split_parameter}')
+    ros_probe.spin_until(lambda: len(counts) >= SPLIT_RUN_BATCHES or run.popen.poll() is not None,
+                         timeout=SPLIT_RUN_TIMEOUT_S, what=f'{SPLIT_RUN_BATCHES} batches')
+    assert run.stop(signal.SIGINT) == 0, run.log()
     assert 'start gate open' in run.log()
     files = _files(record / 'nv')
     messages = [m for _, content in files for m in content]
