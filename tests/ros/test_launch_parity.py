@@ -183,7 +183,22 @@ def test_the_launch_arguments(fake_launch):
     declared = {e.name: e.default_value for e in description.entities
                 if isinstance(e, FakeDeclareLaunchArgument)}
     assert declared == {'namespace': 'nv', 'record': 'true', 'output': '',
-                        'backend': 'sim_backend', 'discovery_range': ''}
+                        'backend': 'sim_backend', 'discovery_range': '', 'live': 'false',
+                        'live_address': '', 'live_port': ''}
+
+
+@pytest.mark.parametrize('arguments, options', [
+    pytest.param({'live': 'true'}, {}, id='defaults'),
+    pytest.param({'live': 'true', 'live_port': '9000', 'live_address': '0.0.0.0'},
+                 {'live_port': 9000, 'live_address': '0.0.0.0'}, id='port-and-address'),
+    pytest.param({'live': 'false', 'live_port': '9000'}, None, id='off'),
+])
+def test_the_live_view_is_started_as_the_supervisor_starts_it(fake_launch, arguments, options):
+    nodes = launched_nodes(load_launch_file(LAUNCH_FILE), output='/data/run1', **arguments)
+    live = options is not None
+    assert_same_processes(nodes, suite_commands(['nv'], Path('/data/run1'), live=live,
+                                                **(options or {})))
+    assert ('nv-live' in [n.kwargs['executable'] for n in nodes]) == live
 
 
 @pytest.mark.parametrize('environment, argument, expected', [

@@ -39,6 +39,8 @@ TOOLS = {('nv_recording', 'nv-bag-play'), ('nv_recording', 'nv-replay'),
          ('nv_bringup', 'nv-suite'), ('nv_bringup', 'nv-demo')}
 #: The hardware backend: it replaces the simulated one on a rig (the demo does not start it).
 HARDWARE = {('nv_pulse_streamer', 'nv-pulse-streamer')}
+#: Nodes a stack runs only when asked (the live view: --live, live:=true).
+OPTIONAL = {('nv_recording', 'nv-live')}
 
 
 def _console_scripts(package):
@@ -86,7 +88,9 @@ def test_the_suite_description_starts_the_documented_nodes():
     assert (share / 'launch' / 'nv_suite.launch.py').is_file()
     assert (share / 'config' / 'nv_suite.yaml').is_file()
     assert sorted((n.package, n.executable) for n in suite.SUITE) == sorted(
-        set(DOCUMENTED) - TOOLS - HARDWARE)
+        set(DOCUMENTED) - TOOLS - HARDWARE - OPTIONAL)
+    assert {(n.package, n.executable) for n in suite.stack(live=True)} - {
+        (n.package, n.executable) for n in suite.SUITE} == OPTIONAL
 
 
 @pytest.mark.parametrize('package, executable', DOCUMENTED)

@@ -6,8 +6,9 @@
   <description>
     Recording and replay of the NV thermometry suite: the recorder node (every topic of a sensor
     namespace to an MCAP bag in the rosbag2 layout), the bag helpers, play (a recording back on
-    its topics), nv-replay (ROS-free re-analysis: info, estimate, export, report, repair) and
-    the Foxglove layout.
+    its topics), nv-replay (ROS-free re-analysis: info, estimate, export, report, repair),
+    the Foxglove layout and the live view (nv-live: the topics over the Foxglove WebSocket
+    protocol, with the pip package foxglove-sdk).
   </description>
   <maintainer email="maintainers@nv-suite.invalid">NV thermometry suite maintainers</maintainer>
   <license>Apache-2.0</license>

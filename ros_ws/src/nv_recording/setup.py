@@ -32,7 +32,7 @@ setup(
     maintainer='NV thermometry suite maintainers',
     maintainer_email='maintainers@nv-suite.invalid',
     description=('Recording and replay of the NV thermometry suite: the recorder node, the bag '
-                 'helpers, play and nv-replay, the Foxglove layout.'),
+                 'helpers, play and nv-replay, the Foxglove layout and the live view.'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={
@@ -40,6 +40,7 @@ setup(
             'nv-recorder = nv_recording.recorder:main',
             'nv-bag-play = nv_recording.play:main',
             'nv-replay = nv_recording.replay:main',
+            'nv-live = nv_recording.live:main',
         ],
     },
 )

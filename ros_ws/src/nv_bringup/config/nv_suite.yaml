@@ -34,3 +34,11 @@
   ros__parameters:
     flush_period_s: 1.0
     compression: zstd
+# The live view (started with nv-suite --live, nv-demo --live, the launch file's live:=true):
+# the namespace's topics over the Foxglove WebSocket protocol. 127.0.0.1:8765 is the Foxglove
+# app's default connection, reachable from this host only (another PC: an ssh tunnel, or
+# address 0.0.0.0 on a network you trust: the server has no authentication).
+/**/nv_live:
+  ros__parameters:
+    address: 127.0.0.1
+    port: 8765

@@ -24,7 +24,10 @@ pip-only ``nv-suite`` starts. Usage (full ROS 2 Jazzy installation)::
 The recorder writes its bag to ``<output>/<namespace>`` (default output: ``recordings/<UTC
 time>``), as ``nv-suite --record <output>`` does; ``record:=false`` starts no recorder.
 ``backend:=pulse_streamer`` starts the Pulse Streamer driver in place of the simulated backend
-(``nv_bringup.suite.stack``), as ``nv-suite --backend pulse_streamer`` does. Every node runs
+(``nv_bringup.suite.stack``), as ``nv-suite --backend pulse_streamer`` does. ``live:=true``
+adds the live view (``nv-live``: the topics over the Foxglove WebSocket protocol for the Foxglove
+app, on ``live_address``:``live_port``, default the parameter file's 127.0.0.1:8765), as
+``nv-suite --live [--live-address A] [--live-port P]`` does. Every node runs
 with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless the environment sets that variable or
 ``discovery_range:=SUBNET`` (or ``OFF``, ``SYSTEM_DEFAULT``) asks otherwise
 (``nv_bringup.suite.discovery_range``), as ``nv-suite --discovery-range`` does.
@@ -72,7 +75,25 @@ def _nodes(context: LaunchContext) -> List[Node]:
         nodes.append(Node(package=node.package, executable=node.executable, name=node.name,
                           namespace=namespace, parameters=parameters, output='screen',
                           additional_env={suite.DISCOVERY_RANGE_VARIABLE: discovery}))
+    if _flag(LaunchConfiguration('live').perform(context), 'live'):
+        nodes.append(_live_node(context, namespace, discovery))
     return nodes
+
+
+def _live_node(context: LaunchContext, namespace: str, discovery: str) -> Node:
+    """Return the live view's Node action (``suite.LIVE``), for the launch arguments."""
+    port = LaunchConfiguration('live_port').perform(context).strip()
+    try:
+        values = suite.live_parameters(0, 1, int(port) if port else None,
+                                       LaunchConfiguration('live_address').perform(context))
+    except ValueError:
+        raise ValueError(f'launch argument live_port: expected a port number, got '
+                         f'{port!r}') from None
+    files = [str(suite.params_file_path(ref)) for ref in suite.LIVE.params_files]
+    return Node(package=suite.LIVE.package, executable=suite.LIVE.executable,
+                name=suite.LIVE.name, namespace=namespace,
+                parameters=files + ([values] if values else []), output='screen',
+                additional_env={suite.DISCOVERY_RANGE_VARIABLE: discovery})
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -92,5 +113,15 @@ def generate_launch_description() -> LaunchDescription:
                               description='ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes: LOCALHOST,'
                               " SUBNET, OFF or SYSTEM_DEFAULT (default: the environment's, "
                               'else LOCALHOST).'),
+        DeclareLaunchArgument('live', default_value='false',
+                              description='Start the live view too (true or false): the topics '
+                              'over the Foxglove WebSocket protocol for the Foxglove app.'),
+        DeclareLaunchArgument('live_address', default_value='',
+                              description='The live view listens on this IP address (default: '
+                              'that of the parameter file, 127.0.0.1; 0.0.0.0: every '
+                              'interface).'),
+        DeclareLaunchArgument('live_port', default_value='',
+                              description='TCP port of the live view (default: that of the '
+                              'parameter file, 8765).'),
         OpaqueFunction(function=_nodes),
     ])

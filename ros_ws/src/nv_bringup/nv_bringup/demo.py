@@ -35,6 +35,10 @@ estimates J = sum_i [1 / v_i - 1 / (v_{i-1} + 2 D dt_i)] and the measured inform
 J / (lab time); eta_T = 1 / sqrt(rate). With D = 0 (the comparison run) it is the precision
 growth (1 / v_end - 1 / v_start) / t of :func:`nv_core.comparison.measured_rate`.
 
+With ``--live`` the suite also runs the live view (``nv-live``): the Foxglove app shows the
+run while it happens (*Open connection* -> *Foxglove WebSocket* -> ``ws://127.0.0.1:8765``,
+the layout ``nv_recording/foxglove/nv_thermometry.json``), as it shows the recording after.
+
 **The comparison run** (``nv-demo --compare``; ``config/compare.yaml``): for each setting of
 :data:`nv_core.comparison.SETTINGS` a suite run at 305 K, without drift, with the setting's
 timing and the backend's ``time_scale`` set so that batches come at ~80 per wall second; the
@@ -63,7 +67,8 @@ from ament_index_python.packages import get_package_prefix
 import numpy as np
 from nv_bringup import suite
 from nv_bringup.status import StatusNode, StatusPrinter
-from nv_bringup.supervisor import default_echo, suite_commands, Supervisor
+from nv_bringup.supervisor import add_live_options, default_echo, live_option_error, \
+    suite_commands, Supervisor
 from nv_core import comparison
 from nv_core.inference import recommended_drift_k2_per_s
 from nv_core.library import build_program, choose_protocol
@@ -367,13 +372,21 @@ def run_demo(args: argparse.Namespace) -> int:
     ns = args.namespace
     files = [params_file] + ([suite.params_file_path(BACKEND_PARAMS[args.backend])]
                              if args.backend in BACKEND_PARAMS else [])
-    commands = suite_commands([ns], out, files, settings['overrides'], backend=args.backend)
+    commands = suite_commands([ns], out, files, settings['overrides'], backend=args.backend,
+                              live=args.live, live_port=args.live_port,
+                              live_address=args.live_address)
     bag = suite.bag_directory(out, ns)
     report_dir = out / 'report'
     print(f'[demo] {len(commands)} nodes in /{suite.namespace_key(ns)} (backend '
           f'{args.backend}); lab time '
           f'{settings["lab_duration_s"]:.0f} s at time_scale {settings["time_scale"]:g}; '
           f'truth through {settings["points"]}; recording to {bag}', flush=True)
+    if args.live:
+        port = suite.LIVE_PORT if args.live_port is None else args.live_port
+        print(f'[demo] live view: in the Foxglove app, Open connection -> Foxglove WebSocket '
+              f'-> ws://{args.live_address or "127.0.0.1"}:{port or "<port in its log>"}, '
+              f'layout {suite.params_file_path("nv_recording/foxglove/nv_thermometry.json")}',
+              flush=True)
     printer = StatusPrinter(period_s=args.status_period)
     ros = _Ros(ns)
     wall0 = time.monotonic()
@@ -570,6 +583,7 @@ def _parser() -> argparse.ArgumentParser:
                         help='scenario: the backend, sim_backend (default) or pulse_streamer '
                         '(the Pulse Streamer driver on its simulated device: config/'
                         'demo_pulse_streamer.yaml after the scenario file)')
+    add_live_options(parser)
     parser.add_argument('--lab-scale', type=float, default=1.0,
                         help="scenario: multiply the trajectory's times and the lab duration")
     parser.add_argument('--time-scale', type=float, default=None,
@@ -597,6 +611,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     args = _parser().parse_args(argv)
     if args.lab_scale <= 0.0 or (args.time_scale is not None and args.time_scale < 0.0):
         print('nv-demo: --lab-scale must be > 0 and --time-scale >= 0', file=sys.stderr)
+        return EXIT_USAGE
+    problem = live_option_error(args) or (args.compare and args.live and
+                                          '--live is for the scenario, not --compare')
+    if problem:
+        print(f'nv-demo: {problem}', file=sys.stderr)
         return EXIT_USAGE
     # Discovery on this host, as nv-suite: for the nodes and the demo's own status node.
     os.environ[suite.DISCOVERY_RANGE_VARIABLE] = suite.discovery_range(os.environ)

@@ -34,6 +34,11 @@ recorder     nv_recording   nv-recorder      nv_recorder      the namespace's to
                                                               rosbag2-layout bag
 ============ ============== ================ ================ ==============================
 
+:func:`stack` ``(live=True)`` adds the live view (``nv_recording``'s ``nv-live``, node
+``nv_live``: the namespace's topics over the Foxglove WebSocket protocol, for the Foxglove app
+without ROS on the viewer), on ``127.0.0.1:8765`` (:data:`LIVE_PORT`; the stack ``i`` of
+several on ``LIVE_PORT + i``: :func:`live_parameters`).
+
 :func:`stack` ``('pulse_streamer')`` puts the hardware backend (``nv_pulse_streamer``, a
 Swabian Pulse Streamer 8/2, or its simulated device) in place of ``sim_backend``; it reads
 its rig's file ``nv_pulse_streamer/config/pulse_streamer.yaml`` before the suite's.
@@ -120,13 +125,38 @@ PULSE_STREAMER = NodeSpec('pulse_streamer', 'nv_pulse_streamer', 'nv-pulse-strea
                           ('nv_pulse_streamer/config/pulse_streamer.yaml', SUITE_PARAMS))
 #: The backends a stack can run on, by role.
 BACKENDS = {SIM_BACKEND.role: SIM_BACKEND, PULSE_STREAMER.role: PULSE_STREAMER}
+#: The live view (the Foxglove WebSocket server of the namespace's topics), when asked for.
+LIVE = NodeSpec('live', 'nv_recording', 'nv-live', 'nv_live', (SUITE_PARAMS,))
+#: Its port (the Foxglove app's default connection, ws://127.0.0.1:8765).
+LIVE_PORT = 8765
 
 
-def stack(backend: str = SIM_BACKEND.role) -> Tuple[NodeSpec, ...]:
-    """Return the nodes of one sensor stack on ``backend`` (a role of :data:`BACKENDS`)."""
+def stack(backend: str = SIM_BACKEND.role, live: bool = False) -> Tuple[NodeSpec, ...]:
+    """
+    Return the nodes of one sensor stack on ``backend`` (a role of :data:`BACKENDS`).
+
+    ``live``: the live view (:data:`LIVE`) last.
+    """
     if backend not in BACKENDS:
         raise SuiteError(f'unknown backend {backend!r}: expected one of {sorted(BACKENDS)}')
-    return tuple(BACKENDS[backend] if node is SIM_BACKEND else node for node in SUITE)
+    nodes = tuple(BACKENDS[backend] if node is SIM_BACKEND else node for node in SUITE)
+    return nodes + ((LIVE,) if live else ())
+
+
+def live_parameters(index: int, count: int, port: Optional[int] = None,
+                    address: str = '') -> Dict[str, Any]:
+    """
+    Return the parameters of the live view of the stack ``index`` of ``count``.
+
+    ``port`` (default :data:`LIVE_PORT`, the parameter file's) and ``address`` (default the
+    file's, ``127.0.0.1``) as asked; of several stacks the one ``index`` listens on
+    ``port + index`` (``0``, any free port, stays 0). Nothing for one stack at the defaults.
+    """
+    values: Dict[str, Any] = {'address': address} if address else {}
+    if port is not None or count > 1:
+        base = LIVE_PORT if port is None else int(port)
+        values['port'] = base + index if base else 0
+    return values
 
 
 #: A backend's start gate (``nv_bridge.start_gate``): the node it waits for.
@@ -147,7 +177,8 @@ def recording_parameters(node: NodeSpec, record: bool) -> Dict[str, Any]:
 
 #: The order in which a stack stops, by role (:func:`stop_stage`): every node but the
 #: recorders, then the recorders.
-STOP_ORDER = ((SEQUENCER.role, SIM_BACKEND.role, PULSE_STREAMER.role, ESTIMATOR.role),
+STOP_ORDER = ((SEQUENCER.role, SIM_BACKEND.role, PULSE_STREAMER.role, ESTIMATOR.role,
+               LIVE.role),
               (RECORDER.role,))
 #: What a stopping node logs once it has delivered its messages (``nv_bridge.node_runtime``'s
 #: ``RELEASING``; the supervisor does not import rclpy).
@@ -171,11 +202,11 @@ def stop_stage(name: str) -> int:
 
 def spec(role: str) -> NodeSpec:
     """Return the node of the suite (or the backend) whose role is ``role``."""
-    for node in SUITE + (PULSE_STREAMER,):
+    for node in SUITE + (PULSE_STREAMER, LIVE):
         if node.role == role:
             return node
     raise SuiteError(f'unknown role {role!r}: expected one of '
-                     f'{[n.role for n in SUITE + (PULSE_STREAMER,)]}')
+                     f'{[n.role for n in SUITE + (PULSE_STREAMER, LIVE)]}')
 
 
 def discovery_range(environ: Mapping[str, str], requested: str = '') -> str:

@@ -20,6 +20,9 @@ carry. ``nv-suite`` starts the same node executables (where ``ros2 run`` finds t
 same parameter files, both built from :data:`nv_bringup.suite.SUITE`: per sensor namespace a
 sequencer, a simulated backend, an estimator and a recorder, all on one ``ROS_DOMAIN_ID``.
 ``--backend pulse_streamer`` puts the Pulse Streamer driver in place of the simulated backend.
+``--live`` adds to each stack the live view (``nv-live``: its topics over the Foxglove WebSocket
+protocol, for the Foxglove app, on ``--live-address``:``--live-port``, default 127.0.0.1:8765;
+the stack i of several on port + i).
 Discovery stays on this host: every node gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
 unless the environment sets that variable or ``--discovery-range`` asks for another range.
 
@@ -59,6 +62,7 @@ import collections
 import ctypes
 from dataclasses import dataclass
 import datetime
+import ipaddress
 import os
 from pathlib import Path
 import selectors
@@ -496,7 +500,9 @@ class Supervisor:
 def suite_commands(namespaces: Sequence[str], record: Optional[Path],
                    extra_params_files: Sequence[Path] = (),
                    overrides: Mapping[str, Mapping[str, Any]] = None, *,
-                   backend: str = suite.SIM_BACKEND.role) -> Dict[str, List[str]]:
+                   backend: str = suite.SIM_BACKEND.role, live: bool = False,
+                   live_port: Optional[int] = None,
+                   live_address: str = '') -> Dict[str, List[str]]:
     """
     Return the command lines of the sensor stacks in ``namespaces``, by name.
 
@@ -508,7 +514,9 @@ def suite_commands(namespaces: Sequence[str], record: Optional[Path],
     ``overrides`` maps a role (every namespace) or a name (that namespace only, winning over
     the role's) to parameters set with ``-p``. ``backend`` is the backend's role
     (:data:`nv_bringup.suite.BACKENDS`: ``'sim_backend'``, or ``'pulse_streamer'``, the
-    hardware backend).
+    hardware backend). ``live``: each stack's live view too (``<ns>/live``, last), on
+    ``live_address``:``live_port`` (:func:`nv_bringup.suite.live_parameters`: of several
+    stacks the i-th on port + i).
     """
     overrides = dict(overrides or {})
     paths = [suite.namespace_path(ns) for ns in namespaces]
@@ -516,16 +524,19 @@ def suite_commands(namespaces: Sequence[str], record: Optional[Path],
         raise suite.SuiteError('expected at least one namespace')
     if len(set(paths)) != len(paths):
         raise suite.SuiteError(f'namespaces repeated: {list(namespaces)}')
-    nodes_of_stack = suite.stack(backend)
+    nodes_of_stack = suite.stack(backend, live=live)
     order = [suite.RECORDER] + [n for n in nodes_of_stack if n is not suite.RECORDER]
     nodes = [n for n in order if record is not None or n is not suite.RECORDER]
     commands: Dict[str, List[str]] = {}
-    for ns in paths:
+    for index, ns in enumerate(paths):
         for node in nodes:
             name = suite.command_key(ns, node.role)
             values: Dict[str, Any] = suite.recording_parameters(node, record is not None)
             if node is suite.RECORDER:
                 values[suite.OUTPUT_PARAMETER] = str(suite.bag_directory(record, ns))
+            if node is suite.LIVE:
+                values.update(suite.live_parameters(index, len(paths), live_port,
+                                                    live_address))
             values.update(overrides.get(node.role, {}))
             values.update(overrides.get(name, {}))
             commands[name] = suite.node_argv(node, ns, extra_params_files, values)
@@ -549,6 +560,35 @@ def parse_param(text: str) -> Tuple[str, str, str]:
     else:
         key = suite.spec(key).role
     return key, name, value
+
+
+def add_live_options(parser: argparse.ArgumentParser) -> None:
+    """Add ``--live``, ``--live-address`` and ``--live-port`` (nv-suite, nv-demo)."""
+    parser.add_argument('--live', action='store_true',
+                        help='also start the live view of each stack (nv-live: the topics '
+                        'over the Foxglove WebSocket protocol; Foxglove app: Open connection '
+                        '-> Foxglove WebSocket -> ws://127.0.0.1:8765)')
+    parser.add_argument('--live-address', default='', metavar='IP',
+                        help='with --live: the address it listens on (default 127.0.0.1, this '
+                        'host only; 0.0.0.0: every interface)')
+    parser.add_argument('--live-port', type=int, default=None, metavar='PORT',
+                        help=f'with --live: its port (default {suite.LIVE_PORT}; the stack i '
+                        'of several on PORT + i; 0: any free port)')
+
+
+def live_option_error(args: argparse.Namespace) -> str:
+    """Return what is wrong with the live options ('' if nothing; the node checks again)."""
+    if not args.live and (args.live_port is not None or args.live_address):
+        return '--live-port and --live-address need --live'
+    if args.live_port is not None and not 0 <= args.live_port <= 65535:
+        return f'--live-port: expected a TCP port in [0, 65535], got {args.live_port}'
+    if args.live_address:
+        try:
+            ipaddress.ip_address(args.live_address)
+        except ValueError:
+            return f'--live-address: expected an IP address such as 127.0.0.1, got ' \
+                f'{args.live_address!r}'
+    return ''
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -593,6 +633,7 @@ def _parser() -> argparse.ArgumentParser:
                         help='recording directory: one bag per sensor, DIR/<ns> (default '
                         'recordings/<UTC time>)')
     record.add_argument('--no-record', action='store_true', help='start no recorder')
+    add_live_options(parser)
     parser.add_argument('--grace', type=float, default=10.0, metavar='S',
                         help='seconds between SIGINT and SIGKILL at the stop (default 10)')
     return parser
@@ -606,6 +647,9 @@ def main(argv: Optional[List[str]] = None) -> int:
         parser.error(f'--domain-id: expected 0 ... 232, got {args.domain_id}')
     if args.sensors is not None and args.sensors < 1:
         parser.error(f'--sensors: expected at least 1, got {args.sensors}')
+    problem = live_option_error(args)
+    if problem:
+        parser.error(problem)
     namespaces = (suite.sensor_namespaces(args.sensors) if args.sensors is not None
                   else args.namespace or [suite.DEFAULT_NAMESPACE])
     record = None if args.no_record else (args.record or suite.default_record_dir())
@@ -618,7 +662,8 @@ def main(argv: Optional[List[str]] = None) -> int:
             if not path.is_file():
                 raise suite.SuiteError(f'--params-file: no file {str(path)!r}')
         commands = suite_commands(namespaces, record, [p.resolve() for p in args.params_file],
-                                  overrides, backend=args.backend)
+                                  overrides, backend=args.backend, live=args.live,
+                                  live_port=args.live_port, live_address=args.live_address)
     except (suite.SuiteError, LookupError) as error:
         # LookupError: ament_index_python's PackageNotFoundError (the workspace not sourced).
         print(f'nv-suite: error: {error}', file=sys.stderr)

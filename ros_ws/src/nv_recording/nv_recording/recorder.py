@@ -22,7 +22,7 @@ subscription is raw (:class:`nv_bridge.publisher_gid.GidSubscription` with ``raw
 CDR bytes as the publisher serialised them, written unchanged, taken up to a thousand per wake-up
 of the executor) and has a QoS compatible with every publisher: reliable if all of them are,
 transient-local if all of them are (so the latched ``program`` is recorded), keep last
-:data:`SUBSCRIPTION_DEPTH`.
+:data:`SUBSCRIPTION_DEPTH` (:mod:`nv_recording.topics`, shared with the live view).
 
 The bag is a directory ``output`` (default ``recordings/nv_<UTC time>``) with
 ``<name>_0.mcap`` (then ``_1``, ... when ``split_size_bytes`` or ``split_duration_s`` start a
@@ -68,7 +68,6 @@ cut: no fsync).
 """
 
 import datetime
-import importlib
 from pathlib import Path
 import sys
 import threading
@@ -84,23 +83,24 @@ from nv_bridge.qos import DEFAULT_QOS
 from nv_core.errors import FieldError
 from nv_recording import bag
 from nv_recording.bag_writer import BackgroundWriter, BagWriter
+# The discovery, QoS and type descriptions the live view shares (nv_recording.topics);
+# message_class, SUBSCRIPTION_DEPTH and EXTRA_TOPICS stay importable from here.
+from nv_recording.topics import DESCRIBE_ERRORS, describe_topic, info_time, subscription_qos, \
+    TopicWatch
+from nv_recording.topics import EXTRA_TOPICS, message_class, SUBSCRIPTION_DEPTH  # noqa: F401
 from rcl_interfaces.srv import GetParameters, ListParameters
 import rclpy
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 
 #: Name of the executable (console script).
 PROGRAM = 'nv-recorder'
 #: What the executable does (its ``--help``).
 DESCRIPTION = ('NV thermometry recorder: every topic of the namespace and /diagnostics into a '
                'rosbag2-layout MCAP bag.')
-#: Depth of every recording subscription (keep last).
-SUBSCRIPTION_DEPTH = 1000
 #: Period of the ``/diagnostics`` messages [s].
 DIAGNOSTICS_PERIOD_S = 1.0
-#: Topics recorded whatever the namespace.
-EXTRA_TOPICS = ('/diagnostics',)
 #: Packages whose versions go into the run metadata.
 VERSION_PACKAGES = ('nv_core', 'nv_bridge', 'nv_msgs_py', 'nv_sequencer', 'nv_sim_backend',
                     'nv_estimator', 'rclpy', 'mcap', 'mcap-ros2-support', 'numpy', 'scipy')
@@ -180,24 +180,6 @@ def qos_to_dict(qos: QoSProfile) -> Dict[str, Any]:
         avoid_ros_namespace_conventions=qos.avoid_ros_namespace_conventions)
 
 
-def subscription_qos(offered: List[QoSProfile]) -> QoSProfile:
-    """Return a QoS that connects to every publisher of ``offered`` (rosbag2's rule)."""
-    reliable = bool(offered) and all(q.reliability == ReliabilityPolicy.RELIABLE
-                                     for q in offered)
-    latched = bool(offered) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL
-                                    for q in offered)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=SUBSCRIPTION_DEPTH,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
-
-
-def message_class(type_name: str) -> Any:
-    """Return the Python class of ``pkg/msg/Type``."""
-    package, name = bag.split_type_name(type_name)
-    return getattr(importlib.import_module(f'{package}.msg'), name)
-
-
 class RecorderNode(Node):
     """Subscribes to every topic of the namespace and writes them to a bag."""
 
@@ -215,7 +197,7 @@ class RecorderNode(Node):
         flush_period = values['flush_period_s']
         self._recorded: Dict[str, Any] = {}
         self._matched: Dict[str, int] = {}      # publishers matched, as last logged
-        self._skipped: Set[str] = set()
+        self._watch = TopicWatch(self._namespace, 'recording', self.get_logger().warning)
         self._nodes: Set[str] = set()
         self._pending: Dict[str, Any] = {}
         self._node_parameters: Dict[str, Dict[str, Any]] = {}
@@ -250,37 +232,21 @@ class RecorderNode(Node):
 
     # -- discovery ------------------------------------------------------------------------
 
-    def _wanted(self, topic: str) -> bool:
-        return topic in EXTRA_TOPICS or topic.startswith(self._namespace + '/')
-
     def _discover(self) -> None:
         if not self._recording:
             return
-        for topic, types in self.get_topic_names_and_types():
-            if topic in self._recorded or not self._wanted(topic):
-                continue
-            if len(types) != 1:
-                if topic not in self._skipped:
-                    self._skipped.add(topic)
-                    self.get_logger().warning(f'not recording {topic}: several types {types}')
-                continue
-            publishers = self.get_publishers_info_by_topic(topic)
-            if publishers:
-                self._subscribe(topic, types[0], publishers)
+        for topic, type_name, publishers in self._watch.new_topics(self):
+            self._subscribe(topic, type_name, publishers)
         self._poll_subscriptions()
         self._discover_nodes()
 
     def _subscribe(self, topic: str, type_name: str, publishers: List[Any]) -> None:
         try:
-            msg_type = message_class(type_name)
-            definition = bag.message_definition(type_name)
-        except (ImportError, AttributeError, bag.BagError) as error:
-            if topic not in self._skipped:
-                self._skipped.add(topic)
-                self.get_logger().warning(f'not recording {topic} ({type_name}): {error}')
+            msg_type, definition, type_hash = describe_topic(type_name, publishers)
+        except DESCRIBE_ERRORS as error:
+            self._watch.skip(topic, f'not recording {topic} ({type_name}): {error}')
             return
         offered = [p.qos_profile for p in publishers]
-        type_hash = bag.type_description_hash(type_name) or _hash_text(publishers)
         # Queued before the subscription exists: registered before its first message.
         self._writer.submit('add_topic', topic, type_name, definition, bag.channel_metadata(
             [qos_to_dict(q) for q in offered], type_hash))
@@ -294,6 +260,7 @@ class RecorderNode(Node):
             lambda data, info, name=topic: self._on_message(name, data, info), qos, raw=True,
             track_lost=True)
         self._recorded[topic] = subscription
+        self._watch.taken.add(topic)
         self.get_logger().info(
             f'recording {topic} ({type_name}, {qos.reliability.name.lower()}, '
             f'{qos.durability.name.lower()})')
@@ -365,8 +332,8 @@ class RecorderNode(Node):
         if not self._recording:
             return
         self._received += 1
-        received = _info_time(info, 'received_timestamp') or time.time_ns()
-        source = _info_time(info, 'source_timestamp') or received
+        received = info_time(info, 'received_timestamp') or time.time_ns()
+        source = info_time(info, 'source_timestamp') or received
         self._writer.submit('write', topic, data, received, source)
 
     def _poll_subscriptions(self) -> None:
@@ -452,20 +419,6 @@ class RecorderNode(Node):
         """Finish the bag, then destroy the node."""
         self.close()
         super().destroy_node()
-
-
-def _info_time(info: Any, key: str) -> int:
-    if isinstance(info, dict):
-        return int(info.get(key) or 0)
-    return int(getattr(info, key, 0) or 0)
-
-
-def _hash_text(publishers: List[Any]) -> str:
-    for publisher in publishers:
-        text = str(getattr(publisher, 'topic_type_hash', '') or '')
-        if text.startswith('RIHS'):
-            return text
-    return ''
 
 
 def _spin(node: RecorderNode, executor: Any, stop: threading.Event) -> None:
