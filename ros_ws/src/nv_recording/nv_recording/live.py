@@ -23,6 +23,10 @@ Foxglove WebSocket server (:class:`nv_recording.live_server.LiveServer`, the off
 Foxglove SDK) on ``address``:``port`` (default ``127.0.0.1:8765``, the app's default
 connection), with the ``ros2msg`` schema the recorder writes into a bag; messages are sent as
 received, stamped with their reception time, only while a client subscribes to their channel.
+They are taken from the subscriptions every ``poll_period_s`` (20 ms: a viewer sees no
+delay), all that wait at once, instead of one executor wake-up per message: that wake-up is
+most of rclpy's cost per message (~0.3 ms here, ~300 messages/s in the suite), and the
+reception time of each comes with it from the middleware.
 A viewer needs only the Foxglove app (no ROS): *Open connection* -> *Foxglove WebSocket* ->
 ``ws://127.0.0.1:8765``, and the layout ``foxglove/nv_thermometry.json``. The last message of
 each of ``latched_topics`` (default ``program``) goes to a client when it subscribes, so the
@@ -56,6 +60,8 @@ DESCRIPTION = ('NV thermometry live view: every topic of the namespace and /diag
                'over the Foxglove WebSocket protocol (raw CDR, ros2msg schemas).')
 #: Period of the ``/diagnostics`` messages [s].
 DIAGNOSTICS_PERIOD_S = 1.0
+#: Most messages taken from one subscription per poll (its depth: all that can wait).
+TAKE_LIMIT = 1000
 
 #: Parameters of the node.
 PARAMETERS = {
@@ -75,6 +81,9 @@ PARAMETERS = {
         ['program'], 'Topics (relative to namespace_filter, or absolute) whose last message a '
         'client gets when it subscribes (the latched program: the running one at once).',
         read_only=True),
+    'poll_period_s': ParameterSpec(
+        0.02, 'Period at which waiting messages are taken and sent [s] (the delay a viewer '
+        'sees at most).', (0.001, 1.0), read_only=True),
     'backlog_messages': ParameterSpec(
         DEFAULT_BACKLOG_MESSAGES, 'Messages buffered per client (a slow client loses the '
         'oldest).', (16, 1 << 20), read_only=True),
@@ -120,6 +129,7 @@ class LiveNode(Node):
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                       DEFAULT_QOS)
         self._discovery_timer = self.create_timer(values['discovery_period_s'], self._discover)
+        self._poll_timer = self.create_timer(values['poll_period_s'], self._forward)
         self._diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S,
                                                     self._publish_diagnostics)
         self._discover()
@@ -142,17 +152,24 @@ class LiveNode(Node):
         latched = topic in self._latched
         self._server.advertise(topic, type_name, definition, latched=latched)
         qos = subscription_qos([p.qos_profile for p in publishers])
-        self._served[topic] = GidSubscription(
-            self, msg_type, topic,
-            lambda data, info, name=topic: self._on_message(name, data, info), qos, raw=True)
+        # No callback: taken by _forward (raw: the CDR bytes and the reception time).
+        self._served[topic] = GidSubscription(self, msg_type, topic, None, qos, raw=True)
         self._watch.taken.add(topic)
         self.get_logger().info(f'serving {topic} ({type_name}'
                                + (', latched)' if latched else ')'))
 
-    def _on_message(self, topic: str, data: bytes, info: Any) -> None:
-        self._received += 1
-        self._server.publish(topic, data,
-                             info_time(info, 'received_timestamp') or time.time_ns())
+    def _forward(self) -> None:
+        # Every waiting message of every topic, in reception order per topic (taken and
+        # dropped by the server while no client subscribes to its channel).
+        for topic, subscription in self._served.items():
+            for _ in range(TAKE_LIMIT):
+                item = subscription.take()
+                if item is None:
+                    break
+                data, info = item
+                self._received += 1
+                self._server.publish(topic, data,
+                                     info_time(info, 'received_timestamp') or time.time_ns())
 
     def _publish_diagnostics(self) -> None:
         clients, subscriptions = self._server.subscriptions()
