@@ -179,6 +179,22 @@ class TestParameters:
         check_parameters({'address': address, 'namespace_filter': '',
                           'latched_topics': ['program']})
 
+    @pytest.mark.parametrize('port, address, expected', [
+        pytest.param(None, '', ['port:=8765', 'port:=8766'], id='defaults'),
+        pytest.param(9000, '0.0.0.0', ['port:=9000', 'port:=9001'], id='given'),
+        pytest.param(0, '', ['port:=0', 'port:=0'], id='any-free-port'),
+    ])
+    def test_each_stack_of_several_gets_a_port_of_its_own(self, port, address, expected):
+        from nv_bringup.supervisor import suite_commands
+
+        commands = suite_commands(['nv0', 'nv1'], None, live=True, live_port=port,
+                                  live_address=address)
+        lives = [commands['nv0/live'], commands['nv1/live']]
+        assert [[a for a in argv if a.startswith('port:=')] for argv in lives] == [
+            [e] for e in expected]
+        assert all((f'address:={address}' in argv) == bool(address) for argv in lives)
+        assert 'nv0/live' not in suite_commands(['nv0'], None)
+
     def test_relative_latched_topics_are_under_the_namespace(self):
         assert resolve_topics(['program', '/other/x'], '/nv') == {'/nv/program', '/other/x'}
 
