@@ -19,7 +19,9 @@ The device side without a device: the backend on the simulated device, the thin 
 batches with contiguous lab time, typed errors, a rejected program leaves the armed one), adds
 the interlock on the shot as played, and counts the time between batches with a lab clock.
 ``PulseStreamerTransport`` is checked against a stand-in for the vendor's ``PulseStreamer``
-class: the calls it makes, and every client error becoming a ``DeviceError``.
+class: the calls it makes (connect and read the device, the safe state as ``forceFinal`` then
+``constant`` all 0), and every client error becoming a ``DeviceError``. The configuration is
+checked against what the device says of itself; the simulated device reads its outputs back.
 """
 
 import math
@@ -29,10 +31,11 @@ from nv_core.errors import InterlockError, LimitError, NotArmedError
 from nv_core.programs import qsp, ramsey
 from nv_core.simulation import BackendLimits, make_trajectory
 from nv_pulse_streamer.config import HardwareConfig
-from nv_pulse_streamer.device import Counter, PulseStreamerBackend, PulseStreamerTransport
+from nv_pulse_streamer.device import (check_device, Counter, DeviceInfo, PulseStreamerBackend,
+                                      PulseStreamerTransport)
 from nv_pulse_streamer.errors import DeviceError
-from nv_pulse_streamer.simulated_device import (make_sample, SimulatedCounter,
-                                                SimulatedPulseStreamer)
+from nv_pulse_streamer.simulated_device import (make_sample, SAFE_OUTPUTS, SIMULATED_INFO,
+                                                SimulatedCounter, SimulatedPulseStreamer)
 import pulsestreamer
 import pytest
 
@@ -226,6 +229,21 @@ class StandIn:
     def forceFinal(self):                # noqa: N802
         self._call('forceFinal')
 
+    def constant(self, state):
+        self._call('constant', state)
+
+    def getSerial(self):                 # noqa: N802
+        self._call('getSerial')
+        return '00:26:32:f0:11:07'
+
+    def getFirmwareVersion(self):        # noqa: N802
+        self._call('getFirmwareVersion')
+        return '1.7.2'
+
+    def getHardwareVersion(self):        # noqa: N802
+        self._call('getHardwareVersion')
+        return '8/2 rev 3'
+
 
 @pytest.fixture
 def stand_in(monkeypatch):
@@ -247,13 +265,43 @@ class TestTransport:
         (device,) = stand_in.instances
         assert device.address == '192.0.2.7'
         names = [name for name, _, _ in device.calls]
-        assert names == ['setTrigger', 'stream', 'startNow', 'hasFinished', 'forceFinal']
+        assert names == ['setTrigger', 'stream', 'startNow', 'hasFinished', 'forceFinal',
+                         'constant']
         _, _, trigger = device.calls[0]
         assert trigger == {'start': pulsestreamer.TriggerStart.SOFTWARE,
                            'rearm': pulsestreamer.TriggerRearm.AUTO}
         _, args, kwargs = device.calls[1]
         assert args == (sequence,) and kwargs['n_runs'] == 1000
         assert kwargs['final'].getData() == pulsestreamer.OutputState.ZERO().getData()
+        _, (state,), _ = device.calls[-1]
+        assert state.getData() == pulsestreamer.OutputState.ZERO().getData()
+
+    def test_connect_reads_the_device(self, stand_in):
+        transport = PulseStreamerTransport('192.0.2.7')
+        info = transport.connect()
+        assert info == DeviceInfo(serial='00:26:32:f0:11:07', firmware='1.7.2',
+                                  hardware='8/2 rev 3', digital_channels=8, analog_channels=2,
+                                  analog_range_v=1.0)
+        (device,) = stand_in.instances
+        assert [name for name, _, _ in device.calls] == [
+            'setTrigger', 'getSerial', 'getFirmwareVersion', 'getHardwareVersion']
+        assert info.as_dict()['analog_range_v'] == '1'
+
+    def test_the_safe_state_without_a_connection_calls_nothing(self, stand_in):
+        transport = PulseStreamerTransport('192.0.2.7')
+        transport.safe_state()
+        transport.close()
+        assert not stand_in.instances
+
+    def test_a_lost_connection_in_close_is_a_device_error_and_disconnects(self, stand_in):
+        transport = PulseStreamerTransport('192.0.2.7')
+        transport.connect()
+        stand_in.fail = 'forceFinal'
+        with pytest.raises(DeviceError, match='forceFinal failed'):
+            transport.close()
+        stand_in.fail = ''
+        transport.connect()                     # connects again: a new client
+        assert len(stand_in.instances) == 2
 
     @pytest.mark.parametrize('call, step', [pytest.param('setTrigger', 'connect', id='connect'),
                                             pytest.param('stream', 'stream', id='stream')])
@@ -273,3 +321,61 @@ class TestTransport:
     def test_no_address(self):
         with pytest.raises(DeviceError, match='no device address'):
             PulseStreamerTransport('')
+
+
+class TestDeviceChecks:
+
+    def test_the_default_configuration_fits_the_pulse_streamer(self):
+        check_device(CONFIG, SIMULATED_INFO)
+
+    @pytest.mark.parametrize('info, config, text', [
+        pytest.param(DeviceInfo('X', 'f', 'h', 4, 2, 1.0), HardwareConfig(laser_channel=5),
+                     'laser_channel 5 is not one of its 4 digital outputs', id='digital'),
+        pytest.param(DeviceInfo('X', 'f', 'h', 8, 1, 1.0), HardwareConfig(),
+                     'q_channel 1 is not one of its 1 analog outputs', id='analog'),
+        pytest.param(DeviceInfo('X', 'f', 'h', 8, 2, 0.25), HardwareConfig(amplitude_limit_v=0.5),
+                     'amplitude_limit_v 0.5 V exceeds its analog range 0.25 V', id='range'),
+    ])
+    def test_a_configuration_the_device_cannot_play_fails_the_check(self, info, config, text):
+        with pytest.raises(DeviceError, match='failed check of the device X') as caught:
+            check_device(config, info)
+        assert text in str(caught.value)
+
+    def test_the_backend_checks_on_connect(self):
+        transport = SimulatedPulseStreamer(info=DeviceInfo('X', 'f', 'h', 8, 1, 1.0))
+        sample = make_sample(make_trajectory('constant', temperature_k=305.0),
+                             np.random.default_rng(0))
+        device = PulseStreamerBackend(CONFIG, transport,
+                                      SimulatedCounter(transport, sample, CONFIG))
+        with pytest.raises(DeviceError, match='q_channel 1'):
+            device.connect()
+
+
+class TestSafeState:
+
+    def test_the_double_reads_back_what_plays(self):
+        clock = [0.0]
+        device = backend()
+        device.transport = transport = SimulatedPulseStreamer(
+            time_scale=1.0, clock=lambda: clock[0], initial_outputs=(0b11, 0.5, -0.5))
+        device.counter.transport = transport
+        assert transport.outputs() == (0b11, 0.5, -0.5)     # before: whatever was set
+        device.arm(program(shots=1000))
+        device.start()
+        assert transport.outputs() is None                  # a sequence plays
+        clock[0] = 1.0                                      # 1000 shots played
+        assert transport.outputs() == SAFE_OUTPUTS          # the final state: all 0
+        device.collect()
+        device.start()
+        clock[0] = 1.001
+        device.safe()
+        assert transport.outputs() == SAFE_OUTPUTS and transport.safe_at == 1.001
+        assert not device.running                           # the batch is abandoned
+
+    def test_a_lost_connection_fails_every_call(self):
+        transport = SimulatedPulseStreamer()
+        transport.fail = '*'
+        for call in (transport.connect, transport.safe_state, transport.start_now,
+                     transport.has_finished):
+            with pytest.raises(DeviceError, match='device unreachable'):
+                call()

@@ -80,6 +80,37 @@ class FakeNode:
         self.kwargs = kwargs
 
 
+class FakeLifecycleNode(FakeNode):
+    """``launch_ros.actions.LifecycleNode``: a node (the same command line), managed."""
+
+
+class FakeEvent:
+    """An action, an event or an event handler of launch: keeps its arguments."""
+
+    def __init__(self, *args, **kwargs):
+        self.args, self.kwargs = args, kwargs
+
+
+class FakeEmitEvent(FakeEvent):
+    pass
+
+
+class FakeRegisterEventHandler(FakeEvent):
+    pass
+
+
+class FakeOnStateTransition(FakeEvent):
+    pass
+
+
+class FakeChangeState(FakeEvent):
+    pass
+
+
+def fake_matches_action(action):
+    return ('matches', action)
+
+
 def _module(name, **attributes):
     module = types.ModuleType(name)
     module.__dict__.update(attributes)
@@ -90,15 +121,25 @@ def _module(name, **attributes):
 def fake_launch(monkeypatch):
     """Put the stand-ins of launch, launch.actions, ... and launch_ros.actions in place."""
     actions = _module('launch.actions', DeclareLaunchArgument=FakeDeclareLaunchArgument,
-                      OpaqueFunction=FakeOpaqueFunction)
+                      OpaqueFunction=FakeOpaqueFunction, EmitEvent=FakeEmitEvent,
+                      RegisterEventHandler=FakeRegisterEventHandler)
+    events = _module('launch.events', matches_action=fake_matches_action)
+    lifecycle_events = _module('launch_ros.events.lifecycle', ChangeState=FakeChangeState)
+    ros_events = _module('launch_ros.events', lifecycle=lifecycle_events)
+    handlers = _module('launch_ros.event_handlers', OnStateTransition=FakeOnStateTransition)
     substitutions = _module('launch.substitutions', LaunchConfiguration=FakeLaunchConfiguration)
     launch = _module('launch', LaunchDescription=FakeLaunchDescription,
-                     LaunchContext=FakeContext, actions=actions, substitutions=substitutions)
-    ros_actions = _module('launch_ros.actions', Node=FakeNode)
-    launch_ros = _module('launch_ros', actions=ros_actions)
+                     LaunchContext=FakeContext, actions=actions, substitutions=substitutions,
+                     events=events)
+    ros_actions = _module('launch_ros.actions', Node=FakeNode, LifecycleNode=FakeLifecycleNode)
+    launch_ros = _module('launch_ros', actions=ros_actions, events=ros_events,
+                         event_handlers=handlers)
     for name, module in (('launch', launch), ('launch.actions', actions),
-                         ('launch.substitutions', substitutions), ('launch_ros', launch_ros),
-                         ('launch_ros.actions', ros_actions)):
+                         ('launch.events', events), ('launch.substitutions', substitutions),
+                         ('launch_ros', launch_ros), ('launch_ros.actions', ros_actions),
+                         ('launch_ros.events', ros_events),
+                         ('launch_ros.events.lifecycle', lifecycle_events),
+                         ('launch_ros.event_handlers', handlers)):
         monkeypatch.setitem(sys.modules, name, module)
 
 
@@ -110,20 +151,24 @@ def load_launch_file(path: Path):
     return module
 
 
-def launched_nodes(module, **arguments):
-    """Return the Node actions of the description for the launch arguments given."""
+def launched_entities(module, **arguments):
+    """Return the actions of the description for the launch arguments given."""
     description = module.generate_launch_description()
     declared = {e.name: e.default_value for e in description.entities
                 if isinstance(e, FakeDeclareLaunchArgument)}
     unknown = set(arguments) - set(declared)
     assert not unknown, f'not launch arguments: {unknown}'
     context = FakeContext({**declared, **arguments})
-    nodes = [e for e in description.entities if isinstance(e, FakeNode)]
+    entities = [e for e in description.entities if not isinstance(e, FakeOpaqueFunction)]
     for entity in description.entities:
         if isinstance(entity, FakeOpaqueFunction):
-            nodes += [e for e in entity.function(context, *entity.args, **entity.kwargs)
-                      if isinstance(e, FakeNode)]
-    return nodes
+            entities += list(entity.function(context, *entity.args, **entity.kwargs))
+    return entities
+
+
+def launched_nodes(module, **arguments):
+    """Return the Node actions of the description for the launch arguments given."""
+    return [e for e in launched_entities(module, **arguments) if isinstance(e, FakeNode)]
 
 
 def launch_ros_argv(node: FakeNode):
@@ -235,6 +280,79 @@ def test_the_pulse_streamer_backend_is_started_as_the_supervisor_starts_it(fake_
     assert 'nv-sim-backend' not in [n.kwargs['executable'] for n in nodes]
 
 
+def _lifecycle_events(entities):
+    """Return {what: transition id} of the ChangeState events in ``entities`` (see below)."""
+    from lifecycle_msgs.msg import Transition
+
+    drivers = [e for e in entities if isinstance(e, FakeLifecycleNode)]
+    events = {}
+    for entity in entities:
+        if isinstance(entity, FakeEmitEvent):
+            change = entity.kwargs['event']
+            assert change.kwargs['lifecycle_node_matcher'] == ('matches', drivers[0])
+            events['at start'] = change.kwargs['transition_id']
+        if isinstance(entity, FakeRegisterEventHandler):
+            (handler,) = entity.args
+            options = handler.kwargs
+            assert options['target_lifecycle_node'] is drivers[0]
+            (emit,) = options['entities']
+            change = emit.kwargs['event']
+            assert change.kwargs['lifecycle_node_matcher'] == ('matches', drivers[0])
+            events[(options['start_state'], options['goal_state'])] = \
+                change.kwargs['transition_id']
+    assert set(events.values()) <= {Transition.TRANSITION_CONFIGURE,
+                                    Transition.TRANSITION_ACTIVATE}
+    return events
+
+
+def test_the_pulse_streamer_driver_is_configured_then_activated(fake_launch):
+    from lifecycle_msgs.msg import Transition
+
+    entities = launched_entities(load_launch_file(LAUNCH_FILE), backend='pulse_streamer',
+                                 output='/data/run1')
+    managed = [e.kwargs['executable'] for e in entities if isinstance(e, FakeLifecycleNode)]
+    assert managed == ['nv-pulse-streamer']
+    # Configure once it runs; activate once configured (not after a deactivate by hand).
+    assert _lifecycle_events(entities) == {
+        'at start': Transition.TRANSITION_CONFIGURE,
+        ('configuring', 'inactive'): Transition.TRANSITION_ACTIVATE}
+    # nv-suite does the same for the same node (nv_bridge.lifecycle up).
+    commands = suite_commands(['nv'], Path('/data/run1'), backend='pulse_streamer')
+    managed_names = [name for name in commands if suite.bring_up_argv(name)]
+    assert managed_names == ['nv/pulse_streamer']
+    assert suite.bring_up_argv('nv/pulse_streamer')[1:5] == [
+        '-m', 'nv_bridge.lifecycle', 'up', '/nv/nv_pulse_streamer']
+    # On the simulated backend: no managed node, no lifecycle event.
+    plain = launched_entities(load_launch_file(LAUNCH_FILE), output='/data/run1')
+    assert not [e for e in plain if isinstance(e, (FakeLifecycleNode, FakeEmitEvent,
+                                                   FakeRegisterEventHandler))]
+    assert not [name for name in suite_commands(['nv'], Path('/data/run1'))
+                if suite.bring_up_argv(name)]
+
+
+@pytest.mark.parametrize('old, new', [
+    pytest.param('        if node.managed:', '        if False:', id='not-managed'),
+    pytest.param("start_state='configuring', ", '', id='activates-after-every-deactivate'),
+    pytest.param('return [node, activate, change(Transition.TRANSITION_CONFIGURE)]',
+                 'return [node, activate]', id='never-configured'),
+])
+def test_the_check_finds_a_lifecycle_that_drifted(fake_launch, tmp_path, old, new):
+    from lifecycle_msgs.msg import Transition
+
+    text = LAUNCH_FILE.read_text()
+    assert text.count(old) == 1
+    drifted = tmp_path / 'drifted.launch.py'
+    drifted.write_text(text.replace(old, new))
+    entities = launched_entities(load_launch_file(drifted), backend='pulse_streamer')
+    events = {} if old.strip() == 'if node.managed:' else None
+    try:
+        events = _lifecycle_events(entities)
+    except (KeyError, IndexError):
+        pass
+    assert events != {'at start': Transition.TRANSITION_CONFIGURE,
+                      ('configuring', 'inactive'): Transition.TRANSITION_ACTIVATE}
+
+
 def test_a_bad_record_flag_is_refused(fake_launch):
     with pytest.raises(ValueError, match='record: expected true or false'):
         launched_nodes(load_launch_file(LAUNCH_FILE), record='maybe')
@@ -244,7 +362,7 @@ def test_a_bad_record_flag_is_refused(fake_launch):
     pytest.param('for node in suite.stack(backend):', 'for node in suite.stack(backend)[1:]:',
                  id='node-missing'),
     pytest.param('suite.stack(backend)', 'suite.stack()', id='backend-ignored'),
-    pytest.param('name=node.name,', "name=node.name + '_x',", id='wrong-name'),
+    pytest.param("'name': node.name,", "'name': node.name + '_x',", id='wrong-name'),
     pytest.param('for ref in node.params_files]', 'for ref in node.params_files[:0]]',
                  id='no-parameter-file'),
     pytest.param('parameters.append({', 'parameters.count({', id='recorder-output-missing'),

@@ -21,14 +21,16 @@ plays the compiled sequences, the simulated counter returns the counts of a simu
 for what was played (decoded from the sequence), and the estimate converges on the true
 temperature as it does with the simulated backend (the same loop is run on it too). Also: a
 program the device cannot play is rejected with the field on ``program_status`` and the node
-keeps running; a device error stops the batches until a new program; a device transport
-without a counter is refused at start.
+keeps running; a device transport without a counter is refused at start. The driver is a
+managed node (its states, errors and safe state: test_pulse_streamer_lifecycle.py): here it
+is brought up through its lifecycle services, the loop's first program arriving before.
 """
 
 from pathlib import Path
 import subprocess
 
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
+from nv_bridge.lifecycle import LifecycleClient
 from nv_bridge.qos import COUNTS_QOS, PROGRAM_QOS, RESULTS_QOS, STATUS_QOS
 from nv_bridge.to_msg import program_to_msg
 from nv_core.programs import ramsey, resonant_frequency_hz
@@ -44,6 +46,8 @@ pytestmark = pytest.mark.serial
 CONFIG = Path(get_package_share_directory('nv_pulse_streamer')) / 'config' / \
     'pulse_streamer.yaml'
 TRUE_K = 305.3
+#: The driver node (a managed node: brought up by the tests as the launch file does).
+DRIVER = '/nv/nv_pulse_streamer'
 #: Converged: the posterior standard deviation below this [K] (~0.004 K after 40 batches).
 CONVERGED_K = 0.006
 ZERO_C = 273.15
@@ -78,6 +82,15 @@ def _run_loop(ros_processes, ros_probe, backend):
     estimator = ros_processes.start('nv_estimator', 'nv-estimator', '-p', 'prior_low_k:=300.0',
                                     '-p', 'prior_high_k:=310.0')
     sequencer = ros_processes.start('nv_sequencer', 'nv-sequencer', *SEQUENCER)
+    if backend == 'pulse_streamer':
+        # The managed driver starts unconfigured: it refuses the sequencer's first program
+        # (backend_state), the sequencer keeps it (no fallback), and once brought up (as the
+        # launch file and nv-suite do) the driver judges that latest program.
+        statuses = got['statuses'].messages
+        ros_probe.spin_until(lambda: statuses, what="the driver's answer while unconfigured")
+        assert (statuses[0].accepted, statuses[0].field) == (False, 'backend_state')
+        sequencer.wait_for_log('the backend does not serve programs yet')
+        assert LifecycleClient(ros_probe.node, DRIVER).bring_up(ros_probe.executor) == 'active'
     sequencer.wait_for_log('fringe localised', timeout=60.0)
     estimates = got['estimates'].messages
     ros_probe.spin_until(lambda: estimates and estimates[-1].std_k < CONVERGED_K,
@@ -90,9 +103,13 @@ def _run_loop(ros_processes, ros_probe, backend):
 
 def test_the_loop_converges_with_the_driver_on_its_simulated_device(ros_processes, ros_probe):
     run = _run_loop(ros_processes, ros_probe, 'pulse_streamer')
-    # Every program the loop sent was playable: accepted, none rejected.
-    assert run['statuses'] and all(s.accepted for s in run['statuses']), \
-        [(s.program_id, s.field, s.reason) for s in run['statuses'] if not s.accepted]
+    # Every program the loop sent was playable: accepted, none rejected (but the first one,
+    # while the driver was unconfigured, which it then accepted: no fallback in between).
+    first, *rest = run['statuses']
+    assert rest[0].program_id == first.program_id and rest[0].accepted
+    assert all(s.accepted for s in rest), \
+        [(s.program_id, s.field, s.reason) for s in rest if not s.accepted]
+    assert not [s for s in rest if s.program_id.startswith('fallback/')]
     # The counts carry the program as played (tau in whole ns) and contiguous lab time.
     assert {round(c.program.tau_s * 1e9, 6) % 1.0 for c in run['counts']} == {0.0}
     seqs = [c.batch_seq for c in run['counts']]
@@ -125,6 +142,7 @@ def test_a_program_the_device_cannot_play_is_rejected_with_its_field(ros_process
                                  str(CONFIG), '-p', 'transport:=simulated', '-p',
                                  'simulated_time_scale:=0.0', *TRUST_PROBE)
     driver.wait_for_log('pulse_streamer started')
+    assert LifecycleClient(ros_probe.node, DRIVER).bring_up(ros_probe.executor) == 'active'
     ros_probe.wait_for_subscribers(publisher)
     f_mw = resonant_frequency_hz(305.0)
     # Pulse centres 30 ns apart with 50 ns pulses: the switch cannot open twice.
@@ -151,50 +169,6 @@ def test_a_device_transport_needs_a_counter(ros_domain):
                           capture_output=True, text=True, timeout=60, env=ros_domain.env)
     assert done.returncode == 2, done.stderr
     assert 'counter_class' in done.stderr
-
-
-def test_a_device_error_stops_the_batches_until_a_new_program(ros_context, monkeypatch):
-    # In-process, the executor replaced by direct callback calls: batches run, the device
-    # fails (stream), the node reports it at ERROR and stays up; a new program retries.
-    from diagnostic_msgs.msg import DiagnosticStatus
-    from nv_pulse_streamer.pulse_streamer_node import PulseStreamerNode
-    from rclpy.parameter import Parameter
-
-    overrides = [Parameter('transport', value='simulated'),
-                 Parameter('simulated_time_scale', value=0.0)]
-    node = PulseStreamerNode(context=ros_context, parameter_overrides=overrides,
-                             start_parameter_services=False)
-    published = {'counts': [], 'status': [], 'diagnostics': []}
-    monkeypatch.setattr(node._counts_pub, 'publish', published['counts'].append)
-    monkeypatch.setattr(node._status_pub, 'publish', published['status'].append)
-    monkeypatch.setattr(node._diagnostics_pub, 'publish', published['diagnostics'].append)
-    f_mw = resonant_frequency_hz(305.0)
-    try:
-        node._on_program(program_to_msg(ramsey(1e-6, 0.0, mw_frequency_hz=f_mw, shots=1000),
-                                        program_id='a'))
-        for _ in range(4):
-            node._on_tick()
-        assert len(published['counts']) == 3
-        node._backend.transport.fail = 'stream'
-        node._on_tick()                             # collects batch 3, then stream fails
-        node._on_tick()
-        assert len(published['counts']) == 4
-        node._publish_diagnostics()
-        status = published['diagnostics'][-1].status[0]
-        assert status.level == DiagnosticStatus.ERROR
-        assert 'stopped: simulated Pulse Streamer: stream failed' in status.message
-        node._backend.transport.fail = ''
-        node._on_program(program_to_msg(ramsey(1e-6, 0.0, mw_frequency_hz=f_mw, shots=1000),
-                                        program_id='b'))
-        node._on_tick()
-        node._on_tick()
-        assert [c.program.program_id for c in published['counts']][-1] == 'b'
-        assert [c.batch_seq for c in published['counts']] == list(range(5))
-        node._publish_diagnostics()
-        assert published['diagnostics'][-1].status[0].level == DiagnosticStatus.OK
-    finally:
-        node.destroy_node()
-    assert node._backend.transport.closed            # outputs to 0 on the way out
 
 
 class TestSimulatedTrajectory:

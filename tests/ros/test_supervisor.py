@@ -305,6 +305,33 @@ class TestSupervisorClass:
         supervisor.stop()
         assert [line for p, line in lines if p == 'a'] == [expected]
 
+    @pytest.mark.parametrize('code, expected', [
+        pytest.param(0, 'node is active (configured and activated)', id='active'),
+        pytest.param(1, 'node could not be brought up (exit code 1)', id='refused'),
+    ])
+    def test_a_managed_node_is_brought_up_after_its_start(self, code, expected):
+        # bring_up: the command after each start of a managed node (nv_bridge.lifecycle up);
+        # here one that waits for the node's word, then exits with ``code``.
+        lines = []
+        node = _python('import time\ntry:\n print("serving", flush=True); time.sleep(60)\n'
+                       'except KeyboardInterrupt:\n pass')
+        helper = _python(f'import sys, time; time.sleep(0.3); print("state"); sys.exit({code})')
+        supervisor = Supervisor({'node': node, 'plain': node}, respawn=False,
+                                bring_up=lambda name: helper if name == 'node' else None,
+                                echo=lambda p, line: lines.append(f'[{p}] {line}'))
+
+        def said():
+            return any(line.startswith(f'[supervisor] {expected}') for line in lines)
+
+        exit_code = supervisor.run(duration_s=20.0, until=said)
+        assert said(), lines
+        assert '[node (lifecycle)] state' in lines                 # its output relayed
+        assert sum(line.startswith('[supervisor] bringing up') for line in lines) == 1
+        assert exit_code == (0 if code == 0 else 1)
+        if code:
+            assert '[supervisor] stopping the suite: a node died or could not be brought up ' \
+                '(use --respawn to restart a node that dies)' in lines
+
     def test_a_node_that_ignores_sigint_is_killed_after_the_grace_period(self):
         lines = []
         # As a node of the suite (nv_bridge.node_runtime): SIGUSR1 dumps its threads' stacks.

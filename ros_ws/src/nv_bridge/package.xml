@@ -13,6 +13,7 @@
 
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>nv_core</exec_depend>
   <exec_depend>nv_msgs_py</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

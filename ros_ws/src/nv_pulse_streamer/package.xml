@@ -13,6 +13,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>nv_bridge</exec_depend>
   <exec_depend>nv_core</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

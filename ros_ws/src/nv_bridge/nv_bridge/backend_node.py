@@ -41,6 +41,9 @@ from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 from rclpy.node import Node
 from sensor_msgs.msg import Temperature
 
+#: The field of a program rejected for the backend's state, not the program's (a managed
+#: backend that is not active: ``ProgramStatus.field``); the sequencer does not fall back.
+BACKEND_STATE_FIELD = 'backend_state'
 #: Longest wait for the ROS graph to name the sender of a program [s] (start-up: the latched
 #: program of the sequencer can arrive before the graph knows the sequencer's node).
 SOURCE_WAIT_S = 2.0

@@ -24,7 +24,10 @@ pip-only ``nv-suite`` starts. Usage (full ROS 2 Jazzy installation)::
 The recorder writes its bag to ``<output>/<namespace>`` (default output: ``recordings/<UTC
 time>``), as ``nv-suite --record <output>`` does; ``record:=false`` starts no recorder.
 ``backend:=pulse_streamer`` starts the Pulse Streamer driver in place of the simulated backend
-(``nv_bringup.suite.stack``), as ``nv-suite --backend pulse_streamer`` does. ``live:=true``
+(``nv_bringup.suite.stack``), as ``nv-suite --backend pulse_streamer`` does; it is a managed
+(lifecycle) node (``launch_ros.actions.LifecycleNode``), configured once it runs and activated
+once configured, by lifecycle events (``ChangeState``; activate on the transition from
+``configuring`` to ``inactive`` only, so that a ``deactivate`` by hand stays). ``live:=true``
 adds the live view (``nv-live``: the topics over the Foxglove WebSocket protocol for the Foxglove
 app, on ``live_address``:``live_port``, default the parameter file's 127.0.0.1:8765), as
 ``nv-suite --live [--live-address A] [--live-port P]`` does. Every node runs
@@ -37,9 +40,13 @@ import os
 from typing import List
 
 from launch import LaunchContext, LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.events import matches_action
 from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
+from launch_ros.actions import LifecycleNode, Node
+from launch_ros.event_handlers import OnStateTransition
+from launch_ros.events.lifecycle import ChangeState
+from lifecycle_msgs.msg import Transition
 from nv_bringup import suite
 
 _TRUE, _FALSE = ('true', '1', 'yes', 'on'), ('false', '0', 'no', 'off')
@@ -72,12 +79,29 @@ def _nodes(context: LaunchContext) -> List[Node]:
                 continue
             parameters.append({suite.OUTPUT_PARAMETER: str(suite.bag_directory(output,
                                                                                namespace))})
-        nodes.append(Node(package=node.package, executable=node.executable, name=node.name,
-                          namespace=namespace, parameters=parameters, output='screen',
-                          additional_env={suite.DISCOVERY_RANGE_VARIABLE: discovery}))
+        options = {'package': node.package, 'executable': node.executable,
+                   'name': node.name, 'namespace': namespace, 'parameters': parameters,
+                   'output': 'screen',
+                   'additional_env': {suite.DISCOVERY_RANGE_VARIABLE: discovery}}
+        if node.managed:
+            nodes += _managed(LifecycleNode(**options))
+        else:
+            nodes.append(Node(**options))
     if _flag(LaunchConfiguration('live').perform(context), 'live'):
         nodes.append(_live_node(context, namespace, discovery))
     return nodes
+
+
+def _managed(node: LifecycleNode) -> list:
+    """Return ``node`` with the events that configure it, then activate it once configured."""
+    def change(transition_id: int) -> EmitEvent:
+        return EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(node),
+                                           transition_id=transition_id))
+
+    activate = RegisterEventHandler(OnStateTransition(
+        target_lifecycle_node=node, start_state='configuring', goal_state='inactive',
+        entities=[change(Transition.TRANSITION_ACTIVATE)]))
+    return [node, activate, change(Transition.TRANSITION_CONFIGURE)]
 
 
 def _live_node(context: LaunchContext, namespace: str, discovery: str) -> Node:

@@ -41,7 +41,9 @@ several on ``LIVE_PORT + i``: :func:`live_parameters`).
 
 :func:`stack` ``('pulse_streamer')`` puts the hardware backend (``nv_pulse_streamer``, a
 Swabian Pulse Streamer 8/2, or its simulated device) in place of ``sim_backend``; it reads
-its rig's file ``nv_pulse_streamer/config/pulse_streamer.yaml`` before the suite's.
+its rig's file ``nv_pulse_streamer/config/pulse_streamer.yaml`` before the suite's. It is a
+managed (lifecycle) node (``NodeSpec.managed``): the launch file and the supervisor configure
+and activate it after it starts (:func:`bring_up_argv`).
 
 Discovery stays on this host: both start every node with ``ROS_AUTOMATIC_DISCOVERY_RANGE``
 ``LOCALHOST`` unless the environment sets that variable or the launch argument
@@ -61,6 +63,7 @@ from dataclasses import dataclass
 import datetime
 from pathlib import Path
 import re
+import sys
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 #: The suite's parameter file, as a reference ``<package>/<path in its share directory>``.
@@ -99,6 +102,9 @@ class NodeSpec:
         The node's name: the key of its section in the parameter files.
     params_files
         Parameter files, as references ``<package>/<path in its share directory>``, in order.
+    managed
+        A managed (lifecycle) node: started unconfigured, then configured and activated by
+        the launch file (lifecycle events) and by the supervisor (:func:`bring_up_argv`).
 
     """
 
@@ -107,6 +113,7 @@ class NodeSpec:
     executable: str
     name: str
     params_files: Tuple[str, ...]
+    managed: bool = False
 
 
 SEQUENCER = NodeSpec('sequencer', 'nv_sequencer', 'nv-sequencer', 'nv_sequencer',
@@ -122,7 +129,8 @@ SUITE: Tuple[NodeSpec, ...] = (SEQUENCER, SIM_BACKEND, ESTIMATOR, RECORDER)
 #: configuration, then the suite's file (its ``transport`` chooses the device or a simulated one).
 PULSE_STREAMER = NodeSpec('pulse_streamer', 'nv_pulse_streamer', 'nv-pulse-streamer',
                           'nv_pulse_streamer',
-                          ('nv_pulse_streamer/config/pulse_streamer.yaml', SUITE_PARAMS))
+                          ('nv_pulse_streamer/config/pulse_streamer.yaml', SUITE_PARAMS),
+                          managed=True)
 #: The backends a stack can run on, by role.
 BACKENDS = {SIM_BACKEND.role: SIM_BACKEND, PULSE_STREAMER.role: PULSE_STREAMER}
 #: The live view (the Foxglove WebSocket server of the namespace's topics), when asked for.
@@ -311,6 +319,27 @@ def node_argv(node: NodeSpec, namespace: str, extra_params_files: Sequence[Path]
     for name, value in (overrides or {}).items():
         argv += ['-p', f'{name}:={format_parameter(value)}']
     return argv
+
+
+#: How long the bring-up of a managed node waits for its lifecycle services [s].
+BRING_UP_TIMEOUT_S = 30.0
+
+
+def bring_up_argv(name: str) -> Optional[List[str]]:
+    """
+    Return the command that configures and activates the node of process ``name``.
+
+    ``name`` is a :func:`command_key` (``'nv/pulse_streamer'``); None unless its role is a
+    managed node's. The command is ``python -m nv_bridge.lifecycle up /<ns>/<node name>``
+    (what the launch file's lifecycle events do): the supervisor runs it after each start of
+    the node (its exit code 0 once the node is active).
+    """
+    namespace, _, role = name.rpartition('/')
+    node = next((n for n in SUITE + (PULSE_STREAMER, LIVE) if n.role == role), None)
+    if node is None or not node.managed:
+        return None
+    return [sys.executable, '-m', 'nv_bridge.lifecycle', 'up',
+            f'{namespace_path(namespace)}/{node.name}', '--timeout', f'{BRING_UP_TIMEOUT_S:g}']
 
 
 def respawn_argv(argv: Sequence[str], restart: int) -> List[str]:

@@ -19,7 +19,11 @@ nv-suite: start the suite's nodes as processes, the pip-only stand-in for ``ros2
 carry. ``nv-suite`` starts the same node executables (where ``ros2 run`` finds them), with the
 same parameter files, both built from :data:`nv_bringup.suite.SUITE`: per sensor namespace a
 sequencer, a simulated backend, an estimator and a recorder, all on one ``ROS_DOMAIN_ID``.
-``--backend pulse_streamer`` puts the Pulse Streamer driver in place of the simulated backend.
+``--backend pulse_streamer`` puts the Pulse Streamer driver in place of the simulated backend;
+it is a managed (lifecycle) node, started unconfigured: after each start of it the supervisor
+runs ``python -m nv_bridge.lifecycle up /<ns>/nv_pulse_streamer`` (configure, then activate, as
+the launch file's lifecycle events do), and says ``... is active``; if that fails the suite
+stops (exit code 1), as for a node that died.
 ``--live`` adds to each stack the live view (``nv-live``: its topics over the Foxglove WebSocket
 protocol, for the Foxglove app, on ``--live-address``:``--live-port``, default 127.0.0.1:8765;
 the stack i of several on port + i).
@@ -192,7 +196,9 @@ class Supervisor:
                  respawn: bool = False, respawn_delay_s: float = 1.0,
                  echo: Callable[[str, str], None] = default_echo,
                  respawn_argv: Callable[[List[str], int], List[str]] = suite.respawn_argv,
-                 stop_stage: Callable[[str], int] = suite.stop_stage) -> None:
+                 stop_stage: Callable[[str], int] = suite.stop_stage,
+                 bring_up: Callable[[str], Optional[List[str]]] = suite.bring_up_argv
+                 ) -> None:
         if not commands:
             raise ValueError('no commands to supervise')
         self._commands = {name: list(argv) for name, argv in commands.items()}
@@ -205,6 +211,8 @@ class Supervisor:
         self._echo = echo
         self._respawn_argv = respawn_argv
         self._stop_stage = stop_stage
+        self._bring_up = bring_up
+        self._helpers: Dict[str, _Child] = {}       # a managed node's bring-up, by node
         self.deaths: List[Death] = []
         self.restarts: Dict[str, int] = dict.fromkeys(self._commands, 0)
         self._children: Dict[str, _Child] = {}
@@ -280,6 +288,12 @@ class Supervisor:
             if self.respawn and not self._stopping:
                 self._due[name] = time.monotonic() + self.respawn_delay_s
                 self._say(f'respawning {name} in {self.respawn_delay_s} s')
+        for name, helper in list(self._helpers.items()):
+            if helper.reported or helper.popen.poll() is None:
+                continue
+            if not self._brought_up(helper):
+                self._unclean.append(name)      # exit code 1: the node never served
+                died.append(name)
         now = time.monotonic()
         for name, due in list(self._due.items()):
             if now >= due and not self._stopping:
@@ -314,7 +328,8 @@ class Supervisor:
                     break
                 step = STEP_S if deadline is None else max(0.0, min(STEP_S, deadline - now))
                 if self.poll(step) and not self.respawn:
-                    self._say('stopping the suite: a node died (use --respawn to restart it)')
+                    self._say('stopping the suite: a node died or could not be brought up (use '
+                              '--respawn to restart a node that dies)')
                     break
                 if tick is not None:
                     tick()
@@ -339,6 +354,8 @@ class Supervisor:
             self.poll(0.0)                       # deaths until now are deaths, not stops
         self._stopped = True
         self._due.clear()
+        for name in list(self._helpers):
+            self._end_helper(name)
         live = {name: child for name, child in self._children.items()
                 if child.popen.poll() is None}
         if live:
@@ -386,11 +403,43 @@ class Supervisor:
         if previous is not None and previous.open:
             self._drain(previous)
             self._close(previous)
-        child = _Child(name, argv, self._env)
+        child = self._start_child(name, argv)
         self._children[name] = child
+        self._say(f'{verb} {name} (pid {child.popen.pid}{note}): {" ".join(argv)}')
+        bring_up = self._bring_up(name)
+        if bring_up is not None:                # a managed node: configure + activate it
+            self._end_helper(name)
+            self._helpers[name] = self._start_child(f'{name} (lifecycle)', bring_up)
+            self._say(f'bringing up {name} (configure, activate): {" ".join(bring_up)}')
+
+    def _start_child(self, name: str, argv: List[str]) -> _Child:
+        child = _Child(name, argv, self._env)
         self._streams[child.fd] = child
         self._selector.register(child.fd, selectors.EVENT_READ, name)
-        self._say(f'{verb} {name} (pid {child.popen.pid}{note}): {" ".join(argv)}')
+        return child
+
+    def _brought_up(self, helper: _Child) -> bool:
+        """Report a finished bring-up once; return whether it made the node active."""
+        helper.reported = True
+        self._drain(helper)
+        self._close(helper)
+        code = helper.popen.returncode
+        node = helper.name.rsplit(' ', 1)[0]
+        if code == 0:
+            self._say(f'{node} is active (configured and activated)')
+            return True
+        self._say(f'{node} could not be brought up ({_describe(code)}): it stays as it is; '
+                  'the node says why on its log and /diagnostics')
+        self._say_tail(helper)
+        return False
+
+    def _end_helper(self, name: str) -> None:
+        helper = self._helpers.pop(name, None)
+        if helper is not None and helper.popen.poll() is None:
+            helper.signal(signal.SIGKILL)
+            helper.popen.wait()
+        if helper is not None and helper.open:
+            self._close(helper)
 
     def _stop_group(self, group: Dict[str, _Child]) -> None:
         # SIGINT to every node of the group, up to grace_s for them to exit, then SIGKILL. A

@@ -25,7 +25,9 @@ counter. The node drives a batch in steps (:meth:`~PulseStreamerBackend.start`,
 executor stays free while the device plays; :meth:`~PulseStreamerBackend.run` does all three.
 
 The device is behind :class:`Transport` (:class:`PulseStreamerTransport`: ``PulseStreamer(ip)``,
-``stream``, ``startNow``, ``hasFinished``, nothing else) and the photon counter behind
+``getSerial``, ``getFirmwareVersion``, ``getHardwareVersion``, ``stream``, ``startNow``,
+``hasFinished``, and for the safe state ``forceFinal`` + ``constant(OutputState.ZERO())``,
+nothing else) and the photon counter behind
 :class:`Counter` (a time tagger or a DAQ counting clicks while the gate is high, one value per
 gate; the vendors' time-tagger software is not on PyPI, so a lab writes the few lines of its
 own, see the lab guide). :mod:`~nv_pulse_streamer.simulated_device` simulates both (no
@@ -33,9 +35,10 @@ device needed).
 """
 
 import abc
+from dataclasses import asdict, dataclass
 import math
 import time
-from typing import Callable, Optional
+from typing import Callable, Dict, Optional
 
 import numpy as np
 from nv_core.errors import InterlockError, NotArmedError
@@ -52,8 +55,67 @@ from .errors import DeviceError
 POLL_S = 0.001
 
 
+@dataclass(frozen=True)
+class DeviceInfo:
+    """What :meth:`Transport.connect` reads of the device: its identity and channel limits."""
+
+    serial: str
+    firmware: str
+    hardware: str
+    #: Digital outputs (channels 0 .. n - 1).
+    digital_channels: int
+    #: Analog outputs (channels 0 .. n - 1).
+    analog_channels: int
+    #: Largest |voltage| of an analog output [V].
+    analog_range_v: float
+
+    def as_dict(self) -> Dict[str, str]:
+        """Return the fields as text (the key-values of ``/diagnostics``)."""
+        return {name: f'{value:g}' if isinstance(value, float) else str(value)
+                for name, value in asdict(self).items()}
+
+
+def check_device(config: HardwareConfig, info: DeviceInfo) -> None:
+    """
+    Check the configuration against the device read by :meth:`Transport.connect`.
+
+    Raises :class:`~nv_pulse_streamer.errors.DeviceError` (``failed check: ...``) for a
+    channel the device does not have or an amplitude beyond its analog range.
+    """
+    problems = []
+    for name in ('laser_channel', 'mw_switch_channel', 'counter_gate_channel', 'sync_channel'):
+        channel = getattr(config, name)
+        if not 0 <= channel < info.digital_channels:
+            problems.append(f'{name} {channel} is not one of its {info.digital_channels} '
+                            f'digital outputs')
+    for name in ('i_channel', 'q_channel'):
+        channel = getattr(config, name)
+        if not 0 <= channel < info.analog_channels:
+            problems.append(f'{name} {channel} is not one of its {info.analog_channels} '
+                            f'analog outputs')
+    if config.amplitude_limit_v > info.analog_range_v:
+        problems.append(f'amplitude_limit_v {config.amplitude_limit_v:g} V exceeds its analog '
+                        f'range {info.analog_range_v:g} V')
+    if problems:
+        raise DeviceError(f'failed check of the device {info.serial} ({info.hardware}): '
+                          + '; '.join(problems))
+
+
 class Transport(abc.ABC):
-    """The device: upload one sequence, start it, tell when it has finished."""
+    """
+    The device: connect, upload one sequence, start it, tell when it has finished.
+
+    :meth:`safe_state` sets every output to its safe level: digital outputs (laser, microwave
+    switch, counter gate, sync) low and the analog ones (I, Q) at 0 V, stopping what plays.
+    """
+
+    @abc.abstractmethod
+    def connect(self) -> DeviceInfo:
+        """Connect to the device (if not connected) and return what it says of itself."""
+
+    @abc.abstractmethod
+    def safe_state(self) -> None:
+        """Stop what plays and hold every output at its safe level (low, 0 V)."""
 
     @abc.abstractmethod
     def stream(self, sequence, n_runs: int) -> None:
@@ -68,7 +130,8 @@ class Transport(abc.ABC):
         """Return whether the started sequence has run ``n_runs`` times."""
 
     def close(self) -> None:
-        """Stop, set every output to 0 (laser and microwaves off), release the device."""
+        """Set the safe state (laser and microwaves off), then release the device."""
+        self.safe_state()
 
 
 class Counter(abc.ABC):
@@ -90,9 +153,11 @@ class PulseStreamerTransport(Transport):
     """
     The real device through the vendor's client (``pulsestreamer.PulseStreamer(address)``).
 
-    Connects on first use; arms a software trigger so that ``stream`` uploads and
-    ``start_now`` starts. Every error of the client becomes a
-    :class:`~nv_pulse_streamer.errors.DeviceError` naming the call.
+    Connects on :meth:`connect` (or the first use); arms a software trigger so that ``stream``
+    uploads and ``start_now`` starts. Every error of the client becomes a
+    :class:`~nv_pulse_streamer.errors.DeviceError` naming the call. The channel limits are the
+    client's own for the Pulse Streamer 8/2 (``OutputState.digital_channel``,
+    ``analog_channel``, ``analog_range``): the device does not report them.
     """
 
     def __init__(self, address: str) -> None:
@@ -121,6 +186,27 @@ class PulseStreamerTransport(Transport):
             self._device = self._call('connect', connect)
         return self._device
 
+    def connect(self) -> DeviceInfo:
+        """Connect and read the serial, the firmware and hardware versions."""
+        from pulsestreamer import OutputState
+        device = self._ps()
+        return DeviceInfo(
+            serial=str(self._call('getSerial', device.getSerial)),
+            firmware=str(self._call('getFirmwareVersion', device.getFirmwareVersion)),
+            hardware=str(self._call('getHardwareVersion', device.getHardwareVersion)),
+            digital_channels=int(OutputState.digital_channel),
+            analog_channels=int(OutputState.analog_channel),
+            analog_range_v=float(OutputState.analog_range))
+
+    def safe_state(self) -> None:
+        """``forceFinal`` (the streamed final state: all 0), then ``constant`` all 0."""
+        if self._device is None:
+            return                      # not connected: nothing of ours plays
+        from pulsestreamer import OutputState
+        device = self._device
+        self._call('forceFinal', device.forceFinal)
+        self._call('constant', lambda: device.constant(OutputState.ZERO()))
+
     def stream(self, sequence, n_runs: int) -> None:
         """Upload ``sequence`` with ``n_runs`` repetitions; final state all outputs 0."""
         from pulsestreamer import OutputState
@@ -139,10 +225,11 @@ class PulseStreamerTransport(Transport):
         return bool(self._call('hasFinished', device.hasFinished))
 
     def close(self) -> None:
-        """Force the final state (all outputs 0) and drop the connection."""
-        if self._device is not None:
-            device, self._device = self._device, None
-            self._call('forceFinal', device.forceFinal)
+        """Set the safe state (all outputs 0) and drop the connection (even if that failed)."""
+        try:
+            self.safe_state()
+        finally:
+            self._device = None
 
 
 class PulseStreamerBackend(Backend):
@@ -320,8 +407,19 @@ class PulseStreamerBackend(Backend):
         """Forget a running batch (after a device error); its counts are not read."""
         self._running = None
 
+    def connect(self) -> DeviceInfo:
+        """Connect to the device, read it and check the configuration against it."""
+        info = self.transport.connect()
+        check_device(self.config, info)
+        return info
+
+    def safe(self) -> None:
+        """Put the outputs at the safe state now; a running batch is abandoned (not read)."""
+        self._running = None
+        self.transport.safe_state()
+
     def close(self) -> None:
-        """Stop the device (outputs 0) and release the counter."""
+        """Stop the device (the safe state), release it and the counter."""
         self._running = None
         try:
             self.transport.close()

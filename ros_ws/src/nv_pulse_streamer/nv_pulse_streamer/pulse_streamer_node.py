@@ -13,43 +13,71 @@
 # limitations under the License.
 
 """
-The Pulse Streamer driver node: pulse program in, compiled, streamed; photon counts out.
+The Pulse Streamer driver node: a managed (lifecycle) node; pulse program in, counts out.
 
 A thin node over :class:`nv_pulse_streamer.device.PulseStreamerBackend`, speaking the topics of
-the simulated backend (a sequencer and an estimator cannot tell them apart):
+the simulated backend (a sequencer and an estimator cannot tell them apart), managed as ROS 2
+hardware is (``rclpy.lifecycle``, with ros2_control's meanings of the states):
+
+- *unconfigured*: no connection. ``configure`` builds the counter (``counter_class``) and
+  connects, reads the device (serial, firmware and hardware versions, channel limits), checks
+  the configuration against it, sets the safe state and says it on the log and on
+  ``/diagnostics`` (the key-values ``serial``, ``firmware``, ...). A failure leaves the node
+  unconfigured, the device (if reached) at the safe state.
+- *inactive*: connected, outputs at the **safe state** (laser, microwave switch, counter gate
+  and sync low, I and Q at 0 V: ``forceFinal``, then ``constant`` all 0), no program runs; a
+  program received is rejected (field ``backend_state``, reason ``inactive ...``; while
+  unconfigured ``unconfigured ...``) and remembered.
+- *active*: serves programs; on ``activate`` the latest program received from a trusted sender
+  (e.g. the sequencer's latched one) is judged and armed, so that the loop runs without the
+  sequencer sending it again.
+- ``deactivate``, ``cleanup``, ``shutdown`` and every error set the safe state before anything
+  else and say so; ``cleanup`` and ``shutdown`` also disconnect. An error while active (a
+  device or counter exception, a lost connection, a sequence the simulated counter cannot
+  simulate) abandons the batch, sets the safe state (or says that it could not: a lost
+  connection), is logged and reported at ERROR on ``/diagnostics``, and ends in
+  *unconfigured* through the error transition (``deactivate`` failing into ``on_error``, which
+  disconnects): ``configure`` and ``activate`` resume. Device-bound parameters (the hardware
+  configuration, ``counter_class``, the limits and interlock, ``shots_per_batch``, the
+  simulated sample) are read at ``configure`` and refused while configured (``cleanup``
+  first); ``transport``, ``program_sources`` and the start gate are read at start.
+
+The bringup launch file and ``nv-suite --backend pulse_streamer`` configure and activate it
+(``nv_bridge.lifecycle``); by hand: ``ros2 lifecycle set /nv/nv_pulse_streamer configure``.
+
+Topics:
 
 - subscribes ``program`` (``nv_msgs_py/msg/PulseProgram``, latched: ``PROGRAM_SUBSCRIPTION_QOS``),
   and runs only the programs of the nodes in ``program_sources`` (as the simulated backend:
   default its namespace's sequencer)
-- publishes ``program_status`` (``nv_msgs_py/msg/ProgramStatus``), one per received program:
-  rejected with the field and the reason (the sender, field ``source``; the message checks,
-  the backend limits, the
-  interlock, then the compiler's device checks), or accepted, the reason then saying what
-  the device plays differently (``accepted; played with tau_s 1.33333333e-06 -> 1.333e-06
-  s, cycle x 0.999842``; ``accepted; played with t_dose_s 0 -> 4.75e-06 s (lead pad 300
-  ns), cycle x 1.07955``)
-- publishes ``counts`` (``nv_msgs_py/msg/PhotonCounts``), one per batch, carrying the program
-  as played, the lab-time span (shots x the device's period; on the device a batch starts at
-  the node's monotonic clock, so the time between batches counts as lab time, as it does for
-  the sample; on the simulated device batches are contiguous, as in the simulated backend),
-  ``batch_seq`` and ``backend_instance_id``
-- publishes ``/diagnostics`` once per second; with ``transport:=simulated`` also
-  ``sim/true_temperature`` (evaluation only, as the simulated backend)
+- publishes ``program_status`` (``nv_msgs_py/msg/ProgramStatus``), one per received program,
+  in every state: rejected with the field and the reason (the sender, field ``source``; the
+  state, field ``backend_state``; the message checks, the backend limits, the interlock, then
+  the compiler's device checks), or accepted, the reason then saying what the device plays
+  differently (``accepted; played with tau_s 1.33333333e-06 -> 1.333e-06 s, cycle x
+  0.999842``; ``accepted; played with t_dose_s 0 -> 4.75e-06 s (lead pad 300 ns), cycle x
+  1.07955``)
+- publishes ``counts`` (``nv_msgs_py/msg/PhotonCounts``, a lifecycle publisher: nothing while
+  not active), one per batch, carrying the program as played, the lab-time span (shots x the
+  device's period; on the device a batch starts at the node's monotonic clock, so the time
+  between batches counts as lab time, as it does for the sample; on the simulated device
+  batches are contiguous, as in the simulated backend), ``batch_seq`` and
+  ``backend_instance_id`` (new at each ``configure``: ``batch_seq`` starts at 0 again)
+- publishes ``/diagnostics`` once per second and at each transition, in every state; with
+  ``transport:=simulated`` also ``sim/true_temperature`` (evaluation only, as the simulated
+  backend; a lifecycle publisher)
 
 Batches: an accepted program replaces the armed one at the next batch boundary; each batch
-streams the compiled shot with ``n_runs`` = ``shots_per_batch`` (0: the program's shots), starts
-it, and is collected when the device reports it finished (the timer polls; the executor keeps
-serving programs meanwhile). A device or counter error (or a sequence the simulated counter cannot
-simulate) stops the batches, is logged once and reported at ERROR on ``/diagnostics`` until a
-new program is accepted (which retries). On exit
-the device's outputs are set to 0 (laser and microwaves off). With the start gate
-(``start_gate_node``, set by ``nv-suite`` and the launch file when they record:
-:mod:`nv_bridge.start_gate`) no batch starts until the recorder of the namespace records the
-stack's topics.
+streams the compiled shot with ``n_runs`` = ``shots_per_batch`` (0: the program's shots),
+starts it, and is collected when the device reports it finished (the timer polls; the
+executor keeps serving programs meanwhile). On exit the device is set to the safe state and
+released. With the start gate (``start_gate_node``, set by ``nv-suite`` and the launch file
+when they record: :mod:`nv_bridge.start_gate`) no batch starts until the recorder of the
+namespace records the stack's topics.
 
-Parameters (read at start): every field of :class:`nv_pulse_streamer.config.HardwareConfig`
-under its own name (``config/pulse_streamer.yaml`` sets them all: ``--ros-args --params-file``),
-the backend limits and interlock of the simulated backend (``max_depth``, ...,
+Parameters: every field of :class:`nv_pulse_streamer.config.HardwareConfig` under its own
+name (``config/pulse_streamer.yaml`` sets them all: ``--ros-args --params-file``), the
+backend limits and interlock of the simulated backend (``max_depth``, ...,
 ``stretch_on_duty_violation``), ``shots_per_batch``, and:
 
 - ``transport``: ``'device'`` (the Pulse Streamer at ``address``, counts from the counter named
@@ -68,16 +96,17 @@ from dataclasses import fields
 import importlib
 import sys
 import time
-from typing import Any, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Optional
 import uuid
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
-from nv_bridge.backend_node import (counts_msg, ProgramDesk, ProgramReceiver,
-                                    true_temperature_msg)
+from nv_bridge.backend_node import (BACKEND_STATE_FIELD, counts_msg, ProgramDesk,
+                                    ProgramReceiver, true_temperature_msg)
 from nv_bridge.backend_parameters import (build_limits, build_sources, check_shots_per_batch,
                                           LIMIT_PARAMETERS, SHOTS_PER_BATCH, SOURCE_PARAMETERS)
-from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, run_node
+from nv_bridge.node_runtime import (declare_parameters, health, parameter_values,
+                                    ParameterSpec, run_node)
 from nv_bridge.qos import (COUNTS_PUBLISHER_QOS, DEFAULT_QOS,
                            STATUS_PUBLISHER_QOS)
 from nv_bridge.start_gate import gate_parameters, StartGate
@@ -87,12 +116,14 @@ from nv_core.simulation.trajectories import PiecewiseTrajectory
 from nv_msgs_py.msg import PhotonCounts, ProgramStatus
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 from nv_pulse_streamer.config import HardwareConfig
-from nv_pulse_streamer.device import (Counter, played_text, PulseStreamerBackend,
-                                      PulseStreamerTransport)
+from nv_pulse_streamer.device import (Counter, DeviceInfo, played_text, PulseStreamerBackend,
+                                      PulseStreamerTransport, Transport)
 from nv_pulse_streamer.errors import DeviceError
 from nv_pulse_streamer.simulated_device import (make_sample, SimulatedCounter,
                                                 SimulatedPulseStreamer)
-from rclpy.node import Node
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import Temperature
 
 #: Name of the executable (console script).
@@ -105,6 +136,8 @@ TICK_S = 0.002
 #: Period of the ``/diagnostics`` messages [s].
 DIAGNOSTICS_PERIOD_S = 1.0
 TRANSPORTS = ('device', 'simulated')
+#: What the safe state is, as the log and /diagnostics say it.
+SAFE_TEXT = 'laser, microwave switch, counter gate and sync low, I and Q at 0 V'
 
 #: One line per hardware configuration value (the ROS parameter descriptions).
 CONFIG_TEXT = {
@@ -140,7 +173,7 @@ CONFIG_TEXT = {
 _DEFAULTS = HardwareConfig()
 #: Parameters of the node.
 PARAMETERS: Dict[str, ParameterSpec] = {
-    f.name: ParameterSpec(getattr(_DEFAULTS, f.name), CONFIG_TEXT[f.name], read_only=True)
+    f.name: ParameterSpec(getattr(_DEFAULTS, f.name), CONFIG_TEXT[f.name])
     for f in fields(HardwareConfig)}
 PARAMETERS.update({
     'transport': ParameterSpec('device', "'device' (the Pulse Streamer at address) or "
@@ -148,27 +181,36 @@ PARAMETERS.update({
                                read_only=True),
     'counter_class': ParameterSpec('', "'module:Class' of the photon counter (a "
                                    'nv_pulse_streamer.device.Counter, built as Class(config)); '
-                                   'needed with transport device.', read_only=True),
+                                   'needed with transport device.'),
     **LIMIT_PARAMETERS,
     **SOURCE_PARAMETERS,
     **gate_parameters(),
     'shots_per_batch': SHOTS_PER_BATCH,
     'simulated_true_temperature_k': ParameterSpec(
         305.0, 'transport simulated: true temperature of the simulated sample at lab time 0 [K].',
-        (200.0, 400.0), read_only=True),
+        (200.0, 400.0)),
     'simulated_ramp_k_per_s': ParameterSpec(
         0.0, 'transport simulated: linear ramp of the true temperature [K/s].',
-        (-100.0, 100.0), read_only=True),
+        (-100.0, 100.0)),
     'simulated_trajectory_waypoints': ParameterSpec(
         [0.0], 'transport simulated: piecewise-linear true temperature t0, T0, t1, T1, ... '
-        "[s, K] (as the simulated backend's trajectory_waypoints; [0.0]: off).",
-        read_only=True),
+        "[s, K] (as the simulated backend's trajectory_waypoints; [0.0]: off)."),
     'simulated_seed': ParameterSpec(0, 'transport simulated: seed of the simulated counts.',
-                                    (0, 2 ** 31 - 1), read_only=True),
+                                    (0, 2 ** 31 - 1)),
     'simulated_time_scale': ParameterSpec(
         1.0, 'transport simulated: lab seconds per wall second (0: as fast as possible).',
-        (0.0, 1e6), read_only=True),
+        (0.0, 1e6)),
 })
+#: The device-bound parameters: read at ``configure``, refused while configured.
+DEVICE_BOUND = frozenset(
+    [f.name for f in fields(HardwareConfig)] + ['counter_class', 'shots_per_batch']
+    + list(LIMIT_PARAMETERS) + [name for name in PARAMETERS if name.startswith('simulated_')])
+for _name in DEVICE_BOUND:
+    _spec = PARAMETERS[_name]
+    PARAMETERS[_name] = _spec._replace(read_only=False,
+                                       description=_spec.description + ' (read at configure)')
+#: The field of a program rejected because the driver is not active.
+STATE_FIELD = BACKEND_STATE_FIELD
 
 
 def build_config(values: Dict[str, Any]) -> HardwareConfig:
@@ -229,43 +271,57 @@ def check_parameters(values: Dict[str, Any]) -> None:
                              'transport device (see docs/pulse_streamer.md)')
 
 
-class PulseStreamerNode(Node):
-    """Receives pulse programs, plays them on a Pulse Streamer, publishes the counts."""
+def _refusing_invalid_transitions(callback: Callable[[Any, Any], Any],
+                                  logger: Any) -> Callable[[Any, Any], Any]:
+    """Wrap a ``change_state`` callback: a transition not available gets success = false."""
+    def change_state(request: Any, response: Any) -> Any:
+        try:
+            return callback(request, response)
+        except RuntimeError as error:    # RCLError: 'Transition is not registered.'
+            transition = request.transition.label or request.transition.id
+            logger.warning(f'refused transition {transition!r}: not available in this state '
+                           f'({str(error).split(",")[0]})')
+            response.success = False
+            return response
+    return change_state
+
+
+class PulseStreamerNode(LifecycleNode):
+    """The managed driver: connects at configure, plays programs while active (module doc)."""
 
     def __init__(self, **node_options: Any) -> None:
         super().__init__('nv_pulse_streamer', namespace='nv', **node_options)
         values = declare_parameters(self, PARAMETERS, check=check_parameters)
-        config = build_config(values)
+        self.add_on_set_parameters_callback(self._guard_device_bound)
+        # rclpy's change_state service raises out of the executor (the process dies) for a
+        # transition the current state does not have (`activate` while unconfigured): answer
+        # success = false instead, as rclcpp does.
+        service = self._service_change_state
+        service.callback = _refusing_invalid_transitions(service.callback, self.get_logger())
         self._simulated = values['transport'] == 'simulated'
-        if self._simulated:
-            transport = SimulatedPulseStreamer(time_scale=values['simulated_time_scale'])
-            sample = make_sample(simulated_trajectory(values),
-                                 np.random.default_rng(values['simulated_seed']))
-            counter: Counter = SimulatedCounter(transport, sample, config)
-        else:
-            try:
-                counter = load_counter(values['counter_class'], config)
-            except FieldError as error:
-                self.destroy_node()
-                raise DeviceError(str(error)) from None
-            transport = PulseStreamerTransport(config.address)
-        self._backend = PulseStreamerBackend(
-            config, transport, counter, limits=build_limits(values),
-            lab_clock=None if self._simulated else time.monotonic)
-        self._shots_per_batch = values['shots_per_batch']
-        self.instance_id = uuid.uuid4().hex
+        self._address = values['address']
+        self._backend: Optional[PulseStreamerBackend] = None
+        self._info: Optional[DeviceInfo] = None
+        self._active = False
+        self._error = ''                # the error that ended the last session (until configure)
+        self._erring = False            # an error while active: deactivate fails into on_error
+        self._latest: Optional[PulseProgramMsg] = None   # the last trusted program received
+        self._latest_answered = False   # ... and judged by the current session
+        self._shots_per_batch = 0
+        self.instance_id = ''
         self._frame_id = self.get_namespace().strip('/')
         self._program_id = ''
         self._running_id = ''
         self._desk = ProgramDesk(self.get_logger())
-        self._fault = ''
         self._rate_mark = (time.monotonic(), 0, 0)
         self._shots_total = 0
         self._status_pub = self.create_publisher(ProgramStatus, 'program_status',
                                                  STATUS_PUBLISHER_QOS)
-        self._counts_pub = self.create_publisher(PhotonCounts, 'counts', COUNTS_PUBLISHER_QOS)
-        self._true_pub = (self.create_publisher(Temperature, 'sim/true_temperature',
-                                                COUNTS_PUBLISHER_QOS) if self._simulated else None)
+        self._counts_pub = self.create_lifecycle_publisher(PhotonCounts, 'counts',
+                                                           COUNTS_PUBLISHER_QOS)
+        self._true_pub = (self.create_lifecycle_publisher(
+            Temperature, 'sim/true_temperature', COUNTS_PUBLISHER_QOS)
+            if self._simulated else None)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                       DEFAULT_QOS)
         self._programs = ProgramReceiver(
@@ -278,25 +334,169 @@ class PulseStreamerNode(Node):
         self._diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S,
                                                     self._publish_diagnostics)
         self.get_logger().info(
-            f'pulse_streamer started: instance {self.instance_id}, transport '
-            f'{values["transport"]}' + ('' if self._simulated else f' at {config.address}')
+            f'pulse_streamer started: unconfigured, transport {values["transport"]}'
+            + ('' if self._simulated else f' at {self._address}')
             + f', listening on {self._programs.subscription.topic_name} (program_sources: '
-            f'{self._programs.sources.describe()}), {self._gate.describe()}')
+            f'{self._programs.sources.describe()}), {self._gate.describe()}; configure '
+            f'connects, activate serves programs')
 
+    # ------------------------------------------------------------------ lifecycle
+    def _guard_device_bound(self, parameters: List[Parameter]) -> SetParametersResult:
+        changed = sorted(p.name for p in parameters if p.name in DEVICE_BOUND)
+        if changed and self._backend is not None:
+            return SetParametersResult(
+                successful=False, reason=f'{", ".join(changed)}: read-only while configured '
+                '(device-bound: cleanup first, then set and configure)')
+        return SetParametersResult(successful=True)
+
+    def _make_backend(self, values: Dict[str, Any]) -> PulseStreamerBackend:
+        config = build_config(values)
+        if self._simulated:
+            transport: Transport = SimulatedPulseStreamer(
+                time_scale=values['simulated_time_scale'])
+            sample = make_sample(simulated_trajectory(values),
+                                 np.random.default_rng(values['simulated_seed']))
+            counter: Counter = SimulatedCounter(transport, sample, config)
+        else:
+            counter = load_counter(values['counter_class'], config)
+            transport = PulseStreamerTransport(config.address)
+        return PulseStreamerBackend(config, transport, counter, limits=build_limits(values),
+                                    lab_clock=None if self._simulated else time.monotonic)
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Connect, read and check the device, set the safe state: *inactive*."""
+        values = parameter_values(self, PARAMETERS)
+        backend = None
+        try:
+            backend = self._make_backend(values)
+            info = backend.connect()
+            backend.safe()
+        except NVCoreError as error:        # DeviceError, FieldError (counter_class), ...
+            safe = self._close(backend) if backend is not None else 'nothing connected'
+            self._error = f'configure failed: {error}'
+            self.get_logger().error(f'{self._error}; {safe}; still unconfigured')
+            self._publish_diagnostics()
+            return TransitionCallbackReturn.FAILURE
+        self._backend, self._info, self._error = backend, info, ''
+        self._shots_per_batch = values['shots_per_batch']
+        self.instance_id = uuid.uuid4().hex
+        self._program_id = self._running_id = ''
+        self._latest_answered = False
+        self._rate_mark = (time.monotonic(), 0, 0)
+        self.get_logger().info(
+            f'configured: {info.hardware} serial {info.serial}, firmware {info.firmware}, '
+            f'{info.digital_channels} digital and {info.analog_channels} analog outputs '
+            f'(+-{info.analog_range_v:g} V)'
+            + ('' if self._simulated else f' at {self._address}')
+            + f'; outputs at the safe state ({SAFE_TEXT}); instance {self.instance_id}; '
+            'inactive: activate serves programs')
+        self._publish_diagnostics()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Serve programs: the latest one received is judged and armed now."""
+        self._active = True
+        super().on_activate(state)                  # the lifecycle publishers
+        self.get_logger().info('active: serving programs')
+        if self._latest is not None and not self._latest_answered:
+            self._answer(self._latest)
+        self._publish_diagnostics()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Set the safe state first, then *inactive* (an error while active: into on_error)."""
+        if self._erring:                            # the safe state was set at the error
+            return TransitionCallbackReturn.ERROR
+        safe = self._to_safe()
+        super().on_deactivate(state)
+        if self._error:
+            self.get_logger().error(f'deactivated: {safe}')
+            return TransitionCallbackReturn.ERROR
+        self.get_logger().info(f'deactivated: {safe}; inactive: programs are rejected until '
+                               'activate')
+        self._publish_diagnostics()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Set the safe state, disconnect: *unconfigured*."""
+        safe = self._close(self._backend)
+        self.get_logger().info(f'cleaned up: {safe}; disconnected, unconfigured')
+        self._publish_diagnostics()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Set the safe state, disconnect: *finalized*."""
+        self._active = False
+        super().on_deactivate(state)
+        safe = self._close(self._backend) if self._backend is not None else 'not connected'
+        self.get_logger().info(f'shut down: {safe}; finalized')
+        self._publish_diagnostics()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """After an error: the safe state (again), disconnect: *unconfigured*."""
+        self._active, self._erring = False, False
+        super().on_deactivate(state)
+        safe = self._close(self._backend) if self._backend is not None else 'not connected'
+        self._error = self._error or 'a transition failed'
+        self.get_logger().error(f'error: {self._error}; {safe}; unconfigured (configure and '
+                                'activate to resume)')
+        self._publish_diagnostics()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _to_safe(self) -> str:
+        """Stop serving, abandon the batch, set the safe state now; say what happened."""
+        self._active = False
+        if self._backend is None:
+            return 'not connected'
+        try:
+            self._backend.safe()
+        except NVCoreError as error:
+            self._error = self._error or f'the safe state failed: {error}'
+            return f'the safe state could not be set: {error}'
+        return f'outputs at the safe state ({SAFE_TEXT})'
+
+    def _close(self, backend: Optional[PulseStreamerBackend]) -> str:
+        """Set the safe state, then release the device and the counter; say what happened."""
+        self._active = False
+        if backend is self._backend:
+            self._backend = None
+        if backend is None:
+            return 'not connected'
+        try:
+            backend.close()
+        except NVCoreError as error:
+            return f'the safe state could not be set before disconnecting: {error}'
+        return f'outputs at the safe state ({SAFE_TEXT})'
+
+    # ------------------------------------------------------------------ programs, batches
     def _on_program(self, msg: PulseProgramMsg,
                     source_error: Optional[FieldError] = None) -> None:
         # source_error: an untrusted sender (ProgramReceiver), rejected before compiling.
+        if source_error is None:
+            self._latest, self._latest_answered = msg, self._active
+        self._answer(msg, source_error)
+
+    def _answer(self, msg: PulseProgramMsg, source_error: Optional[FieldError] = None) -> None:
         status = self._desk.answer(
-            msg, self._backend.arm,
+            msg, self._arm,
             lambda: played_text(self._backend.armed, self._backend.compiled), source_error)
         status.header.stamp = self.get_clock().now().to_msg()
         if status.accepted:
-            self._fault = ''
             self._program_id = str(msg.program_id)
+        if msg is self._latest and self._active:
+            self._latest_answered = True
         self._status_pub.publish(status)
 
+    def _arm(self, program) -> Any:
+        if not self._active:
+            state = 'inactive' if self._backend is not None else 'unconfigured'
+            raise FieldError(STATE_FIELD, f'{state} (the driver serves programs once '
+                             'activated; it judges the latest one received then)')
+        return self._backend.arm(program)
+
     def _on_tick(self) -> None:
-        if self._fault or not self._gate.is_open():
+        if not self._active or not self._gate.is_open():
             return
         backend = self._backend
         try:
@@ -309,9 +509,19 @@ class PulseStreamerNode(Node):
                 backend.start(self._shots_per_batch or None)
                 self._running_id = self._program_id
         except NVCoreError as error:         # the device, the counter, the simulated sample
-            backend.abandon()
-            self._fault = str(error)
-            self.get_logger().error(f'stopped: {error} (a new program retries)')
+            self._fail(error)
+
+    def _fail(self, error: NVCoreError) -> None:
+        """Handle an error while active: the safe state first, say so, then *unconfigured*."""
+        safe = self._to_safe()
+        self._error = str(error)
+        self.get_logger().error(f'error while active: {error}; {safe}')
+        self._erring = True
+        try:
+            self.trigger_deactivate()        # deactivate -> ERROR -> on_error -> unconfigured
+        except RuntimeError as failure:      # rclpy's RCLError: not active after all
+            self._erring = False
+            self.get_logger().error(f'the error transition failed: {failure}')
 
     def _publish_batch(self, report, batch) -> None:
         self._counts_pub.publish(counts_msg(
@@ -323,38 +533,54 @@ class PulseStreamerNode(Node):
             self._true_pub.publish(true_temperature_msg(batch, sampled.true_temperature_k,
                                                         self._frame_id))
 
+    # ------------------------------------------------------------------ diagnostics
+    def state_label(self) -> str:
+        """Return the lifecycle state as this node sees it (``'active'``, ...)."""
+        if self._active:
+            return 'active'
+        return 'inactive' if self._backend is not None else 'unconfigured'
+
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()
         then, batches0, shots0 = self._rate_mark
-        batches, shots = self._backend.batch_seq, self._shots_total
+        backend = self._backend
+        batches = backend.batch_seq if backend is not None else 0
+        shots = self._shots_total
         self._rate_mark = (now, batches, shots)
         wall_s = max(now - then, 1e-9)
         level = DiagnosticStatus.OK
-        if self._backend.armed is None or not self._gate.open:
-            text = 'idle: no program yet' if self._backend.armed is None else 'idle'
+        state = self.state_label()
+        if backend is None:
+            text = 'unconfigured: no connection (configure connects'
+            text += ')' if self._simulated else f' to {self._address})'
+        elif not self._active:
+            text = 'inactive: connected, outputs at the safe state, no program runs'
+        elif backend.armed is None or not self._gate.open:
+            text = 'active, idle: no program yet' if backend.armed is None else 'active, idle'
             if not self._gate.open:
                 text += f', {self._gate.describe()}'
         else:
-            text = (f'running program {self._program_id!r}, {batches} batches, lab time '
-                    f'{self._backend.lab_time_s:.6g} s, {(batches - batches0) / wall_s:.4g} '
+            text = (f'active, running program {self._program_id!r}, {batches} batches, lab '
+                    f'time {backend.lab_time_s:.6g} s, {(batches - batches0) / wall_s:.4g} '
                     f'batches/s, {(shots - shots0) / wall_s:.4g} shots/s, period '
-                    f'{self._backend.compiled.period_ns} ns')
-        if self._fault:
+                    f'{backend.compiled.period_ns} ns')
+        if self._error:
             level = DiagnosticStatus.ERROR
-            text = f'stopped: {self._fault}; {text}'
+            text = f'error: {self._error}; {text}'
         text += f'; {self._desk.tally()}'
         if self._simulated:
             text += '; transport simulated (no hardware)'
-        self._diagnostics_pub.publish(health(self, level, text, 'nv_pulse_streamer'))
+        array = health(self, level, text, 'nv_pulse_streamer')
+        values = {'state': state, **(self._info.as_dict() if self._info is not None else {})}
+        array.status[0].values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        self._diagnostics_pub.publish(array)
 
     def destroy_node(self) -> None:
-        """Set the device's outputs to 0 (laser and microwaves off), then destroy the node."""
+        """Set the safe state and release the device, then destroy the node."""
         backend = getattr(self, '_backend', None)
         if backend is not None:
-            try:
-                backend.close()
-            except DeviceError as error:
-                self.get_logger().error(f'closing the device: {error}')
+            safe = self._close(backend)
+            self.get_logger().info(f'exit: {safe}; disconnected')
         super().destroy_node()
 
 

@@ -31,7 +31,9 @@ Topics (relative to the node's namespace, default ``/nv``):
   ``fallback`` or ``reassert``
 - subscribes ``estimate`` (``nv_msgs_py/msg/TemperatureEstimate``) with ``closed_loop:=true``
 - subscribes ``program_status`` (``nv_msgs_py/msg/ProgramStatus``): a program the backend
-  rejects is reported, and the last program it accepted is published again
+  rejects is reported, and the last program it accepted is published again (not for a
+  rejection of field ``backend_state``: a managed backend not active yet, which judges the
+  latest program once activated)
 - looks at ``counts`` (``nv_msgs_py/msg/PhotonCounts``) every :data:`WATCH_PERIOD_S`: the
   newest batch only (keep last 1, taken by a timer: ``LATEST_COUNTS_QOS``, nothing per
   batch in Python). Once a program of its own was accepted, a batch whose embedded program
@@ -65,6 +67,7 @@ import time
 from typing import Any, Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nv_bridge.backend_node import BACKEND_STATE_FIELD
 from nv_bridge.from_msg import program_from_msg
 from nv_bridge.node_runtime import declare_parameters, drain, health, parameter_values, \
     ParameterSpec, run_node
@@ -342,6 +345,14 @@ class SequencerNode(Node):
             self._accepted = (msg.program_id, program)
             return
         self._count_rejection(str(msg.field) or 'program')
+        if msg.field == BACKEND_STATE_FIELD:
+            # A managed backend that is not active (the Pulse Streamer driver): nothing is
+            # wrong with the program, and the backend judges the latest one it received once
+            # activated. No fallback (it would be refused the same way).
+            self.get_logger().warning(f'the backend does not serve programs yet: {msg.reason}; '
+                                      f'{msg.program_id} stays the program to run',
+                                      throttle_duration_sec=5.0)
+            return
         self.get_logger().error(f'the backend rejected {msg.program_id}: {msg.field}: '
                                 f'{msg.reason}')
         if self._accepted is not None and self._current is not None \
