@@ -53,8 +53,10 @@ def connect_when_listening(url: str, timeout: float) -> Any:
     deadline = time.monotonic() + timeout
     while True:
         try:
+            # legacy=True: the connection itself (closed by FoxgloveClient.close), not a
+            # context manager (websockets 17 warns about the former use without it).
             return connect(url, subprotocols=[SUBPROTOCOL], open_timeout=5,
-                           max_size=None)
+                           max_size=None, legacy=True)
         except OSError:
             if time.monotonic() > deadline:
                 raise
