@@ -18,7 +18,8 @@ Pulse timing diagrams (``nv-pulse-streamer diagram``): the drawn edges are the s
 Ramsey, spin echo, QSP d = 5 and CPMG-4, compiled with delays on every channel: each row's
 step line is compared with the edges read back from the ``pulsestreamer.Sequence``'s own
 ``getData()`` (decoded here again, independently of the compiler's record); one label per
-pulse, tau' marked, no overlapping text. The command line: JSON on stdout, a PNG, and one
+pulse, tau' marked, no overlapping text; each channel's trace at the sample is its programmed
+one later by its delay. The command line: JSON on stdout, a PNG, and one
 line with exit code 2 on bad input.
 """
 
@@ -84,6 +85,12 @@ def test_the_drawn_edges_are_the_sequences(name):
             edges, duration = _sequence_edges(compiled.sequence, role)
             assert list(zip(xs[:-1], ys[:-1])) == edges, role
             assert xs[-1] == duration == compiled.period_ns
+            # The delay drawn: the same edges, later by the channel's delay (at the sample).
+            shifted = fig.nv_at_sample[role]
+            delay = CONFIG.delay_ns(role)
+            assert delay > 0
+            assert list(shifted.get_xdata()) == [x + delay for x in xs], role
+            assert list(shifted.get_ydata()) == ys, role
         # One label per pulse with its rotation, tau' marked, no text over another.
         texts = [t.get_text() for t in fig.findobj(Text) if t.get_visible()]
         labels = [t for t in texts if t.endswith(' x') or '@' in t]

@@ -19,15 +19,18 @@ The pulse timing diagram of one shot, drawn from the compiled sequence itself (R
 I, Q, counter gate, sync) the level runs read back from the ``pulsestreamer.Sequence``
 (:attr:`nv_pulse_streamer.compiler.CompiledProgram.played`, decoded from ``getData()``), in
 programmed time [ns] from the start of the shot, so each channel appears earlier by its
-delay (named on its row). The microwave pulses are labelled with their rotation (angle and
-axis, in units of pi), the free evolution between two pulse centres is marked tau' (whole
-ns), and the first pulse's effective time (its switch's programmed edge plus the delay) is
-shown. Nothing is modelled a second time: a test checks the drawn edges are the sequence's.
+delay (named on its row). The delays are drawn too: a channel with one has a dashed grey copy
+of its trace shifted by it, what reaches the sample (the compiler's compensation shows as the
+grey edges lining up across the rows). The microwave pulses are labelled with their rotation
+(angle and axis, in units of pi), the free evolution between two pulse centres is marked tau'
+(whole ns), and the first pulse's effective time (its switch's programmed edge plus the
+delay) is shown. Nothing is modelled a second time: a test checks the drawn edges are the
+sequence's.
 
 Command line (the ``diagram`` verb of ``nv-pulse-streamer``, or ``python -m
 nv_pulse_streamer.diagram``)::
 
-    nv-pulse-streamer diagram PROGRAM.json [--config FILE] --out shot.png
+    nv-pulse-streamer diagram PROGRAM.json [--config FILE] --out shot.png [--title TEXT]
 
 ``PROGRAM.json``: a program as :meth:`nv_core.programs.PulseProgram.to_json` writes it (e.g.
 ``library.build_program('qsp', depth=5).to_json()``); ``--config``: a parameter file of the driver
@@ -83,12 +86,15 @@ def draw_shot(compiled: CompiledProgram, config: HardwareConfig, title: Optional
 
     fig, axes = plt.subplots(len(ROWS), 1, sharex=True, figsize=(10, 6.5),
                              gridspec_kw={'hspace': 0.15})
-    lines = {}
+    lines, at_sample = {}, {}
     for ax, (role, name) in zip(axes, ROWS):
         times, levels = steps_of(compiled, role)
         colour = 'C0' if role in ANALOG_ROLES else 'k'
         (lines[role],) = ax.step(times, levels, where='post', color=colour, lw=1.0)
         delay = config.delay_ns(role)
+        if delay:
+            (at_sample[role],) = ax.step([t + delay for t in times], levels, where='post',
+                                         color='0.6', lw=0.8, ls='--', zorder=1)
         ax.set_ylabel(f'{name}\n(delay {delay} ns)' if delay else name, rotation=0,
                       ha='right', va='center', fontsize=8)
         if role not in ANALOG_ROLES:
@@ -119,13 +125,15 @@ def draw_shot(compiled: CompiledProgram, config: HardwareConfig, title: Optional
         if k == 0:
             mw.text(0.5 * (a + b), 0.6, f"τ' = {b - a:.0f} ns", ha='center', va='bottom',
                     fontsize=7, color='C3')
-    axes[-1].set_xlabel('programmed time in the shot [ns] (each channel earlier by its delay)')
+    axes[-1].set_xlabel('programmed time in the shot [ns] (each channel earlier by its delay; '
+                        'dashed grey: at the sample, programmed + delay)')
     program = compiled.program
     axes[0].set_title(title or (
         f'{program.protocol} d={program.depth}: one shot of {compiled.period_ns} ns, '
         f'{len(compiled.pulses)} pulses, {compiled.steps} sequence steps'), fontsize=10)
     fig.subplots_adjust(left=0.14, right=0.98, top=0.93, bottom=0.09)
     fig.nv_lines = lines          # the drawn step line of each role (tests)
+    fig.nv_at_sample = at_sample  # ... and of each delayed role, at the sample
     return fig
 
 
@@ -136,6 +144,8 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument('--config', help='a parameter file of the driver (default: the '
                         'default configuration)')
     parser.add_argument('--out', required=True, help='the PNG to write')
+    parser.add_argument('--title', default='', help='the title (default: protocol, depth, '
+                        'period, pulses, steps)')
     return parser
 
 
@@ -160,7 +170,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         except OSError as error:
             raise _BadInput(f'{args.program}: {error.strerror or error}') from None
         program = PulseProgram.from_json(text)
-        config = load_config(args.config) if args.config else HardwareConfig()
+        try:
+            config = load_config(args.config) if args.config else HardwareConfig()
+        except (NVCoreError, OSError, ValueError) as error:
+            raise _BadInput(f'--config {args.config}: {error}') from None
         compiled = compile_program(program, config)
         out = Path(args.out)
         if not out.parent.is_dir():
@@ -170,7 +183,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return EXIT_BAD_INPUT
     import matplotlib.pyplot as plt
 
-    fig = draw_shot(compiled, config)
+    fig = draw_shot(compiled, config, title=args.title or None)
     fig.savefig(out, dpi=110)
     plt.close(fig)
     result: Dict[str, Any] = {

@@ -47,6 +47,7 @@ from nv_recording.replay.figures import REPORT_FIGURES, write_figures
 from nv_recording.replay.reader import Bag, NS_PER_S, recorded_with_truth, Recording
 from nv_recording.replay.report import figure_model, PROGRAM_COLUMNS, PROGRAMS_CSV, \
     summarise, summary_markdown
+from nv_recording.replay.shots import shots_markdown, write_shot_diagrams
 
 #: Exit code of ``--strict`` when a message was invalid or a file was not read whole.
 EXIT_INCOMPLETE = 3
@@ -153,6 +154,8 @@ def _export(args) -> int:
 
 
 def _report(args) -> int:
+    if args.hardware_config and not Path(args.hardware_config).is_file():
+        raise ReplayError(f'--hardware-config {args.hardware_config}: no such file')
     bag = Bag(args.bag)
     out = _out_dir(args.out)
     # The filter runs during the pass only if the estimator's results may be missing.
@@ -162,6 +165,8 @@ def _report(args) -> int:
     if counts is None or not counts.get(f'{ns}/estimate') or not counts.get(f'{ns}/fisher'):
         replay = Replay(resolve_settings(bag.run, {})[0], fisher=True)
     rec = Recording(bag, args.quiet, replay=replay, keep_counts=True, progress=args.progress)
+    # First (a bad --hardware-config stops the report before it writes anything else).
+    shots = write_shot_diagrams(rec, out, args.hardware_config)
     estimates = recorded_with_truth(rec)
     fisher, source = rec.fisher, 'recorded'
     if replay is not None and (not len(estimates) or not len(fisher)):
@@ -175,12 +180,16 @@ def _report(args) -> int:
     summary = summarise(rec, fisher, estimates)
     write_figures(rec, estimates, fisher, out, model=figure_model(summary))
     write_csv(out / PROGRAMS_CSV, summary['programs'], PROGRAM_COLUMNS)
+    summary['shot_diagrams'] = shots
     summary['invalid_messages'] = rec.invalid_summary()
     summary['warnings'] = list(bag.warnings)
-    (out / 'summary.md').write_text(summary_markdown(bag, summary, source), encoding='utf-8')
+    (out / 'summary.md').write_text(
+        summary_markdown(bag, summary, source)
+        + '\n'.join(shots_markdown(shots, args.hardware_config)), encoding='utf-8')
     (out / 'summary.json').write_text(json.dumps(summary, indent=1, default=str) + '\n',
                                       encoding='utf-8')
     return _finish(args, bag, rec, {'out': str(out), 'figures': list(REPORT_FIGURES),
+                                    'shots': [s['file'] for s in shots if s['file']],
                                     'summary': summary})
 
 
@@ -249,6 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument('--out', required=True, help='output directory')
     rep = sub.add_parser('report', parents=[common], help='PNG figures and summary.md')
     rep.add_argument('--out', required=True, help='output directory')
+    rep.add_argument('--hardware-config', metavar='FILE',
+                     help="the Pulse Streamer driver's parameter file for the pulse timing "
+                     'diagrams (default: the default configuration)')
     sub.add_parser('repair', parents=[common], help='rebuild an unfinished recording')
     return parser
 
