@@ -229,7 +229,29 @@ def test_the_launch_arguments(fake_launch):
                 if isinstance(e, FakeDeclareLaunchArgument)}
     assert declared == {'namespace': 'nv', 'record': 'true', 'output': '',
                         'backend': 'sim_backend', 'discovery_range': '', 'live': 'false',
-                        'live_address': '', 'live_port': ''}
+                        'live_address': '', 'live_port': '', 'roles': ''}
+
+
+@pytest.mark.parametrize('arguments, roles', [
+    pytest.param({'roles': 'sequencer,sim_backend'}, ['sequencer', 'sim_backend'], id='setup'),
+    pytest.param({'roles': 'estimator, recorder', 'live': 'true'},
+                 ['estimator', 'recorder'], id='analysis-without-live'),
+    pytest.param({'roles': 'estimator,recorder,live', 'live': 'true'},
+                 ['estimator', 'recorder', 'live'], id='analysis'),
+])
+def test_a_placement_starts_what_the_supervisor_starts_there(fake_launch, arguments, roles):
+    nodes = launched_nodes(load_launch_file(LAUNCH_FILE), output='/data/run1', **arguments)
+    commands = suite_commands(['nv'], Path('/data/run1'), live=arguments.get('live') == 'true',
+                              roles=roles)
+    assert sorted(name.split('/')[-1] for name in commands) == sorted(roles)
+    assert_same_processes(nodes, commands)
+
+
+def test_an_unknown_role_is_refused(fake_launch):
+    with pytest.raises(ValueError, match='launch argument roles: expected roles of'):
+        launched_nodes(load_launch_file(LAUNCH_FILE), roles='sequencer,planner')
+    with pytest.raises(suite.SuiteError, match='--roles: expected roles of the stack'):
+        suite_commands(['nv'], None, roles=['planner'])
 
 
 @pytest.mark.parametrize('arguments, options', [

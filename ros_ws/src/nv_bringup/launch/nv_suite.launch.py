@@ -30,7 +30,9 @@ once configured, by lifecycle events (``ChangeState``; activate on the transitio
 ``configuring`` to ``inactive`` only, so that a ``deactivate`` by hand stays). ``live:=true``
 adds the live view (``nv-live``: the topics over the Foxglove WebSocket protocol for the Foxglove
 app, on ``live_address``:``live_port``, default the parameter file's 127.0.0.1:8765), as
-``nv-suite --live [--live-address A] [--live-port P]`` does. Every node runs
+``nv-suite --live [--live-address A] [--live-port P]`` does. ``roles:=sequencer,sim_backend``
+starts only those roles (the placement of a stack over several hosts of one DDS domain), as
+``nv-suite --roles`` does. Every node runs
 with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless the environment sets that variable or
 ``discovery_range:=SUBNET`` (or ``OFF``, ``SYSTEM_DEFAULT``) asks otherwise
 (``nv_bringup.suite.discovery_range``), as ``nv-suite --discovery-range`` does.
@@ -68,8 +70,11 @@ def _nodes(context: LaunchContext) -> List[Node]:
     backend = LaunchConfiguration('backend').perform(context)
     discovery = suite.discovery_range(os.environ,
                                       LaunchConfiguration('discovery_range').perform(context))
+    placed = _roles(LaunchConfiguration('roles').perform(context), backend)
     nodes = []
     for node in suite.stack(backend):
+        if placed and node.role not in placed:
+            continue
         parameters = [str(suite.params_file_path(ref)) for ref in node.params_files]
         gate = suite.recording_parameters(node, record)
         if gate:
@@ -87,9 +92,20 @@ def _nodes(context: LaunchContext) -> List[Node]:
             nodes += _managed(LifecycleNode(**options))
         else:
             nodes.append(Node(**options))
-    if _flag(LaunchConfiguration('live').perform(context), 'live'):
+    if _flag(LaunchConfiguration('live').perform(context), 'live') \
+            and (not placed or suite.LIVE.role in placed):
         nodes.append(_live_node(context, namespace, discovery))
     return nodes
+
+
+def _roles(text: str, backend: str) -> List[str]:
+    """Return the roles of ``roles:=`` (comma-separated; none: every role)."""
+    placed = [role.strip() for role in text.split(',') if role.strip()]
+    known = {node.role for node in suite.stack(backend, live=True)}
+    if set(placed) - known:
+        raise ValueError(f'launch argument roles: expected roles of {sorted(known)}, got '
+                         f'{placed}')
+    return placed
 
 
 def _managed(node: LifecycleNode) -> list:
@@ -147,5 +163,9 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('live_port', default_value='',
                               description='TCP port of the live view (default: that of the '
                               'parameter file, 8765).'),
+        DeclareLaunchArgument('roles', default_value='',
+                              description='Start only these roles of the stack, comma-separated '
+                              '(e.g. sequencer,sim_backend on a set-up PC; default: all): the '
+                              'placement on this host (docs/several_hosts.md).'),
         OpaqueFunction(function=_nodes),
     ])

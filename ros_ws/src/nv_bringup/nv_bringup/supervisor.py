@@ -84,7 +84,10 @@ SELF = 'supervisor'
 #: Longest wait of one step of :meth:`Supervisor.run` [s].
 STEP_S = 0.1
 #: Longest wait for the stack dump of a node that did not stop (SIGUSR1) [s].
-DUMP_WAIT_S = 1.0
+DUMP_WAIT_S = 3.0
+#: ... and it is over once nothing more came for this long [s] (a loaded machine writes the
+#: dump of several threads in pieces).
+DUMP_QUIET_S = 0.3
 #: Longest wait for a node that has delivered its messages to release its resources [s].
 RELEASE_GRACE_S = 3.0
 #: Lines of each node's output kept, and repeated when it exits uncleanly.
@@ -485,11 +488,16 @@ class Supervisor:
         child.captured = []
         child.signal(signal.SIGUSR1)
         deadline = time.monotonic() + DUMP_WAIT_S
+        quiet_since = None
         while time.monotonic() < deadline and child.open and child.popen.poll() is None:
             before = len(child.captured)
             self._relay(STEP_S)
-            if before and len(child.captured) == before:
-                break                            # the dump came and nothing more follows
+            if len(child.captured) > before:
+                quiet_since = None
+            elif before:
+                quiet_since = quiet_since or time.monotonic()
+                if time.monotonic() - quiet_since >= DUMP_QUIET_S:
+                    break                        # the dump came and nothing more follows
         lines, child.captured = child.captured, None
         if lines:
             self._say(f'{child.name}: its threads when it was killed:')
@@ -550,8 +558,8 @@ def suite_commands(namespaces: Sequence[str], record: Optional[Path],
                    extra_params_files: Sequence[Path] = (),
                    overrides: Mapping[str, Mapping[str, Any]] = None, *,
                    backend: str = suite.SIM_BACKEND.role, live: bool = False,
-                   live_port: Optional[int] = None,
-                   live_address: str = '') -> Dict[str, List[str]]:
+                   live_port: Optional[int] = None, live_address: str = '',
+                   roles: Optional[Sequence[str]] = None) -> Dict[str, List[str]]:
     """
     Return the command lines of the sensor stacks in ``namespaces``, by name.
 
@@ -565,7 +573,9 @@ def suite_commands(namespaces: Sequence[str], record: Optional[Path],
     (:data:`nv_bringup.suite.BACKENDS`: ``'sim_backend'``, or ``'pulse_streamer'``, the
     hardware backend). ``live``: each stack's live view too (``<ns>/live``, last), on
     ``live_address``:``live_port`` (:func:`nv_bringup.suite.live_parameters`: of several
-    stacks the i-th on port + i).
+    stacks the i-th on port + i). ``roles``: start only these roles of each stack (the
+    placement of a stack over hosts: each host starts its roles, the stacks meet on one DDS
+    domain; ``record`` still gates the backends when the recorder runs on another host).
     """
     overrides = dict(overrides or {})
     paths = [suite.namespace_path(ns) for ns in namespaces]
@@ -589,11 +599,20 @@ def suite_commands(namespaces: Sequence[str], record: Optional[Path],
             values.update(overrides.get(node.role, {}))
             values.update(overrides.get(name, {}))
             commands[name] = suite.node_argv(node, ns, extra_params_files, values)
-    roles = {n.role for n in nodes_of_stack}
-    unknown = sorted(set(overrides) - roles - set(commands))
+    known = {n.role for n in nodes_of_stack}
+    unknown = sorted(set(overrides) - known - set(commands))
     if unknown:
         raise suite.SuiteError(f'parameters for nodes that are not started: {unknown} '
-                               f'(expected a role of {sorted(roles)} or <ns>/<role>)')
+                               f'(expected a role of {sorted(known)} or <ns>/<role>)')
+    if roles is not None:
+        placed = set(roles)
+        if not placed or placed - known:
+            raise suite.SuiteError(f'--roles: expected roles of the stack {sorted(known)}, got '
+                                   f'{sorted(placed)}')
+        commands = {name: argv for name, argv in commands.items()
+                    if name.rsplit('/', 1)[1] in placed}
+        if not commands:
+            raise suite.SuiteError(f'--roles {sorted(placed)}: no node to start here')
     return commands
 
 
@@ -683,6 +702,10 @@ def _parser() -> argparse.ArgumentParser:
                         'recordings/<UTC time>)')
     record.add_argument('--no-record', action='store_true', help='start no recorder')
     add_live_options(parser)
+    parser.add_argument('--roles', default=None, metavar='ROLE[,ROLE...]',
+                        help='start only these roles of each stack, e.g. sequencer,sim_backend '
+                        'on a set-up PC and estimator,recorder on the analysis PC (several '
+                        'hosts on one ROS_DOMAIN_ID: docs/several_hosts.md; default: all)')
     parser.add_argument('--grace', type=float, default=10.0, metavar='S',
                         help='seconds between SIGINT and SIGKILL at the stop (default 10)')
     return parser
@@ -712,7 +735,9 @@ def main(argv: Optional[List[str]] = None) -> int:
                 raise suite.SuiteError(f'--params-file: no file {str(path)!r}')
         commands = suite_commands(namespaces, record, [p.resolve() for p in args.params_file],
                                   overrides, backend=args.backend, live=args.live,
-                                  live_port=args.live_port, live_address=args.live_address)
+                                  live_port=args.live_port, live_address=args.live_address,
+                                  roles=None if args.roles is None else
+                                  [r.strip() for r in args.roles.split(',') if r.strip()])
     except (suite.SuiteError, LookupError) as error:
         # LookupError: ament_index_python's PackageNotFoundError (the workspace not sourced).
         print(f'nv-suite: error: {error}', file=sys.stderr)
