@@ -74,6 +74,11 @@ class HostNet:
                 from None
 
     def _make(self) -> None:
+        # Namespaces of this tag left by a run that was killed before its close: ours, gone.
+        existing = _ip('netns', 'list', check=False).stdout.split()
+        for ns in list(self.hosts.values()) + [self.switch]:
+            if ns in existing:
+                _ip('netns', 'del', ns, check=False)
         _ip('netns', 'add', self.switch)
         _ip('-n', self.switch, 'link', 'add', 'br0', 'type', 'bridge')
         _ip('-n', self.switch, 'link', 'set', 'br0', 'up')
