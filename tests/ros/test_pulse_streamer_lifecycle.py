@@ -200,6 +200,8 @@ def test_every_transition_and_the_outputs_at_each_state(rig):
     assert r.change('shutdown') and r.state() == 'finalized'
     assert not r.double.connected and r.double.outputs() == SAFE_OUTPUTS
     assert not r.change('configure')            # finalized is final
+    assert r.send('late').reason.startswith('backend_state: finalized')
+    assert _values(r.next_diagnostics())['state'] == 'finalized'
 
 
 def test_device_bound_parameters_are_read_only_while_configured(rig):

@@ -303,6 +303,7 @@ class PulseStreamerNode(LifecycleNode):
         self._backend: Optional[PulseStreamerBackend] = None
         self._info: Optional[DeviceInfo] = None
         self._active = False
+        self._finalized = False
         self._error = ''                # the error that ended the last session (until configure)
         self._erring = False            # an error while active: deactivate fails into on_error
         self._latest: Optional[PulseProgramMsg] = None   # the last trusted program received
@@ -426,7 +427,7 @@ class PulseStreamerNode(LifecycleNode):
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Set the safe state, disconnect: *finalized*."""
-        self._active = False
+        self._active, self._finalized = False, True
         super().on_deactivate(state)
         safe = self._close(self._backend) if self._backend is not None else 'not connected'
         self.get_logger().info(f'shut down: {safe}; finalized')
@@ -490,7 +491,7 @@ class PulseStreamerNode(LifecycleNode):
 
     def _arm(self, program) -> Any:
         if not self._active:
-            state = 'inactive' if self._backend is not None else 'unconfigured'
+            state = self.state_label()
             raise FieldError(STATE_FIELD, f'{state} (the driver serves programs once '
                              'activated; it judges the latest one received then)')
         return self._backend.arm(program)
@@ -538,6 +539,8 @@ class PulseStreamerNode(LifecycleNode):
         """Return the lifecycle state as this node sees it (``'active'``, ...)."""
         if self._active:
             return 'active'
+        if self._finalized:
+            return 'finalized'
         return 'inactive' if self._backend is not None else 'unconfigured'
 
     def _publish_diagnostics(self) -> None:
@@ -550,7 +553,9 @@ class PulseStreamerNode(LifecycleNode):
         wall_s = max(now - then, 1e-9)
         level = DiagnosticStatus.OK
         state = self.state_label()
-        if backend is None:
+        if self._finalized:
+            text = 'finalized: disconnected, outputs left at the safe state'
+        elif backend is None:
             text = 'unconfigured: no connection (configure connects'
             text += ')' if self._simulated else f' to {self._address})'
         elif not self._active:
