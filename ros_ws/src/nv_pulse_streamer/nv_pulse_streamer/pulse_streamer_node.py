@@ -429,7 +429,7 @@ class PulseStreamerNode(LifecycleNode):
         """Set the safe state, disconnect: *finalized*."""
         self._active, self._finalized = False, True
         super().on_deactivate(state)
-        safe = self._close(self._backend) if self._backend is not None else 'not connected'
+        safe = self._close(self._backend)
         self.get_logger().info(f'shut down: {safe}; finalized')
         self._publish_diagnostics()
         return TransitionCallbackReturn.SUCCESS
@@ -438,7 +438,7 @@ class PulseStreamerNode(LifecycleNode):
         """After an error: the safe state (again), disconnect: *unconfigured*."""
         self._active, self._erring = False, False
         super().on_deactivate(state)
-        safe = self._close(self._backend) if self._backend is not None else 'not connected'
+        safe = self._close(self._backend)
         self._error = self._error or 'a transition failed'
         self.get_logger().error(f'error: {self._error}; {safe}; unconfigured (configure and '
                                 'activate to resume)')
