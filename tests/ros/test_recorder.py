@@ -371,9 +371,19 @@ def test_split_by_duration_gives_files_of_bounded_span(ros_processes, ros_probe,
     assert processes[0].stop(signal.SIGINT) == 0
     paths = bag.mcap_paths(bag_dir)
     metadata = bag.read_metadata(bag_dir)
-    spans = [entry['duration']['nanoseconds'] for entry in metadata['files']]
-    assert 3 <= len(paths) <= 30, spans                # ~5-10 s recorded, a file per second
-    assert all(span < 1.0e9 for span in spans), spans
+    assert 3 <= len(paths) <= 30, metadata['files']    # ~5-10 s recorded, a file per second
+    # The rule, file by file in written order: every message of a file arrived less than the
+    # split after the file's first written message, and the next file's first arrived the split
+    # or more after it. (A file's span in metadata.yaml, newest minus oldest log time, can pass
+    # the split by the reception times of two topics taken out of order: not the rule.)
+    firsts = []
+    for path in paths:
+        with open(path, 'rb') as stream:
+            times = [message.log_time for _, _, message
+                     in make_reader(stream).iter_messages(log_time_order=False)]
+        assert times and max(times) - times[0] < 1_000_000_000, (path.name, times[0], max(times))
+        firsts.append(times[0])
+    assert all(b - a >= 1_000_000_000 for a, b in zip(firsts, firsts[1:])), firsts
     assert sum(entry['message_count'] for entry in metadata['files'][:-1]) > 10 * len(paths[:-1])
     decoded = _check_readers(bag_dir, paths)
     recorded = decoded['/nv/counts']
