@@ -63,9 +63,15 @@ if [ "$has_path" = 1 ] || [ "$has_marker" = 1 ]; then
   run_pytest "${xdist[@]}" "${args[@]}"
   exit $?
 fi
-# The whole suite: everything but the heavy multi-process runs (marker serial) in the xdist
-# workers, then those alone in one process (16 nodes next to another test's starved it).
-run_pytest "${xdist[@]}" -m 'not serial' "${args[@]}"
+# The whole suite: the linters first, in a process of their own (flake8 forks a
+# multiprocessing pool: in an xdist worker that had run in-process rclpy tests, with DDS threads
+# alive, it hung once); then everything but them and the heavy multi-process runs (marker
+# serial) in the xdist workers; then those alone in one process (16 nodes next to another
+# test's starved it).
+echo "run_tests: the linters (-m linter), one process"
+run_pytest -m 'linter and not serial' "${args[@]}"
+rc0=$?
+run_pytest "${xdist[@]}" -m 'not serial and not linter' "${args[@]}"
 rc=$?
 echo "run_tests: the serial part (-m serial: soak, 4 sensors, faults, demo), one process"
 python -m pytest --import-mode=importlib -p no:cacheprovider -p pytester -ra --timeout=900 --durations=10 \
@@ -76,4 +82,4 @@ rc2=$?
 if [ "$rc2" = 5 ]; then
   if [ "$#" -gt 0 ]; then rc2=0; else echo "run_tests: no serial test collected" >&2; fi
 fi
-[ "$rc" = 0 ] && [ "$rc2" = 0 ]
+[ "$rc0" = 0 ] && [ "$rc" = 0 ] && [ "$rc2" = 0 ]
