@@ -17,7 +17,9 @@
 
 Records ``--seconds`` (15) of ``nv-suite`` at its defaults (domain ``NV_BENCH_DOMAIN``, 135),
 then, in this process, feeds the bag's ``PhotonCounts`` (deserialised first, as rclpy hands
-them over) to a fresh ``EstimatorNode``'s callback, one after the other: the first
+them over) to a fresh ``EstimatorNode``'s callback (with the suite's parameter file
+``nv_suite.yaml``, as in the suite: before 2026-12-21 20:00 without it, an estimate per batch),
+one after the other: the first
 ``--warmup`` (500: the localisation) untimed, the rest timed; ``--repeats`` (3) fresh nodes,
 the median. What is measured is the node's own Python work per batch (validation, filter
 update, summary, messages built and published, the Fisher diagnostics when due), not the
@@ -56,6 +58,7 @@ def main():
     parser.add_argument('--seconds', type=float, default=15.0)
     parser.add_argument('--warmup', type=int, default=500)
     parser.add_argument('--repeats', type=int, default=3)
+    parser.add_argument('--profile', metavar='FILE', help='also write a cProfile of one node')
     args = parser.parse_args()
     print('\n'.join(_common.machine()))
     _common.header('(s2) the estimator callback on recorded counts')
@@ -72,7 +75,10 @@ def main():
     if len(msgs) <= args.warmup:
         print(f'error: {len(msgs)} batches recorded, not more than --warmup', file=sys.stderr)
         return 2
-    rclpy.init(args=['bench', '--ros-args', '--log-level', 'warn'])
+    # The node's parameters in the suite: nv_suite.yaml (an estimate every 20 ms of lab time).
+    from ament_index_python.packages import get_package_share_directory
+    params = Path(get_package_share_directory('nv_bringup')) / 'config' / 'nv_suite.yaml'
+    rclpy.init(args=['bench', '--ros-args', '--log-level', 'warn', '--params-file', str(params)])
     times = []
     for _ in range(args.repeats):
         node = EstimatorNode()
@@ -82,6 +88,15 @@ def main():
         for msg in msgs[args.warmup:]:
             node._on_counts(msg)
         times.append((time.perf_counter() - start) / (len(msgs) - args.warmup))
+        node.destroy_node()
+    if args.profile:
+        import cProfile
+        node = EstimatorNode()
+        for msg in msgs[:args.warmup]:
+            node._on_counts(msg)
+        profiler = cProfile.Profile()
+        profiler.runcall(lambda: [node._on_counts(msg) for msg in msgs[args.warmup:]])
+        profiler.dump_stats(args.profile)
         node.destroy_node()
     rclpy.try_shutdown()
     per_batch_ms = 1e3 * statistics.median(times)
