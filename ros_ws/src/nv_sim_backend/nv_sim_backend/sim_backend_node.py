@@ -46,8 +46,10 @@ Topics (relative to the node's namespace, default ``/nv``):
 Lab time. A batch of N shots covers N t_cyc of lab time. With ``time_scale`` s > 0 a batch is
 published once s times the wall time since the first batch began (the first program accepted,
 once the start gate is open) has reached the batch's lab end (s = 1: real time); with s = 0
-batches run back to back, at most ``MAX_BATCHES_PER_TICK`` or ``TICK_BUDGET_S`` of work per
-timer callback so that the executor still serves ``program``.
+batches run back to back, at most ``MAX_BATCHES_PER_TICK`` or ``FAST_TICK_S`` of work per
+timer callback (a tick every ``FAST_TICK_S``) so that the executor still serves ``program``, and
+an estimator in the same container (the same executor) takes each group of batches at most
+~``FAST_TICK_S`` after its first.
 
 Start gate (``start_gate_node``, ``start_gate_topics``, ``start_gate_timeout_s``,
 :mod:`nv_bridge.start_gate`): when recording, no batch runs until the recorder of the
@@ -102,7 +104,8 @@ from nv_bridge.backend_node import (counts_msg, ProgramDesk, ProgramReceiver,
                                     true_temperature_msg)
 from nv_bridge.backend_parameters import (build_limits, build_sources, check_shots_per_batch,
                                           LIMIT_PARAMETERS, SHOTS_PER_BATCH, SOURCE_PARAMETERS)
-from nv_bridge.node_runtime import declare_parameters, health, ParameterSpec, run_node
+from nv_bridge.node_runtime import Component, declare_parameters, health, ParameterSpec, \
+    run_component
 from nv_bridge.qos import (COUNTS_PUBLISHER_QOS, COUNTS_QOS, DEFAULT_QOS,
                            STATUS_PUBLISHER_QOS)
 from nv_bridge.start_gate import DEFAULT_TOPICS, gate_parameters, StartGate
@@ -131,6 +134,10 @@ TICK_S = 0.02
 MAX_BATCHES_PER_TICK = 50
 #: At most this much wall time of batches per timer callback [s].
 TICK_BUDGET_S = 0.02
+#: With ``time_scale`` 0 (as fast as it goes): the period of the batch timer and its budget [s].
+#: A composed estimator runs between two ticks: its estimates come at most ~this late (at
+#: TICK_S, 20 ms of batches waited behind the first one: latency p99 33 ms; bench (s)).
+FAST_TICK_S = 0.005
 #: Period of the ``/diagnostics`` messages [s].
 DIAGNOSTICS_PERIOD_S = 1.0
 
@@ -307,7 +314,9 @@ class SimBackendNode(Node):
         self._gate = StartGate(self, values, {'counts': self._counts_pub,
                                               'program_status': self._status_pub,
                                               'sim/true_temperature': self._true_pub})
-        self._batch_timer = self.create_timer(TICK_S, self._on_tick)
+        self._tick_budget_s = TICK_BUDGET_S if self._time_scale > 0.0 else FAST_TICK_S
+        self._batch_timer = self.create_timer(TICK_S if self._time_scale > 0.0 else FAST_TICK_S,
+                                              self._on_tick)
         self._diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S,
                                                     self._publish_diagnostics)
         self.get_logger().info(
@@ -376,7 +385,7 @@ class SimBackendNode(Node):
                 self.get_logger().error(f'stopped: batch {self._sensor.batch_seq} cannot be '
                                         f'simulated: {error}')
                 return
-            if time.monotonic() - start > TICK_BUDGET_S:
+            if time.monotonic() - start > self._tick_budget_s:
                 break
 
     def _publish_batch(self) -> None:
@@ -426,10 +435,13 @@ class SimBackendNode(Node):
         self._diagnostics_pub.publish(health(self, level, text, 'nv_sim_backend'))
 
 
+#: The node as a component (``nv-container``, entry point group ``nv_bridge.components``).
+COMPONENT = Component(SimBackendNode, PROGRAM, DESCRIPTION, PARAMETERS, fast_discovery=True)
+
+
 def main(args: Optional[List[str]] = None) -> int:
     """Entry point of ``ros2 run nv_sim_backend nv-sim-backend``."""
-    return run_node(SimBackendNode, program=PROGRAM, description=DESCRIPTION,
-                    parameters=PARAMETERS, args=args, fast_discovery=True)
+    return run_component(COMPONENT, args)
 
 
 if __name__ == '__main__':
