@@ -67,7 +67,8 @@ class SuiteRun:
     def pid(self, name: str, restart: int = 0) -> int:
         verb = 'started' if restart == 0 else 'restarted'
         tail = '' if restart == 0 else f', restart {restart}'
-        return int(self.wait_for_log(rf'^\[supervisor\] {verb} {name} \(pid (\d+){tail}\)')[0])
+        return int(self.wait_for_log(
+            rf'^\[supervisor\] {verb} {re.escape(name)} \(pid (\d+){tail}\)')[0])
 
     def wait(self, timeout: float = 60.0) -> int:
         try:

@@ -80,6 +80,10 @@ class FakeNode:
         self.kwargs = kwargs
 
 
+class FakeExecuteProcess(FakeNode):
+    """``launch.actions.ExecuteProcess``: a process (the container), its command ``cmd``."""
+
+
 class FakeLifecycleNode(FakeNode):
     """``launch_ros.actions.LifecycleNode``: a node (the same command line), managed."""
 
@@ -122,6 +126,7 @@ def fake_launch(monkeypatch):
     """Put the stand-ins of launch, launch.actions, ... and launch_ros.actions in place."""
     actions = _module('launch.actions', DeclareLaunchArgument=FakeDeclareLaunchArgument,
                       OpaqueFunction=FakeOpaqueFunction, EmitEvent=FakeEmitEvent,
+                      ExecuteProcess=FakeExecuteProcess,
                       RegisterEventHandler=FakeRegisterEventHandler)
     events = _module('launch.events', matches_action=fake_matches_action)
     lifecycle_events = _module('launch_ros.events.lifecycle', ChangeState=FakeChangeState)
@@ -174,6 +179,8 @@ def launched_nodes(module, **arguments):
 def launch_ros_argv(node: FakeNode):
     """Return the command line launch_ros makes of a Node (a parameter dict as -p for rcl)."""
     kwargs = node.kwargs
+    if isinstance(node, FakeExecuteProcess):
+        return [str(word) for word in kwargs['cmd']]
     package, executable = kwargs['package'], kwargs['executable']
     argv = [str(Path(get_package_prefix(package)) / 'lib' / package / executable), '--ros-args']
     if kwargs.get('name'):
@@ -189,6 +196,24 @@ def launch_ros_argv(node: FakeNode):
     return argv
 
 
+def executables(nodes):
+    """Return the executables the launched processes run (a container's nodes included)."""
+    out = []
+    for node in nodes:
+        if isinstance(node, FakeExecuteProcess):
+            cmd = node.kwargs['cmd']
+            out += [cmd[i + 1] for i, word in enumerate(cmd) if word == '--node']
+        else:
+            out.append(node.kwargs['executable'])
+    return out
+
+
+def supervised(namespaces, record, **options):
+    """Return the supervisor's commands as ``nv-suite`` makes them (composed by default)."""
+    options.setdefault('compose', True)
+    return suite_commands(namespaces, record, **options)
+
+
 def assert_same_processes(nodes, commands):
     """Assert that the launched nodes are the supervisor's commands, whatever the order."""
     launched = sorted(launch_ros_argv(n) for n in nodes)
@@ -196,6 +221,7 @@ def assert_same_processes(nodes, commands):
     assert launched == supervised
 
 
+@pytest.mark.parametrize('compose', ['true', 'false'])
 @pytest.mark.parametrize('arguments, namespaces, record', [
     pytest.param({'output': '/data/run1'}, ['nv'], Path('/data/run1'), id='defaults'),
     pytest.param({'namespace': 'lab/nv3', 'output': 'rec'}, ['/lab/nv3'], Path('rec'),
@@ -203,13 +229,23 @@ def assert_same_processes(nodes, commands):
     pytest.param({'namespace': '/nv2', 'record': 'false'}, ['nv2'], None, id='no-recorder'),
 ])
 def test_launch_file_starts_what_the_supervisor_starts(fake_launch, arguments, namespaces,
-                                                       record):
-    nodes = launched_nodes(load_launch_file(LAUNCH_FILE), **arguments)
-    assert_same_processes(nodes, suite_commands(namespaces, record))
+                                                       record, compose):
+    nodes = launched_nodes(load_launch_file(LAUNCH_FILE), compose=compose, **arguments)
+    assert_same_processes(nodes, supervised(namespaces, record, compose=compose == 'true'))
     expected = [n for n in suite.SUITE if record is not None or n is not suite.RECORDER]
-    assert sorted((n.kwargs['package'], n.kwargs['executable'], n.kwargs['name'])
-                  for n in nodes) == sorted((n.package, n.executable, n.name) for n in expected)
+    assert sorted(executables(nodes)) == sorted(n.executable for n in expected)
+    containers = [n for n in nodes if isinstance(n, FakeExecuteProcess)]
+    if compose == 'true':
+        # One container of the loop's three nodes; the recorder a process of its own.
+        (container,) = containers
+        assert executables(containers) == ['nv-sequencer', 'nv-sim-backend', 'nv-estimator']
+        assert container.kwargs['name'].endswith('/sequencer+sim_backend+estimator')
+        assert container.kwargs['output'] == 'screen'
+    else:
+        assert not containers
     for node in nodes:
+        if isinstance(node, FakeExecuteProcess):
+            continue
         files = [p for p in node.kwargs['parameters'] if not isinstance(p, dict)]
         assert files == [str(suite.params_file_path(suite.SUITE_PARAMS))]
         assert all(Path(f).is_file() for f in files)
@@ -218,7 +254,7 @@ def test_launch_file_starts_what_the_supervisor_starts(fake_launch, arguments, n
 
 def test_the_default_recording_directory_is_the_supervisors(fake_launch):
     nodes = launched_nodes(load_launch_file(LAUNCH_FILE))
-    recorder, = [n for n in nodes if n.kwargs['executable'] == 'nv-recorder']
+    recorder, = [n for n in nodes if n.kwargs.get('executable') == 'nv-recorder']
     output = recorder.kwargs['parameters'][-1]['output']
     assert re.fullmatch(r'recordings/\d{8}T\d{6}Z/nv', output), output
 
@@ -229,7 +265,7 @@ def test_the_launch_arguments(fake_launch):
                 if isinstance(e, FakeDeclareLaunchArgument)}
     assert declared == {'namespace': 'nv', 'record': 'true', 'output': '',
                         'backend': 'sim_backend', 'discovery_range': '', 'live': 'false',
-                        'live_address': '', 'live_port': '', 'roles': ''}
+                        'live_address': '', 'live_port': '', 'roles': '', 'compose': 'true'}
 
 
 @pytest.mark.parametrize('arguments, roles', [
@@ -241,9 +277,9 @@ def test_the_launch_arguments(fake_launch):
 ])
 def test_a_placement_starts_what_the_supervisor_starts_there(fake_launch, arguments, roles):
     nodes = launched_nodes(load_launch_file(LAUNCH_FILE), output='/data/run1', **arguments)
-    commands = suite_commands(['nv'], Path('/data/run1'), live=arguments.get('live') == 'true',
-                              roles=roles)
-    assert sorted(name.split('/')[-1] for name in commands) == sorted(roles)
+    commands = supervised(['nv'], Path('/data/run1'), live=arguments.get('live') == 'true',
+                          roles=roles)
+    assert sorted(r for name in commands for r in suite.group_roles(name)) == sorted(roles)
     assert_same_processes(nodes, commands)
 
 
@@ -263,9 +299,9 @@ def test_an_unknown_role_is_refused(fake_launch):
 def test_the_live_view_is_started_as_the_supervisor_starts_it(fake_launch, arguments, options):
     nodes = launched_nodes(load_launch_file(LAUNCH_FILE), output='/data/run1', **arguments)
     live = options is not None
-    assert_same_processes(nodes, suite_commands(['nv'], Path('/data/run1'), live=live,
-                                                **(options or {})))
-    assert ('nv-live' in [n.kwargs['executable'] for n in nodes]) == live
+    assert_same_processes(nodes, supervised(['nv'], Path('/data/run1'), live=live,
+                                            **(options or {})))
+    assert ('nv-live' in executables(nodes)) == live
 
 
 @pytest.mark.parametrize('environment, argument, expected', [
@@ -296,10 +332,13 @@ def test_a_bad_discovery_range_is_refused(fake_launch):
 def test_the_pulse_streamer_backend_is_started_as_the_supervisor_starts_it(fake_launch):
     nodes = launched_nodes(load_launch_file(LAUNCH_FILE), backend='pulse_streamer',
                            output='/data/run1')
-    assert_same_processes(nodes, suite_commands(['nv'], Path('/data/run1'),
-                                                backend='pulse_streamer'))
-    assert 'nv-pulse-streamer' in [n.kwargs['executable'] for n in nodes]
-    assert 'nv-sim-backend' not in [n.kwargs['executable'] for n in nodes]
+    assert_same_processes(nodes, supervised(['nv'], Path('/data/run1'),
+                                            backend='pulse_streamer'))
+    assert 'nv-pulse-streamer' in executables(nodes)
+    assert 'nv-sim-backend' not in executables(nodes)
+    # The driver stays a process of its own (it owns the device); the others are composed.
+    driver, = [n for n in nodes if isinstance(n, FakeLifecycleNode)]
+    assert driver.kwargs['executable'] == 'nv-pulse-streamer'
 
 
 def _lifecycle_events(entities):
@@ -339,7 +378,7 @@ def test_the_pulse_streamer_driver_is_configured_then_activated(fake_launch):
         'at start': Transition.TRANSITION_CONFIGURE,
         ('configuring', 'inactive'): Transition.TRANSITION_ACTIVATE}
     # nv-suite does the same for the same node (nv_bridge.lifecycle up).
-    commands = suite_commands(['nv'], Path('/data/run1'), backend='pulse_streamer')
+    commands = supervised(['nv'], Path('/data/run1'), backend='pulse_streamer')
     managed_names = [name for name in commands if suite.bring_up_argv(name)]
     assert managed_names == ['nv/pulse_streamer']
     assert suite.bring_up_argv('nv/pulse_streamer')[1:5] == [
@@ -348,7 +387,7 @@ def test_the_pulse_streamer_driver_is_configured_then_activated(fake_launch):
     plain = launched_entities(load_launch_file(LAUNCH_FILE), output='/data/run1')
     assert not [e for e in plain if isinstance(e, (FakeLifecycleNode, FakeEmitEvent,
                                                    FakeRegisterEventHandler))]
-    assert not [name for name in suite_commands(['nv'], Path('/data/run1'))
+    assert not [name for name in supervised(['nv'], Path('/data/run1'))
                 if suite.bring_up_argv(name)]
 
 
@@ -380,23 +419,30 @@ def test_a_bad_record_flag_is_refused(fake_launch):
         launched_nodes(load_launch_file(LAUNCH_FILE), record='maybe')
 
 
-@pytest.mark.parametrize('old, new', [
-    pytest.param('for node in suite.stack(backend):', 'for node in suite.stack(backend)[1:]:',
+@pytest.mark.parametrize('old, new, compose', [
+    pytest.param('in suite.stack(backend) if', 'in suite.stack(backend)[1:] if', 'true',
                  id='node-missing'),
-    pytest.param('suite.stack(backend)', 'suite.stack()', id='backend-ignored'),
-    pytest.param("'name': node.name,", "'name': node.name + '_x',", id='wrong-name'),
-    pytest.param('for ref in node.params_files]', 'for ref in node.params_files[:0]]',
+    pytest.param('suite.stack(backend)', 'suite.stack()', 'true', id='backend-ignored'),
+    pytest.param("'name': node.name,", "'name': node.name + '_x',", 'true', id='wrong-name'),
+    pytest.param('for ref in node.params_files]', 'for ref in node.params_files[:0]]', 'true',
                  id='no-parameter-file'),
-    pytest.param('parameters.append({', 'parameters.count({', id='recorder-output-missing'),
-    pytest.param('parameters.append(gate)', 'parameters.count(gate)', id='start-gate-missing'),
+    pytest.param('parameters.append({', 'parameters.count({', 'true',
+                 id='recorder-output-missing'),
+    pytest.param('parameters.append(gate)', 'parameters.count(gate)', 'false',
+                 id='start-gate-missing'),
+    pytest.param('overrides=suite.recording_parameters(node, record)', 'overrides={}', 'true',
+                 id='composed-start-gate-missing'),
+    pytest.param('members = members if len(members) > 1 else []', 'members = []', 'true',
+                 id='not-composed'),
 ])
-def test_the_check_finds_a_launch_file_that_drifted(fake_launch, tmp_path, old, new):
+def test_the_check_finds_a_launch_file_that_drifted(fake_launch, tmp_path, old, new, compose):
     text = LAUNCH_FILE.read_text()
     assert text.count(old) == 1
     drifted = tmp_path / 'drifted.launch.py'
     drifted.write_text(text.replace(old, new))
     backend = 'pulse_streamer' if old == 'suite.stack(backend)' else 'sim_backend'
-    nodes = launched_nodes(load_launch_file(drifted), output='/data/run1', backend=backend)
+    nodes = launched_nodes(load_launch_file(drifted), output='/data/run1', backend=backend,
+                           compose=compose)
     with pytest.raises(AssertionError):
-        assert_same_processes(nodes, suite_commands(['nv'], Path('/data/run1'),
-                                                    backend=backend))
+        assert_same_processes(nodes, supervised(['nv'], Path('/data/run1'), backend=backend,
+                                                compose=compose == 'true'))

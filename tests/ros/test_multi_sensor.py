@@ -16,7 +16,8 @@
 Several sensors on one DDS domain: k = 4 independent stacks, no cross-talk.
 
 The supervisor (the class ``nv-suite`` runs, in this process) starts four stacks in the
-namespaces nv0 ... nv3, one recorder per sensor. Each sensor's true temperature is set per
+namespaces nv0 ... nv3, one recorder per sensor, the other three nodes of a sensor in one
+container (composed, ``nv-suite``'s default). Each sensor's true temperature is set per
 namespace: for nv0 ... nv2 by keys ``/nv<i>/nv_sim_backend`` of an extra parameter file (the
 ROS way), for nv3 by ``nv3/sim_backend`` overrides (``-p``, which win over the file's decoy).
 Each estimator must converge to ITS sensor's temperature (they are 1 K apart, each estimate
@@ -72,8 +73,9 @@ def test_four_sensors_on_one_domain(ros_domain, ros_probe, tmp_path):
     commands = suite_commands(
         list(TRUE_K), record, [_extra_params(tmp_path / 'sensors.yaml')],
         {'sim_backend': {'time_scale': 50.0}, 'sequencer': {'shots': 10000},
-         'nv3/sim_backend': {'true_temperature_k': TRUE_K['nv3']}})
-    assert len(commands) == 16
+         'nv3/sim_backend': {'true_temperature_k': TRUE_K['nv3']}}, compose=True)
+    # As nv-suite starts them: per sensor its recorder and one container of the other three.
+    assert len(commands) == 8
     inboxes = {ns: ros_probe.subscribe(TemperatureEstimate, f'/{ns}/estimate', RESULTS_QOS)
                for ns in TRUE_K}
     lines = []
@@ -123,7 +125,8 @@ def test_four_sensors_on_one_domain(ros_domain, ros_probe, tmp_path):
         assert supervisor.stop() == 0, supervisor.summary()
     for ns in TRUE_K:
         prefixes = {prefix for prefix, _ in lines if prefix.startswith(f'{ns}/')}
-        assert prefixes == {suite.command_key(ns, n.role) for n in suite.SUITE}
+        assert prefixes == {suite.command_key(ns, 'recorder'),
+                            f'{ns}/sequencer+sim_backend+estimator'}
         topics = topic_counts(suite.bag_directory(record, ns))
         assert topics[f'/{ns}/estimate'] >= 1 and topics[f'/{ns}/counts'] >= 1
         assert {t for t in topics if t != '/diagnostics'} <= {

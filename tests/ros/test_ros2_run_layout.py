@@ -32,11 +32,11 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 README = (ROOT / 'README.md').read_text(encoding='utf-8')
 NODE_PACKAGES = ('nv_sequencer', 'nv_sim_backend', 'nv_estimator', 'nv_recording',
-                 'nv_pulse_streamer', 'nv_bringup')
+                 'nv_pulse_streamer', 'nv_bringup', 'nv_bridge')
 DOCUMENTED = sorted(set(re.findall(r'^ros2 run (\w+) ([\w-]+)', README, re.MULTILINE)))
 #: Executables that are tools, not nodes of the running suite (the demo does not start them).
 TOOLS = {('nv_recording', 'nv-bag-play'), ('nv_recording', 'nv-replay'),
-         ('nv_bringup', 'nv-suite'), ('nv_bringup', 'nv-demo')}
+         ('nv_bringup', 'nv-suite'), ('nv_bringup', 'nv-demo'), ('nv_bridge', 'nv-container')}
 #: The hardware backend: it replaces the simulated one on a rig (the demo does not start it).
 HARDWARE = {('nv_pulse_streamer', 'nv-pulse-streamer')}
 #: Nodes a stack runs only when asked (the live view: --live, live:=true).
@@ -48,9 +48,12 @@ def _console_scripts(package):
     tree = ast.parse((ROOT / 'ros_ws' / 'src' / package / 'setup.py').read_text())
     scripts = []
     for node in ast.walk(tree):
-        if isinstance(node, ast.Constant) and isinstance(node.value, str) and \
-                re.fullmatch(r'[\w-]+ = [\w.]+:\w+', node.value):
-            scripts.append(node.value.split(' = ')[0])
+        # The list of 'console_scripts' (not the nodes' 'nv_bridge.components' entries).
+        if isinstance(node, ast.Dict):
+            for key, value in zip(node.keys, node.values):
+                if isinstance(key, ast.Constant) and key.value == 'console_scripts':
+                    scripts += [item.value.split(' = ')[0] for item in value.elts
+                                if re.fullmatch(r'[\w-]+ = [\w.]+:\w+', item.value)]
     return scripts
 
 

@@ -42,7 +42,11 @@ import yaml
 
 #: Fast settings: lab time at 50x wall time.
 FAST = ('--param', 'sim_backend:time_scale=50.0')
+#: A process per node (the supervision of each node's process); the default is composed.
+SEPARATE = ('--no-compose',)
 ROLES = ('recorder', 'sequencer', 'sim_backend', 'estimator')
+#: The container of the default (composed) stack.
+CONTAINER = 'nv/sequencer+sim_backend+estimator'
 
 
 def metadata_counts(bag: Path) -> dict:
@@ -65,7 +69,7 @@ def kill_and_wait(run: SuiteRun, name: str) -> None:
     """SIGKILL a node of the suite; wait until the supervisor reports it and restarts it."""
     pid = run.pid(name)
     subprocess.run(['kill', '-KILL', str(pid)], check=True)
-    run.wait_for_log(rf'^\[supervisor\] {name} died \(killed by SIGKILL, pid {pid}\)$')
+    run.wait_for_log(rf'^\[supervisor\] {re.escape(name)} died \(killed by SIGKILL, pid {pid}\)$')
     assert run.pid(name, restart=1) != pid
 
 
@@ -75,7 +79,7 @@ class TestSuiteRuns:
     def test_nodes_run_are_recorded_and_stop_cleanly_on_sigint(self, run_suite, ros_probe,
                                                                tmp_path):
         estimates = ros_probe.subscribe(TemperatureEstimate, '/nv/estimate', RESULTS_QOS)
-        run = run_suite('--record', str(tmp_path / 'rec'), *FAST)
+        run = run_suite('--record', str(tmp_path / 'rec'), *FAST, *SEPARATE)
         ros_probe.wait_for_messages(estimates, 3, timeout=TIMEOUT_S, what='estimates')
         for role in ROLES:
             run.wait_for_log(rf'^\[nv/{role}\] \[INFO\] \[\d+\.\d+\] \[nv\.nv_{role}\]: ')
@@ -100,7 +104,7 @@ class TestSuiteRuns:
 
     def test_sigterm_stops_cleanly(self, run_suite, ros_probe):
         estimates = ros_probe.subscribe(TemperatureEstimate, '/nv/estimate', RESULTS_QOS)
-        run = run_suite('--no-record', *FAST)
+        run = run_suite('--no-record', *FAST, *SEPARATE)
         ros_probe.wait_for_messages(estimates, 1, timeout=TIMEOUT_S, what='estimates')
         assert run.stop(signal.SIGTERM) == 0, run.log()
         out = run.log()
@@ -109,13 +113,77 @@ class TestSuiteRuns:
         assert 'nv/recorder' not in out
 
 
+class TestComposedStack:
+    """By default the sequencer, backend and estimator are one container process."""
+
+    def test_the_container_runs_the_three_nodes_and_stops_cleanly(self, run_suite, ros_probe,
+                                                                  tmp_path):
+        estimates = ros_probe.subscribe(TemperatureEstimate, '/nv/estimate', RESULTS_QOS)
+        run = run_suite('--record', str(tmp_path / 'rec'), *FAST)
+        ros_probe.wait_for_messages(estimates, 3, timeout=TIMEOUT_S, what='estimates')
+        container = run.pid(CONTAINER)
+        assert run.pid('nv/recorder') != container
+        # Each node's log comes under the container's name, with the node's own logger.
+        for role in ('sequencer', 'sim_backend', 'estimator'):
+            run.wait_for_log(rf'^\[{re.escape(CONTAINER)}\] \[INFO\] \[\d+\.\d+\] '
+                             rf'\[nv\.nv_{role}\]: ')
+        # Three nodes in the graph, one DDS participant (one process, one context).
+        ros_probe.spin_until(lambda: {'nv_sequencer', 'nv_sim_backend', 'nv_estimator'} <= {
+            name for name, ns in ros_probe.node.get_node_names_and_namespaces()
+            if ns == '/nv'}, what='the three nodes in the graph')
+        topics = {'/nv/program', '/nv/estimate', '/nv/counts'}
+        ros_probe.spin_until(lambda: topics <= streamed_topics(tmp_path / 'rec' / 'nv'),
+                             what=f'{sorted(topics)} in the bag')
+        assert run.stop(signal.SIGINT) == 0, run.log()
+        out = run.log()
+        assert f'[supervisor] {CONTAINER} exited with code 0' in out
+        assert '[supervisor] nv/recorder exited with code 0' in out
+        # Every node of the container flushed before it said it releases (then the recorder).
+        for role in ('sequencer', 'sim_backend', 'estimator'):
+            assert re.search(rf'^\[{re.escape(CONTAINER)}\] .*\[nv\.nv_{role}\]: releasing '
+                             r'ROS resources', out, re.MULTILINE), role
+        bag = tmp_path / 'rec' / 'nv'
+        assert topic_counts(bag) == metadata_counts(bag)
+
+    def test_a_killed_container_is_reported_and_respawned(self, run_suite, ros_probe):
+        estimates = ros_probe.subscribe(TemperatureEstimate, '/nv/estimate', RESULTS_QOS)
+        run = run_suite('--respawn', '--respawn-delay', '0.2', '--no-record', *FAST)
+        ros_probe.wait_for_messages(estimates, 1, timeout=TIMEOUT_S, what='estimates')
+        kill_and_wait(run, CONTAINER)
+        seen = len(estimates)
+        ros_probe.wait_for_messages(estimates, seen + 3, timeout=TIMEOUT_S,
+                                    what="the new container's estimates")
+        assert run.stop() == 1, run.log()                    # a death is a fault
+        assert f'[supervisor] FAILED: {CONTAINER} died (killed by SIGKILL)' in run.log()
+
+    def test_the_container_command_holds_each_nodes_own_arguments(self, tmp_path):
+        commands = suite_commands(['nv'], tmp_path)
+        composed = suite_commands(['nv'], tmp_path, compose=True)
+        assert list(composed) == ['nv/recorder', CONTAINER]
+        assert composed['nv/recorder'] == commands['nv/recorder']
+        argv = composed[CONTAINER]
+        assert Path(argv[0]).name == 'nv-container'
+        # Each node gets exactly the arguments of its own process, after --node <executable>.
+        expected = argv[:1]
+        for role in ('sequencer', 'sim_backend', 'estimator'):
+            own = commands[f'nv/{role}']
+            expected += ['--node', Path(own[0]).name] + own[1:]
+        assert argv == expected
+        # The pulse streamer driver stays a process of its own (it owns a device).
+        hardware = suite_commands(['nv'], tmp_path, backend='pulse_streamer', compose=True)
+        assert list(hardware) == ['nv/recorder', 'nv/sequencer+estimator', 'nv/pulse_streamer']
+        assert suite.bring_up_argv('nv/sequencer+estimator') is None
+        assert suite.stop_stage(CONTAINER) == 0 and suite.stop_stage('nv/recorder') == 1
+
+
 class TestNodeDeaths:
     """A node that dies is reported; --respawn restarts it, otherwise the suite stops."""
 
     def test_killed_nodes_are_reported_and_respawned(self, run_suite, ros_probe, tmp_path):
         estimates = ros_probe.subscribe(TemperatureEstimate, '/nv/estimate', RESULTS_QOS)
         record = tmp_path / 'rec'
-        run = run_suite('--respawn', '--respawn-delay', '0.2', '--record', str(record), *FAST)
+        run = run_suite('--respawn', '--respawn-delay', '0.2', '--record', str(record), *FAST,
+                        *SEPARATE)
         ros_probe.wait_for_messages(estimates, 1, timeout=TIMEOUT_S, what='estimates')
         kill_and_wait(run, 'nv/estimator')
         seen = len(estimates)                # the old estimator is dead: new ones are new
@@ -143,7 +211,7 @@ class TestNodeDeaths:
 
     def test_without_respawn_a_death_stops_the_suite(self, run_suite, ros_probe):
         estimates = ros_probe.subscribe(TemperatureEstimate, '/nv/estimate', RESULTS_QOS)
-        run = run_suite('--no-record', *FAST)
+        run = run_suite('--no-record', *FAST, *SEPARATE)
         ros_probe.wait_for_messages(estimates, 1, timeout=TIMEOUT_S, what='estimates')
         pid = run.pid('nv/sim_backend')
         subprocess.run(['kill', '-KILL', str(pid)], check=True)
@@ -156,7 +224,7 @@ class TestNodeDeaths:
         assert 'recorder' not in out
 
     def test_nodes_do_not_outlive_a_killed_supervisor(self, run_suite):
-        run = run_suite('--no-record', *FAST)
+        run = run_suite('--no-record', *FAST, *SEPARATE)
         pids = [run.pid(f'nv/{role}') for role in ('sequencer', 'sim_backend', 'estimator')]
         run.wait_for_log(r'^\[nv/estimator\] .*: estimator started: ')
         run.popen.kill()

@@ -28,6 +28,11 @@ setup(
         ('share/' + package_name, ['package.xml']),
     ],
     install_requires=['setuptools'],
+    entry_points={
+        'console_scripts': [
+            'nv-container = nv_bridge.container:main',
+        ],
+    },
     zip_safe=True,
     maintainer='NV thermometry suite maintainers',
     maintainer_email='maintainers@nv-suite.invalid',

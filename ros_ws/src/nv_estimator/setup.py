@@ -37,5 +37,9 @@ setup(
         'console_scripts': [
             'nv-estimator = nv_estimator.estimator_node:main',
         ],
+        # The node as a component of nv-container (nv_bridge.container).
+        'nv_bridge.components': [
+            'nv-estimator = nv_estimator.estimator_node:COMPONENT',
+        ],
     },
 )

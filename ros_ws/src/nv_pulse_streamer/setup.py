@@ -38,5 +38,9 @@ setup(
         'console_scripts': [
             'nv-pulse-streamer = nv_pulse_streamer.pulse_streamer_node:main',
         ],
+        # The node as a component of nv-container (nv_bridge.container).
+        'nv_bridge.components': [
+            'nv-pulse-streamer = nv_pulse_streamer.pulse_streamer_node:COMPONENT',
+        ],
     },
 )

@@ -42,5 +42,10 @@ setup(
             'nv-replay = nv_recording.replay:main',
             'nv-live = nv_recording.live:main',
         ],
+        # The node as a component of nv-container (nv_bridge.container).
+        'nv_bridge.components': [
+            'nv-recorder = nv_recording.recorder:COMPONENT',
+            'nv-live = nv_recording.live:COMPONENT',
+        ],
     },
 )

@@ -37,5 +37,9 @@ setup(
         'console_scripts': [
             'nv-sequencer = nv_sequencer.sequencer_node:main',
         ],
+        # The node as a component of nv-container (nv_bridge.container).
+        'nv_bridge.components': [
+            'nv-sequencer = nv_sequencer.sequencer_node:COMPONENT',
+        ],
     },
 )

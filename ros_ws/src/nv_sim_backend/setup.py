@@ -37,5 +37,9 @@ setup(
         'console_scripts': [
             'nv-sim-backend = nv_sim_backend.sim_backend_node:main',
         ],
+        # The node as a component of nv-container (nv_bridge.container).
+        'nv_bridge.components': [
+            'nv-sim-backend = nv_sim_backend.sim_backend_node:COMPONENT',
+        ],
     },
 )

@@ -48,7 +48,7 @@ import signal
 import sys
 import threading
 import time
-from typing import Any, Callable, Dict, List, Mapping, NamedTuple, Optional, Tuple
+from typing import Any, Callable, Dict, List, Mapping, NamedTuple, Optional, Sequence, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nv_bridge.discovery import ANNOUNCEMENT_PERIOD_S, use_fast_discovery
@@ -309,6 +309,46 @@ def make_executor(choice: Optional[str] = None, context: Optional[Any] = None) -
     return SingleThreadedExecutor(context=context)
 
 
+class Component(NamedTuple):
+    """
+    One of the suite's nodes as a loadable unit: what ``main`` runs, and what a container runs.
+
+    ``factory(**node_options)`` constructs the node (``cli_args=[...]`` gives it its own
+    ``--ros-args``: name, namespace, parameter files, ``-p``); ``program``, ``description`` and
+    ``parameters`` are its ``--help``; ``fast_discovery`` and ``fatal_errors`` as in
+    :func:`run_node`; ``on_stop(node, executor)`` runs once the loop has stopped, before the
+    publishers are flushed (the recorder takes what its subscriptions still hold). A node
+    package lists its component in the entry point group ``nv_bridge.components`` under its
+    executable's name (:mod:`nv_bridge.container` loads it from there).
+    """
+
+    factory: Callable[..., Node]
+    program: str
+    description: str
+    parameters: ParameterTable
+    fast_discovery: bool = False
+    fatal_errors: Tuple[type, ...] = ()
+    on_stop: Optional[Callable[[Node, Any], None]] = None
+
+
+def run_component(component: Component, args: Optional[List[str]] = None) -> int:
+    """Run ``component`` as its own process (its executable's ``main``); return the exit code."""
+    def spin_then_stop(node: Node, executor: Any, stop: threading.Event) -> None:
+        _spin_until(executor, stop)
+        component.on_stop(node, executor)
+
+    return run_node(component.factory, program=component.program,
+                    description=component.description, parameters=component.parameters,
+                    args=args, body=None if component.on_stop is None else spin_then_stop,
+                    fatal_errors=component.fatal_errors,
+                    fast_discovery=component.fast_discovery)
+
+
+def _spin_until(executor: Any, stop: threading.Event) -> None:
+    while rclpy.ok() and not stop.is_set():
+        executor.spin_once(timeout_sec=SPIN_PERIOD_S)
+
+
 def run_node(node_factory: Callable[[], Node], *, program: str, description: str,
              parameters: ParameterTable, args: Optional[List[str]] = None,
              body: Optional[Callable[[Node, SingleThreadedExecutor, threading.Event], None]]
@@ -335,6 +375,25 @@ def run_node(node_factory: Callable[[], Node], *, program: str, description: str
     """
     argv = sys.argv if args is None else args
     parse_help(program, description, parameters, remove_ros_args(argv)[1:])
+    return run_nodes([(node_factory, {})], program=program, init_args=argv, body=body,
+                     fatal_errors=fatal_errors, fast_discovery=fast_discovery)
+
+
+def run_nodes(entries: Sequence[Tuple[Callable[..., Node], Dict[str, Any]]], *, program: str,
+              init_args: List[str],
+              body: Optional[Callable[[Node, Any, threading.Event], None]] = None,
+              on_stop: Sequence[Optional[Callable[[Node, Any], None]]] = (),
+              fatal_errors: Tuple[type, ...] = (), fast_discovery: bool = False) -> int:
+    """
+    Run the nodes ``factory(**options)`` of ``entries`` in one executor; return the exit code.
+
+    What :func:`run_node` does for one node, for several in one process (one rclpy context,
+    so one DDS participant, and one executor: :mod:`nv_bridge.container`): ``init_args`` go to
+    ``rclpy.init`` (global ROS arguments); the nodes are constructed in order (one that fails
+    destroys those before it), spun until SIGINT or SIGTERM (``body`` as in :func:`run_node`,
+    for a single node), then ``on_stop[i](node_i, executor)`` of each, then each node's
+    publishers are flushed and the node destroyed, in order.
+    """
     try:
         choice = executor_choice()
     except ValueError as error:
@@ -344,26 +403,30 @@ def run_node(node_factory: Callable[[], Node], *, program: str, description: str
         limit_blas_threads()
     faulthandler.register(signal.SIGUSR1, all_threads=True)
     profile = use_fast_discovery() if fast_discovery else None
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=init_args, signal_handler_options=SignalHandlerOptions.NO)
     _STOP.clear()
     signal.signal(signal.SIGINT, _request_stop)
     signal.signal(signal.SIGTERM, _request_stop)
-    node = None
+    nodes: List[Node] = []
     exit_code = 0
     try:
-        node = node_factory()
+        for factory, options in entries:
+            nodes.append(factory(**options))
         if fast_discovery:
-            node.get_logger().info(
+            nodes[0].get_logger().info(
                 f'discovery: announcing this participant every {ANNOUNCEMENT_PERIOD_S:g} s '
                 f'({profile})' if profile else
                 "discovery: the environment's Fast DDS profile or RMW, not the suite's")
         executor = make_executor(choice)
-        executor.add_node(node)
+        for node in nodes:
+            executor.add_node(node)
         if body is not None:
-            body(node, executor, _STOP)
+            body(nodes[0], executor, _STOP)
         else:
-            while rclpy.ok() and not _STOP.is_set():
-                executor.spin_once(timeout_sec=SPIN_PERIOD_S)
+            _spin_until(executor, _STOP)
+        for node, hook in zip(nodes, on_stop):
+            if hook is not None:
+                hook(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except InvalidParameterError as error:
@@ -375,15 +438,17 @@ def run_node(node_factory: Callable[[], Node], *, program: str, description: str
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        if node is not None:
+        for node in nodes:
             node.get_logger().info('shutting down')
-            delivered = flush_publishers(node)
-            # What it published is with its subscribers (or was given the time): the rest only
-            # releases resources (a supervisor that must kill the node now loses nothing).
+        delivered = [flush_publishers(node) for node in nodes]
+        # What they published is with their subscribers (or was given the time): the rest
+        # only releases resources (a supervisor that must kill the process now loses nothing).
+        for node, done in zip(nodes, delivered):
             node.get_logger().info(
-                f'{RELEASING} (' + ('every message acknowledged' if delivered else
+                f'{RELEASING} (' + ('every message acknowledged' if done else
                                     f'not every message acknowledged within {FLUSH_TIMEOUT_S} s')
                 + ')')
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
     return exit_code

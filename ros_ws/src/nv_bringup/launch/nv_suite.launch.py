@@ -32,7 +32,10 @@ adds the live view (``nv-live``: the topics over the Foxglove WebSocket protocol
 app, on ``live_address``:``live_port``, default the parameter file's 127.0.0.1:8765), as
 ``nv-suite --live [--live-address A] [--live-port P]`` does. ``roles:=sequencer,sim_backend``
 starts only those roles (the placement of a stack over several hosts of one DDS domain), as
-``nv-suite --roles`` does. Every node runs
+``nv-suite --roles`` does. The sequencer, the simulated backend and the estimator run as one
+process (``nv_bridge``'s ``nv-container``, an ``ExecuteProcess`` with the supervisor's command
+line: ``nv_bringup.suite.COMPOSED_ROLES``, ``container_argv``); ``compose:=false`` starts a
+process per node, as ``nv-suite --no-compose`` does. Every node runs
 with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless the environment sets that variable or
 ``discovery_range:=SUBNET`` (or ``OFF``, ``SYSTEM_DEFAULT``) asks otherwise
 (``nv_bringup.suite.discovery_range``), as ``nv-suite --discovery-range`` does.
@@ -42,7 +45,8 @@ import os
 from typing import List
 
 from launch import LaunchContext, LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.actions import DeclareLaunchArgument, EmitEvent, ExecuteProcess, OpaqueFunction, \
+    RegisterEventHandler
 from launch.events import matches_action
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import LifecycleNode, Node
@@ -62,8 +66,8 @@ def _flag(text: str, name: str) -> bool:
     raise ValueError(f'launch argument {name}: expected true or false, got {text!r}')
 
 
-def _nodes(context: LaunchContext) -> List[Node]:
-    """Return the Node actions of the stack, for the evaluated launch arguments."""
+def _nodes(context: LaunchContext) -> list:
+    """Return the actions (nodes, the container) of the stack, for the launch arguments."""
     namespace = suite.namespace_path(LaunchConfiguration('namespace').perform(context))
     record = _flag(LaunchConfiguration('record').perform(context), 'record')
     output = LaunchConfiguration('output').perform(context) or str(suite.default_record_dir())
@@ -71,23 +75,35 @@ def _nodes(context: LaunchContext) -> List[Node]:
     discovery = suite.discovery_range(os.environ,
                                       LaunchConfiguration('discovery_range').perform(context))
     placed = _roles(LaunchConfiguration('roles').perform(context), backend)
+    compose = _flag(LaunchConfiguration('compose').perform(context), 'compose')
+    env = {suite.DISCOVERY_RANGE_VARIABLE: discovery}
+    started = [node for node in suite.stack(backend) if (not placed or node.role in placed)
+               and (record or node is not suite.RECORDER)]
+    members = ([node for node in started if node.role in suite.COMPOSED_ROLES] if compose
+               else [])
+    members = members if len(members) > 1 else []
     nodes = []
-    for node in suite.stack(backend):
-        if placed and node.role not in placed:
+    if members:
+        # One container: each node with exactly its own process's arguments (nv-suite's).
+        argv = suite.container_argv([(node, suite.node_argv(
+            node, namespace, overrides=suite.recording_parameters(node, record)))
+            for node in members])
+        name = suite.GROUP_SEPARATOR.join(node.role for node in members)
+        nodes.append(ExecuteProcess(cmd=argv, name=f'{namespace[1:]}/{name}',
+                                    output='screen', additional_env=env))
+    for node in started:
+        if node in members:
             continue
         parameters = [str(suite.params_file_path(ref)) for ref in node.params_files]
         gate = suite.recording_parameters(node, record)
         if gate:
             parameters.append(gate)
         if node is suite.RECORDER:
-            if not record:
-                continue
             parameters.append({suite.OUTPUT_PARAMETER: str(suite.bag_directory(output,
                                                                                namespace))})
         options = {'package': node.package, 'executable': node.executable,
                    'name': node.name, 'namespace': namespace, 'parameters': parameters,
-                   'output': 'screen',
-                   'additional_env': {suite.DISCOVERY_RANGE_VARIABLE: discovery}}
+                   'output': 'screen', 'additional_env': env}
         if node.managed:
             nodes += _managed(LifecycleNode(**options))
         else:
@@ -163,6 +179,10 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('live_port', default_value='',
                               description='TCP port of the live view (default: that of the '
                               'parameter file, 8765).'),
+        DeclareLaunchArgument('compose', default_value='true',
+                              description='Run the sequencer, the simulated backend and the '
+                              'estimator as one process (nv-container; true or false: a '
+                              'process per node).'),
         DeclareLaunchArgument('roles', default_value='',
                               description='Start only these roles of the stack, comma-separated '
                               '(e.g. sequencer,sim_backend on a set-up PC; default: all): the '

@@ -67,8 +67,8 @@ from ament_index_python.packages import get_package_prefix
 import numpy as np
 from nv_bringup import suite
 from nv_bringup.status import StatusNode, StatusPrinter
-from nv_bringup.supervisor import add_live_options, default_echo, live_option_error, \
-    suite_commands, Supervisor
+from nv_bringup.supervisor import add_compose_option, add_live_options, default_echo, \
+    live_option_error, suite_commands, Supervisor
 from nv_core import comparison
 from nv_core.inference import recommended_drift_k2_per_s
 from nv_core.library import build_program, choose_protocol
@@ -374,10 +374,12 @@ def run_demo(args: argparse.Namespace) -> int:
                              if args.backend in BACKEND_PARAMS else [])
     commands = suite_commands([ns], out, files, settings['overrides'], backend=args.backend,
                               live=args.live, live_port=args.live_port,
-                              live_address=args.live_address)
+                              live_address=args.live_address, compose=args.compose)
     bag = suite.bag_directory(out, ns)
     report_dir = out / 'report'
-    print(f'[demo] {len(commands)} nodes in /{suite.namespace_key(ns)} (backend '
+    nodes = sum(len(suite.group_roles(name)) for name in commands)
+    print(f'[demo] {nodes} nodes in {len(commands)} processes in /{suite.namespace_key(ns)} '
+          f'(backend '
           f'{args.backend}); lab time '
           f'{settings["lab_duration_s"]:.0f} s at time_scale {settings["time_scale"]:g}; '
           f'truth through {settings["points"]}; recording to {bag}', flush=True)
@@ -449,7 +451,7 @@ def _wait(predicate, timeout_s: float, supervisor: Supervisor) -> bool:
 
 
 def compare_setting(item: comparison.Setting, own: Dict[str, Any], params_file: Path,
-                    namespace: str, echo, pairs: int) -> Dict[str, Any]:
+                    namespace: str, echo, pairs: int, compose: bool = True) -> Dict[str, Any]:
     """Run the comparison of one setting through the suite; return measured and predicted."""
     shots = int(own['shots'])
     n_batches = int(own['segment_batches'])
@@ -464,7 +466,7 @@ def compare_setting(item: comparison.Setting, own: Dict[str, Any], params_file: 
     sequencer = dict(timing, **targets['ramsey'])
     commands = suite_commands([namespace], None, [params_file],
                               {'sim_backend': {'time_scale': time_scale},
-                               'sequencer': sequencer})
+                               'sequencer': sequencer}, compose=compose)
     ros = _Ros(namespace)
     node = ros.node
     segments: Dict[str, List[Dict[str, float]]] = {'ramsey': [], 'qsp': []}
@@ -548,7 +550,8 @@ def run_compare(args: argparse.Namespace) -> int:
     for name in names:
         item = comparison.setting(name)
         start = time.monotonic()
-        row = compare_setting(item, own, params_file, args.namespace, echo, pairs)
+        row = compare_setting(item, own, params_file, args.namespace, echo, pairs,
+                              compose=args.compose)
         row['wall_s'] = time.monotonic() - start
         results.append(row)
         print(f'[compare] {name}: measured gain {row["measured_gain"]:.4f} +- '
@@ -584,6 +587,7 @@ def _parser() -> argparse.ArgumentParser:
                         '(the Pulse Streamer driver on its simulated device: config/'
                         'demo_pulse_streamer.yaml after the scenario file)')
     add_live_options(parser)
+    add_compose_option(parser)
     parser.add_argument('--lab-scale', type=float, default=1.0,
                         help="scenario: multiply the trajectory's times and the lab duration")
     parser.add_argument('--time-scale', type=float, default=None,

@@ -167,6 +167,41 @@ def live_parameters(index: int, count: int, port: Optional[int] = None,
     return values
 
 
+#: The roles of a stack that composition (the default of ``nv-suite`` and of the launch file;
+#: ``--no-compose``, ``compose:=false``: a process per node) runs in one process: the
+#: sequencer, the simulated backend and the estimator, as nodes of one ``nv-container``
+#: (``nv_bridge.container``). The recorder and the live view stay processes of their own (a
+#: crash of the loop's nodes does not end the recording), and so does the Pulse Streamer
+#: driver (it owns a device, which a crash of another node must not leave running; the launch
+#: file drives its lifecycle by events on its own ``LifecycleNode`` action).
+COMPOSED_ROLES = (SEQUENCER.role, SIM_BACKEND.role, ESTIMATOR.role)
+#: Where ``ros2 run`` finds the container.
+CONTAINER_PACKAGE, CONTAINER_EXECUTABLE = 'nv_bridge', 'nv-container'
+#: Joins the roles of a container in its process's name (``'nv0/sequencer+sim_backend+...'``).
+GROUP_SEPARATOR = '+'
+
+
+def container_argv(members: Sequence[Tuple[NodeSpec, Sequence[str]]]) -> List[str]:
+    """
+    Return the command line of one container running ``members`` (node, its own argv).
+
+    ``[<nv-container>, '--node', <executable>, <the node's argv after its executable>, ...]``:
+    each node gets exactly the arguments (:func:`node_argv`) it has as a process of its own.
+    """
+    from ament_index_python.packages import get_package_prefix
+
+    prefix = Path(get_package_prefix(CONTAINER_PACKAGE))
+    argv = [str(prefix / 'lib' / CONTAINER_PACKAGE / CONTAINER_EXECUTABLE)]
+    for node, node_args in members:
+        argv += ['--node', node.executable] + list(node_args[1:])
+    return argv
+
+
+def group_roles(name: str) -> List[str]:
+    """Return the roles of the process ``name`` (``'nv0/a+b'`` -> ``['a', 'b']``)."""
+    return name.rsplit('/', 1)[-1].split(GROUP_SEPARATOR)
+
+
 #: A backend's start gate (``nv_bridge.start_gate``): the node it waits for.
 START_GATE_PARAMETER = 'start_gate_node'
 
@@ -199,13 +234,12 @@ def stop_stage(name: str) -> int:
 
     The recorders last (:data:`STOP_ORDER`): they record everything the others published
     until they stopped, their last messages included. A name of no role of the suite stops
-    with the first stage.
+    with the first stage; a container (``'nv0/sequencer+sim_backend+estimator'``) with the
+    first stage of its roles.
     """
-    role = name.rsplit('/', 1)[-1]
-    for stage, roles in enumerate(STOP_ORDER):
-        if role in roles:
-            return stage
-    return 0
+    stages = [stage for role in group_roles(name)
+              for stage, roles in enumerate(STOP_ORDER) if role in roles]
+    return min(stages, default=0)
 
 
 def spec(role: str) -> NodeSpec:
@@ -329,14 +363,16 @@ def bring_up_argv(name: str) -> Optional[List[str]]:
     """
     Return the command that configures and activates the node of process ``name``.
 
-    ``name`` is a :func:`command_key` (``'nv/pulse_streamer'``); None unless its role is a
-    managed node's. The command is ``python -m nv_bridge.lifecycle up /<ns>/<node name>``
-    (what the launch file's lifecycle events do): the supervisor runs it after each start of
-    the node (its exit code 0 once the node is active).
+    ``name`` is a :func:`command_key` (``'nv/pulse_streamer'``) or a container's name; None
+    unless its role (one of its roles) is a managed node's. The command is ``python -m
+    nv_bridge.lifecycle up /<ns>/<node name>`` (what the launch file's lifecycle events do):
+    the supervisor runs it after each start of the node (its exit code 0 once the node is
+    active).
     """
-    namespace, _, role = name.rpartition('/')
-    node = next((n for n in SUITE + (PULSE_STREAMER, LIVE) if n.role == role), None)
-    if node is None or not node.managed:
+    namespace, _, _ = name.rpartition('/')
+    node = next((n for role in group_roles(name) for n in SUITE + (PULSE_STREAMER, LIVE)
+                 if n.role == role and n.managed), None)
+    if node is None:
         return None
     return [sys.executable, '-m', 'nv_bridge.lifecycle', 'up',
             f'{namespace_path(namespace)}/{node.name}', '--timeout', f'{BRING_UP_TIMEOUT_S:g}']

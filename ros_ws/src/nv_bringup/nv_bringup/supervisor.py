@@ -559,7 +559,8 @@ def suite_commands(namespaces: Sequence[str], record: Optional[Path],
                    overrides: Mapping[str, Mapping[str, Any]] = None, *,
                    backend: str = suite.SIM_BACKEND.role, live: bool = False,
                    live_port: Optional[int] = None, live_address: str = '',
-                   roles: Optional[Sequence[str]] = None) -> Dict[str, List[str]]:
+                   roles: Optional[Sequence[str]] = None,
+                   compose: bool = False) -> Dict[str, List[str]]:
     """
     Return the command lines of the sensor stacks in ``namespaces``, by name.
 
@@ -576,6 +577,9 @@ def suite_commands(namespaces: Sequence[str], record: Optional[Path],
     stacks the i-th on port + i). ``roles``: start only these roles of each stack (the
     placement of a stack over hosts: each host starts its roles, the stacks meet on one DDS
     domain; ``record`` still gates the backends when the recorder runs on another host).
+    ``compose``: the roles of :data:`nv_bringup.suite.COMPOSED_ROLES` of each stack (of those
+    started) run as one container process, named ``<ns>/<role>+<role>+...``
+    (:func:`nv_bringup.suite.container_argv`), where the first of them was.
     """
     overrides = dict(overrides or {})
     paths = [suite.namespace_path(ns) for ns in namespaces]
@@ -613,7 +617,33 @@ def suite_commands(namespaces: Sequence[str], record: Optional[Path],
                     if name.rsplit('/', 1)[1] in placed}
         if not commands:
             raise suite.SuiteError(f'--roles {sorted(placed)}: no node to start here')
-    return commands
+    return compose_stacks(commands) if compose else commands
+
+
+def compose_stacks(commands: Mapping[str, List[str]]) -> Dict[str, List[str]]:
+    """
+    Return ``commands`` with the composed roles of each namespace as one container.
+
+    The roles of :data:`nv_bringup.suite.COMPOSED_ROLES` of a namespace (two or more of them:
+    a single one stays a process of its own), in their order in ``commands``, become one entry
+    ``<ns>/<role>+<role>...`` at the place of the first.
+    """
+    members: Dict[str, List[str]] = {}
+    for name in commands:
+        namespace, _, role = name.rpartition('/')
+        if role in suite.COMPOSED_ROLES:
+            members.setdefault(namespace, []).append(name)
+    out: Dict[str, List[str]] = {}
+    for name, argv in commands.items():
+        namespace, _, role = name.rpartition('/')
+        group = members.get(namespace, [])
+        if len(group) < 2 or name not in group:
+            out[name] = argv
+        elif name == group[0]:
+            roles = [member.rpartition('/')[2] for member in group]
+            out[f'{namespace}/{suite.GROUP_SEPARATOR.join(roles)}'] = suite.container_argv(
+                [(suite.spec(r), commands[m]) for r, m in zip(roles, group)])
+    return out
 
 
 def parse_param(text: str) -> Tuple[str, str, str]:
@@ -628,6 +658,15 @@ def parse_param(text: str) -> Tuple[str, str, str]:
     else:
         key = suite.spec(key).role
     return key, name, value
+
+
+def add_compose_option(parser: argparse.ArgumentParser) -> None:
+    """Add ``--compose`` / ``--no-compose`` (default composed) to ``parser``."""
+    parser.add_argument('--compose', action=argparse.BooleanOptionalAction, default=True,
+                        help='run the sequencer, simulated backend and estimator of each stack '
+                        'as one process (nv-container: one DDS participant, ~25 %% less CPU '
+                        'per batch; a crash of one of them restarts all three); --no-compose: '
+                        'a process per node (default: composed)')
 
 
 def add_live_options(parser: argparse.ArgumentParser) -> None:
@@ -706,6 +745,7 @@ def _parser() -> argparse.ArgumentParser:
                         help='start only these roles of each stack, e.g. sequencer,sim_backend '
                         'on a set-up PC and estimator,recorder on the analysis PC (several '
                         'hosts on one ROS_DOMAIN_ID: docs/several_hosts.md; default: all)')
+    add_compose_option(parser)
     parser.add_argument('--grace', type=float, default=10.0, metavar='S',
                         help='seconds between SIGINT and SIGKILL at the stop (default 10)')
     return parser
@@ -737,7 +777,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                                   overrides, backend=args.backend, live=args.live,
                                   live_port=args.live_port, live_address=args.live_address,
                                   roles=None if args.roles is None else
-                                  [r.strip() for r in args.roles.split(',') if r.strip()])
+                                  [r.strip() for r in args.roles.split(',') if r.strip()],
+                                  compose=args.compose)
     except (suite.SuiteError, LookupError) as error:
         # LookupError: ament_index_python's PackageNotFoundError (the workspace not sourced).
         print(f'nv-suite: error: {error}', file=sys.stderr)

@@ -100,8 +100,8 @@ from typing import Any, Dict, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nv_bridge.from_msg import photon_counts_from_msg
-from nv_bridge.node_runtime import declare_parameters, drain, health, parameter_values, \
-    ParameterSpec, run_node
+from nv_bridge.node_runtime import Component, declare_parameters, drain, health, \
+    parameter_values, ParameterSpec, run_component
 from nv_bridge.qos import (COUNTS_QOS, DEFAULT_QOS, RESULTS_PUBLISHER_QOS,
                            TEMPERATURE_PUBLISHER_QOS)
 # The stream rules and settings, shared with the ROS-free replay.
@@ -353,10 +353,13 @@ class EstimatorNode(Node):
         self._diagnostics_pub.publish(array)
 
 
+#: The node as a component (``nv-container``, entry point group ``nv_bridge.components``).
+COMPONENT = Component(EstimatorNode, PROGRAM, DESCRIPTION, PARAMETERS)
+
+
 def main(args: Optional[List[str]] = None) -> int:
     """Entry point of ``ros2 run nv_estimator nv-estimator``."""
-    return run_node(EstimatorNode, program=PROGRAM, description=DESCRIPTION,
-                    parameters=PARAMETERS, args=args)
+    return run_component(COMPONENT, args)
 
 
 if __name__ == '__main__':

@@ -105,8 +105,8 @@ from nv_bridge.backend_node import (BACKEND_STATE_FIELD, counts_msg, ProgramDesk
                                     ProgramReceiver, true_temperature_msg)
 from nv_bridge.backend_parameters import (build_limits, build_sources, check_shots_per_batch,
                                           LIMIT_PARAMETERS, SHOTS_PER_BATCH, SOURCE_PARAMETERS)
-from nv_bridge.node_runtime import (declare_parameters, health, parameter_values,
-                                    ParameterSpec, run_node)
+from nv_bridge.node_runtime import (Component, declare_parameters, health, parameter_values,
+                                    ParameterSpec, run_component)
 from nv_bridge.qos import (COUNTS_PUBLISHER_QOS, DEFAULT_QOS,
                            STATUS_PUBLISHER_QOS)
 from nv_bridge.start_gate import gate_parameters, StartGate
@@ -589,6 +589,11 @@ class PulseStreamerNode(LifecycleNode):
         super().destroy_node()
 
 
+#: The node as a component (``nv-container``, entry point group ``nv_bridge.components``).
+COMPONENT = Component(PulseStreamerNode, PROGRAM, DESCRIPTION, PARAMETERS, fast_discovery=True,
+                      fatal_errors=(DeviceError,))
+
+
 def main(args: Optional[List[str]] = None) -> int:
     """
     Entry point of ``ros2 run nv_pulse_streamer nv-pulse-streamer``.
@@ -600,9 +605,7 @@ def main(args: Optional[List[str]] = None) -> int:
     if len(argv) > 1 and argv[1] == 'diagram':
         from nv_pulse_streamer.diagram import main as diagram
         return diagram(argv[2:])
-    return run_node(PulseStreamerNode, program=PROGRAM, description=DESCRIPTION,
-                    parameters=PARAMETERS, args=args, fatal_errors=(DeviceError,),
-                    fast_discovery=True)
+    return run_component(COMPONENT, args)
 
 
 if __name__ == '__main__':

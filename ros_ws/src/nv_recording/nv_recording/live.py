@@ -42,8 +42,8 @@ import time
 from typing import Any, Dict, List, Optional, Set
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from nv_bridge.node_runtime import (declare_parameters, health, InvalidParameterError,
-                                    ParameterSpec, run_node)
+from nv_bridge.node_runtime import (Component, declare_parameters, health,
+                                    InvalidParameterError, ParameterSpec, run_component)
 from nv_bridge.publisher_gid import GidSubscription
 from nv_bridge.qos import DEFAULT_QOS
 from nv_core.errors import FieldError
@@ -191,10 +191,13 @@ class LiveNode(Node):
         super().destroy_node()
 
 
+#: The node as a component (``nv-container``, entry point group ``nv_bridge.components``).
+COMPONENT = Component(LiveNode, PROGRAM, DESCRIPTION, PARAMETERS)
+
+
 def main(args: Optional[List[str]] = None) -> int:
     """Entry point of ``ros2 run nv_recording nv-live``."""
-    return run_node(LiveNode, program=PROGRAM, description=DESCRIPTION,
-                    parameters=PARAMETERS, args=args)
+    return run_component(COMPONENT, args)
 
 
 if __name__ == '__main__':

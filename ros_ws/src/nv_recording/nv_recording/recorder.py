@@ -70,14 +70,14 @@ cut: no fsync).
 import datetime
 from pathlib import Path
 import sys
-import threading
 import time
 from typing import Any, Dict, List, Optional, Set
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from mcap.writer import CompressionType
-from nv_bridge.node_runtime import (declare_parameters, health, InvalidParameterError,
-                                    parameter_values, ParameterSpec, run_node, SPIN_PERIOD_S)
+from nv_bridge.node_runtime import (Component, declare_parameters, health,
+                                    InvalidParameterError, parameter_values, ParameterSpec,
+                                    run_component)
 from nv_bridge.publisher_gid import GidSubscription
 from nv_bridge.qos import DEFAULT_QOS
 from nv_core.errors import FieldError
@@ -89,7 +89,6 @@ from nv_recording.topics import DESCRIBE_ERRORS, describe_topic, info_time, subs
     TopicWatch
 from nv_recording.topics import EXTRA_TOPICS, message_class, SUBSCRIPTION_DEPTH  # noqa: F401
 from rcl_interfaces.srv import GetParameters, ListParameters
-import rclpy
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import QoSProfile
@@ -421,17 +420,15 @@ class RecorderNode(Node):
         super().destroy_node()
 
 
-def _spin(node: RecorderNode, executor: Any, stop: threading.Event) -> None:
-    # run_node's loop, then the drain of what the subscriptions still hold.
-    while rclpy.ok() and not stop.is_set():
-        executor.spin_once(timeout_sec=SPIN_PERIOD_S)
-    node.drain(executor)
+#: The node as a component (``nv-container``, entry point group ``nv_bridge.components``):
+#: once stopped it takes what its subscriptions still hold.
+COMPONENT = Component(RecorderNode, PROGRAM, DESCRIPTION, PARAMETERS, fast_discovery=True,
+                      on_stop=lambda node, executor: node.drain(executor))
 
 
 def main(args: Optional[List[str]] = None) -> int:
     """Entry point of ``ros2 run nv_recording nv-recorder``."""
-    return run_node(RecorderNode, program=PROGRAM, description=DESCRIPTION,
-                    parameters=PARAMETERS, args=args, body=_spin, fast_discovery=True)
+    return run_component(COMPONENT, args)
 
 
 if __name__ == '__main__':

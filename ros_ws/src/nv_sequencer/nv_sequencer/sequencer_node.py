@@ -69,8 +69,8 @@ from typing import Any, Dict, List, Optional, Tuple
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nv_bridge.backend_node import BACKEND_STATE_FIELD
 from nv_bridge.from_msg import program_from_msg
-from nv_bridge.node_runtime import declare_parameters, drain, health, parameter_values, \
-    ParameterSpec, run_node
+from nv_bridge.node_runtime import Component, declare_parameters, drain, health, \
+    parameter_values, ParameterSpec, run_component
 from nv_bridge.program_sources import played_from
 from nv_bridge.publisher_gid import GidSubscription
 from nv_bridge.qos import DEFAULT_QOS, LATEST_COUNTS_QOS, PROGRAM_QOS, RESULTS_QOS, STATUS_QOS
@@ -489,10 +489,13 @@ class SequencerNode(Node):
         self._diagnostics_pub.publish(array)
 
 
+#: The node as a component (``nv-container``, entry point group ``nv_bridge.components``).
+COMPONENT = Component(SequencerNode, PROGRAM, DESCRIPTION, PARAMETERS)
+
+
 def main(args: Optional[List[str]] = None) -> int:
     """Entry point of ``ros2 run nv_sequencer nv-sequencer``."""
-    return run_node(SequencerNode, program=PROGRAM, description=DESCRIPTION,
-                    parameters=PARAMETERS, args=args)
+    return run_component(COMPONENT, args)
 
 
 if __name__ == '__main__':
