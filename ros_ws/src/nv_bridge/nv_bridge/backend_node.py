@@ -191,8 +191,14 @@ _LAST_PROGRAM_MSG: Dict[Tuple[str, str], PulseProgramMsg] = {}
 
 
 def counts_msg(program: PulseProgram, batch: Any, *, instance_id: str, program_id: str,
-               frame_id: str, stamp: Any) -> PhotonCounts:
-    """Return the ``PhotonCounts`` of ``batch`` (a :class:`nv_core.simulation.Batch`)."""
+               frame_id: str, stamp: Any, out: Optional[PhotonCounts] = None) -> PhotonCounts:
+    """
+    Return the ``PhotonCounts`` of ``batch`` (a :class:`nv_core.simulation.Batch`).
+
+    ``out``: a message to fill instead of a new one (a backend reuses one for all its
+    batches: ``publish`` serialises it at once, and a new message costs three nested message
+    constructions, ~40 us here).
+    """
     key = (program.content_hash(), program_id)
     program_msg = _LAST_PROGRAM_MSG.get(key)
     if program_msg is None:          # a new program: its message once, for all its batches
@@ -202,7 +208,7 @@ def counts_msg(program: PulseProgram, batch: Any, *, instance_id: str, program_i
     msg = photon_counts_to_msg(
         program, batch.histogram, batch_seq=batch.batch_seq, backend_instance_id=instance_id,
         lab_time_start_s=batch.lab_start_s, lab_time_end_s=batch.lab_end_s,
-        program_id=program_id, program_msg=program_msg)
+        program_id=program_id, program_msg=program_msg, msg=out)
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
     return msg

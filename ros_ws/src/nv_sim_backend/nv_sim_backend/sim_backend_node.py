@@ -314,6 +314,7 @@ class SimBackendNode(Node):
         self._gate = StartGate(self, values, {'counts': self._counts_pub,
                                               'program_status': self._status_pub,
                                               'sim/true_temperature': self._true_pub})
+        self._counts_out = PhotonCounts()         # filled and published for every batch
         self._tick_budget_s = TICK_BUDGET_S if self._time_scale > 0.0 else FAST_TICK_S
         self._batch_timer = self.create_timer(TICK_S if self._time_scale > 0.0 else FAST_TICK_S,
                                               self._on_tick)
@@ -393,7 +394,8 @@ class SimBackendNode(Node):
         batch = self._sensor.run(self._shots_per_batch or None)
         self._counts_pub.publish(counts_msg(
             report.program, batch, instance_id=self.instance_id, program_id=self._program_id,
-            frame_id=self._frame_id, stamp=self.get_clock().now().to_msg()))
+            frame_id=self._frame_id, stamp=self.get_clock().now().to_msg(),
+            out=self._counts_out))
         self._shots_total += batch.shots
         if publication_due(batch.lab_end_s, self._truth_period_s, self._truth_lab,
                            self._last_lab_end):
