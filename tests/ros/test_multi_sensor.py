@@ -32,11 +32,8 @@ from nv_bridge.qos import RESULTS_QOS
 from nv_bringup import suite
 from nv_bringup.supervisor import suite_commands, Supervisor
 from nv_msgs_py.msg import TemperatureEstimate
-import pytest
 import yaml
 
-#: Heavy multi-process runs: alone, after the parallel part (scripts/run_tests.sh).
-pytestmark = pytest.mark.serial
 
 #: True temperature of each sensor [K]; nv3's comes from an override of a decoy in the file.
 TRUE_K = {'nv0': 303.5, 'nv1': 304.5, 'nv2': 305.5, 'nv3': 306.5}
