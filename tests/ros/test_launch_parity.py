@@ -239,7 +239,7 @@ def test_launch_file_starts_what_the_supervisor_starts(fake_launch, arguments, n
         # One container of the loop's three nodes; the recorder a process of its own.
         (container,) = containers
         assert executables(containers) == ['nv-sequencer', 'nv-sim-backend', 'nv-estimator']
-        assert container.kwargs['name'].endswith('/sequencer+sim_backend+estimator')
+        assert container.kwargs['name'] == 'nv-container'
         assert container.kwargs['output'] == 'screen'
     else:
         assert not containers

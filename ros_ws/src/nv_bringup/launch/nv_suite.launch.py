@@ -88,8 +88,8 @@ def _nodes(context: LaunchContext) -> list:
         argv = suite.container_argv([(node, suite.node_argv(
             node, namespace, overrides=suite.recording_parameters(node, record)))
             for node in members])
-        name = suite.GROUP_SEPARATOR.join(node.role for node in members)
-        nodes.append(ExecuteProcess(cmd=argv, name=f'{namespace[1:]}/{name}',
+        # Named as launch_ros names a node's process (its executable): [nv-container-1] ...
+        nodes.append(ExecuteProcess(cmd=argv, name=suite.CONTAINER_EXECUTABLE,
                                     output='screen', additional_env=env))
     for node in started:
         if node in members:
