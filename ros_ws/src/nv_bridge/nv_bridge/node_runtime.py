@@ -391,8 +391,9 @@ def run_nodes(entries: Sequence[Tuple[Callable[..., Node], Dict[str, Any]]], *, 
     so one DDS participant, and one executor: :mod:`nv_bridge.container`): ``init_args`` go to
     ``rclpy.init`` (global ROS arguments); the nodes are constructed in order (one that fails
     destroys those before it), spun until SIGINT or SIGTERM (``body`` as in :func:`run_node`,
-    for a single node), then ``on_stop[i](node_i, executor)`` of each, then each node's
-    publishers are flushed and the node destroyed, in order.
+    for a single node), then ``on_stop[i](node_i, executor)`` of each; then the publishers of
+    every node are flushed, then each node says :data:`RELEASING` and all are destroyed (a
+    supervisor may kill the process once it reads that: by then nothing is in flight).
     """
     try:
         choice = executor_choice()
