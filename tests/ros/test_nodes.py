@@ -180,3 +180,18 @@ def test_a_late_backend_receives_the_latched_program(ros_processes, ros_probe):
     ros_probe.wait_for_messages(inbox, 1)
     assert inbox.messages[0].program_id == 'target/0'
     assert sequencer.returncode is None and backend.returncode is None
+
+
+@pytest.mark.parametrize('field, reason, text', [
+    pytest.param('tau_s', 'tau_s: blocks 0 and 1: too close', 'tau_s: blocks 0 and 1: too close',
+                 id='named-once'),
+    pytest.param('source', 'sender /x is not allowed', 'source: sender /x is not allowed',
+                 id='named-in-front'),
+    pytest.param('', 'malformed', 'malformed', id='no-field'),
+])
+def test_the_sequencer_names_a_rejected_field_once(field, reason, text):
+    # A backend's reason is its error's text (FieldError: "tau_s: ..."); the sequencer's log
+    # said "tau_s: tau_s: ..." (seen with the Pulse Streamer driver under ros2 launch).
+    from nv_sequencer.sequencer_node import rejection_text
+
+    assert rejection_text(field, reason) == text

@@ -353,8 +353,8 @@ class SequencerNode(Node):
                                       f'{msg.program_id} stays the program to run',
                                       throttle_duration_sec=5.0)
             return
-        self.get_logger().error(f'the backend rejected {msg.program_id}: {msg.field}: '
-                                f'{msg.reason}')
+        self.get_logger().error(f'the backend rejected {msg.program_id}: '
+                                f'{rejection_text(msg.field, msg.reason)}')
         if self._accepted is not None and self._current is not None \
                 and self._current[0] == msg.program_id:
             program_id, program = self._accepted
@@ -487,6 +487,18 @@ class SequencerNode(Node):
                   'target': self._target_text}
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         self._diagnostics_pub.publish(array)
+
+
+def rejection_text(field: str, reason: str) -> str:
+    """
+    Return ``field: reason`` of a rejection, the field named once.
+
+    A backend's ``reason`` is its error's text, which names the field already
+    (``nv_core.errors.FieldError``: ``'tau_s: ...'``); a reason without it gets it in front.
+    """
+    if not field or reason.startswith(f'{field}:'):
+        return reason
+    return f'{field}: {reason}'
 
 
 #: The node as a component (``nv-container``, entry point group ``nv_bridge.components``).
