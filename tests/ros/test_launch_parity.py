@@ -432,8 +432,8 @@ def test_a_bad_record_flag_is_refused(fake_launch):
                  id='start-gate-missing'),
     pytest.param('overrides=suite.recording_parameters(node, record)', 'overrides={}', 'true',
                  id='composed-start-gate-missing'),
-    pytest.param('members = members if len(members) > 1 else []', 'members = []', 'true',
-                 id='not-composed'),
+    pytest.param('roles = suite.composed_roles([node.role for node in started]) if compose '
+                 'else []', 'roles = []', 'true', id='not-composed'),
 ])
 def test_the_check_finds_a_launch_file_that_drifted(fake_launch, tmp_path, old, new, compose):
     text = LAUNCH_FILE.read_text()

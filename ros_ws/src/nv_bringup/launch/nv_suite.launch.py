@@ -79,9 +79,8 @@ def _nodes(context: LaunchContext) -> list:
     env = {suite.DISCOVERY_RANGE_VARIABLE: discovery}
     started = [node for node in suite.stack(backend) if (not placed or node.role in placed)
                and (record or node is not suite.RECORDER)]
-    members = ([node for node in started if node.role in suite.COMPOSED_ROLES] if compose
-               else [])
-    members = members if len(members) > 1 else []
+    roles = suite.composed_roles([node.role for node in started]) if compose else []
+    members = [node for node in started if node.role in roles]
     nodes = []
     if members:
         # One container: each node with exactly its own process's arguments (nv-suite's).

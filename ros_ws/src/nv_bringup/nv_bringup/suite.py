@@ -197,6 +197,17 @@ def container_argv(members: Sequence[Tuple[NodeSpec, Sequence[str]]]) -> List[st
     return argv
 
 
+def composed_roles(roles: Sequence[str]) -> List[str]:
+    """
+    Return those of ``roles`` (one stack's, in order) that run as one container.
+
+    The roles of :data:`COMPOSED_ROLES` among them, if two or more (a single one stays a
+    process of its own); else none. The launch file and the supervisor both decide by it.
+    """
+    members = [role for role in roles if role in COMPOSED_ROLES]
+    return members if len(members) > 1 else []
+
+
 def group_roles(name: str) -> List[str]:
     """Return the roles of the process ``name`` (``'nv0/a+b'`` -> ``['a', 'b']``)."""
     return name.rsplit('/', 1)[-1].split(GROUP_SEPARATOR)

@@ -624,25 +624,24 @@ def compose_stacks(commands: Mapping[str, List[str]]) -> Dict[str, List[str]]:
     """
     Return ``commands`` with the composed roles of each namespace as one container.
 
-    The roles of :data:`nv_bringup.suite.COMPOSED_ROLES` of a namespace (two or more of them:
-    a single one stays a process of its own), in their order in ``commands``, become one entry
-    ``<ns>/<role>+<role>...`` at the place of the first.
+    The roles of each namespace that :func:`nv_bringup.suite.composed_roles` composes, in
+    their order in ``commands``, become one entry ``<ns>/<role>+<role>...`` at the place of the
+    first.
     """
-    members: Dict[str, List[str]] = {}
+    stacks: Dict[str, List[str]] = {}
     for name in commands:
         namespace, _, role = name.rpartition('/')
-        if role in suite.COMPOSED_ROLES:
-            members.setdefault(namespace, []).append(name)
+        stacks.setdefault(namespace, []).append(role)
+    members = {ns: suite.composed_roles(roles) for ns, roles in stacks.items()}
     out: Dict[str, List[str]] = {}
     for name, argv in commands.items():
         namespace, _, role = name.rpartition('/')
-        group = members.get(namespace, [])
-        if len(group) < 2 or name not in group:
+        group = members[namespace]
+        if role not in group:
             out[name] = argv
-        elif name == group[0]:
-            roles = [member.rpartition('/')[2] for member in group]
-            out[f'{namespace}/{suite.GROUP_SEPARATOR.join(roles)}'] = suite.container_argv(
-                [(suite.spec(r), commands[m]) for r, m in zip(roles, group)])
+        elif role == group[0]:
+            out[f'{namespace}/{suite.GROUP_SEPARATOR.join(group)}'] = suite.container_argv(
+                [(suite.spec(r), commands[f'{namespace}/{r}']) for r in group])
     return out
 
 
