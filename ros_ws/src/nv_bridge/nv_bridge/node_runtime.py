@@ -333,15 +333,12 @@ class Component(NamedTuple):
 
 def run_component(component: Component, args: Optional[List[str]] = None) -> int:
     """Run ``component`` as its own process (its executable's ``main``); return the exit code."""
-    def spin_then_stop(node: Node, executor: Any, stop: threading.Event) -> None:
-        _spin_until(executor, stop)
-        component.on_stop(node, executor)
-
-    return run_node(component.factory, program=component.program,
-                    description=component.description, parameters=component.parameters,
-                    args=args, body=None if component.on_stop is None else spin_then_stop,
-                    fatal_errors=component.fatal_errors,
-                    fast_discovery=component.fast_discovery)
+    argv = sys.argv if args is None else args
+    parse_help(component.program, component.description, component.parameters,
+               remove_ros_args(argv)[1:])
+    return run_nodes([(component.factory, {})], program=component.program, init_args=argv,
+                     on_stop=[component.on_stop], fatal_errors=component.fatal_errors,
+                     fast_discovery=component.fast_discovery)
 
 
 def _spin_until(executor: Any, stop: threading.Event) -> None:
