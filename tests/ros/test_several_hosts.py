@@ -143,14 +143,26 @@ def test_two_setups_and_an_analysis_host_converge_as_on_one_host(three_hosts, ro
         assert len(counts) > 500, len(counts)
         # Converged on this sensor's own truth.
         last = topics[f'/{ns}/estimate'][-1][0]
-        assert last.credible_low_k <= TRUE_K[ns] <= last.credible_high_k, \
-            (ns, last.mean_k, last.credible_low_k, last.credible_high_k)
+        assert _holds(last, TRUE_K[ns]), (ns, last)
         sent[f'setup{k + 1}'] = sum(size for _, size in topics[f'/{ns}/counts'])
     # The counts crossed the links: each set-up host sent at least their bytes, the analysis
     # host received at least both.
     for host, size in sent.items():
         assert counters[host]['tx_bytes'] > size, (host, counters[host], size)
     assert counters['analysis']['rx_bytes'] > sum(sent.values()), counters
+
+
+def _holds(estimate, truth):
+    """Whether an estimate's outer credible interval (probability 0.999) holds the truth.
+
+    The test asks whether the stacks converged on their own sensor, not whether the posterior is
+    calibrated (tests/nv_core/test_inference.py measures its coverage over many runs). The 0.95
+    interval misses a calibrated truth once in 20: four checks per CI run fail up to 19 % of the
+    runs (seen: 304.2 K just outside [.., 304.1999 K]). The 0.999 interval: four checks fail at
+    most 0.4 % of the runs; a stack converged on the other sensor (1.9 K away, intervals of a
+    few mK) still fails every time.
+    """
+    return estimate.outer_low_k <= truth <= estimate.outer_high_k
 
 
 def _runs(counts):
@@ -228,7 +240,7 @@ def test_a_link_down_and_a_host_restarted_are_reported_and_recovered(
     assert any(stamp > t_up + 1.0 for _, stamp in seqs)     # the batches came back
     assert any(t_down < stamp < t_up + SILENCE_S + 1.5 for stamp in _silences(topics, 'nv0'))
     last = topics['/nv0/estimate'][-1][0]
-    assert last.credible_low_k <= TRUE_K['nv0'] <= last.credible_high_k
+    assert _holds(last, TRUE_K['nv0']), last
 
     # The host killed and started again: reported, picked up again as a new backend.
     topics = _recorded(record / 'nv1')
@@ -239,4 +251,4 @@ def test_a_link_down_and_a_host_restarted_are_reported_and_recovered(
     assert all(stamp < t_kill + 0.5 for _, stamp in runs[0][1])    # killed: ends at the kill
     assert any(t_kill < stamp for stamp in _silences(topics, 'nv1'))
     last = topics['/nv1/estimate'][-1][0]
-    assert last.credible_low_k <= TRUE_K['nv1'] <= last.credible_high_k
+    assert _holds(last, TRUE_K['nv1']), last
