@@ -153,7 +153,8 @@ def test_two_setups_and_an_analysis_host_converge_as_on_one_host(three_hosts, ro
 
 
 def _holds(estimate, truth):
-    """Whether an estimate's outer credible interval (probability 0.999) holds the truth.
+    """
+    Whether an estimate's outer credible interval (probability 0.999) holds the truth.
 
     The test asks whether the stacks converged on their own sensor, not whether the posterior is
     calibrated (tests/nv_core/test_inference.py measures its coverage over many runs). The 0.95
