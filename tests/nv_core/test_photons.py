@@ -568,6 +568,16 @@ class TestHistogramErrors:
         with pytest.raises(HistogramError, match='dtype'):
             photons.validate_histogram(['1', '2'])
 
+    def test_unsigned_beyond_int64(self):
+        # What a uint64[] message field can hold: refused, not wrapped to a negative count.
+        with pytest.raises(HistogramError, match='too large for int64'):
+            photons.validate_histogram(np.array([3, 2 ** 63], dtype=np.uint64))
+
+    @pytest.mark.parametrize('dtype', [np.uint8, np.uint32, np.uint64, np.int32, np.int64])
+    def test_integer_arrays_as_int64(self, dtype):
+        h = photons.validate_histogram(np.array([5, 0, 2 ** 7 - 1], dtype=dtype))
+        assert h.dtype == np.int64 and h.tolist() == [5, 0, 127]
+
     def test_mean_without_shots(self):
         with pytest.raises(HistogramError, match='without shots'):
             photons.histogram_mean([0, 0])

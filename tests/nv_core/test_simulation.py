@@ -577,6 +577,19 @@ class TestImperfections:
         np.testing.assert_allclose(sensor.true_z(305.0), expected, atol=1e-14)
         assert abs(expected - float(response(QSP, 305.0).z)) > 1e-3
 
+    def test_true_z_is_the_armed_programs_at_each_temperature(self):
+        # true_z keeps the last value (a constant truth): exact after a new temperature, a
+        # new program, new true parameters.
+        sensor = sensor_at(305.0, 0)
+        sensor.arm(QSP)
+        for program, temperature in ((QSP, 305.0), (QSP, 305.0), (QSP, 306.5),
+                                     (RAMSEY, 306.5), (QSP, 306.5)):
+            if sensor.armed.program is not program:
+                sensor.arm(program)
+            assert sensor.true_z(temperature) == float(response(program, temperature).z)
+        sensor.true_params = DEFAULT_PARAMETERS.replace(t2_star_s=1.0e-6)
+        assert sensor.true_z(306.5) == float(response(QSP, 306.5, sensor.true_params).z)
+
     def test_amplitude_error_follows_scale_amplitude(self):
         sensor = sensor_at(305.0, 0, imperfections=Imperfections(amplitude_error=-0.05))
         sensor.arm(QSP)

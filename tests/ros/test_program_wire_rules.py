@@ -27,20 +27,25 @@ What a received ``PulseProgram`` message means, and how the nodes answer a bad o
 import itertools
 import math
 import time
+from types import SimpleNamespace
 
-from nv_bridge import to_msg
+from nv_bridge import from_msg, to_msg
 from nv_bridge.from_msg import program_from_msg, ProgramConversionError, UNSET_IF_ZERO
 from nv_bridge.to_msg import judge_program, program_status_to_msg, program_to_msg
 from nv_core.errors import ProgramError
+from nv_core.parameters import DEFAULT_PARAMETERS
 from nv_core.programs import PROGRAM_FIELDS, qsp, ramsey, resonant_frequency_hz
 from nv_msgs_py.msg import PhotonCounts, ProgramStatus
 from nv_msgs_py.msg import PulseProgram as PulseProgramMsg
 import pytest
 
 
+def _good_program():
+    return qsp([[0.0, 1.5, 0.0], [0.3, 1.2, -0.4], [0.0, 1.5, 0.7]], 1.5e-6)
+
+
 def _good():
-    return program_to_msg(qsp([[0.0, 1.5, 0.0], [0.3, 1.2, -0.4], [0.0, 1.5, 0.7]], 1.5e-6),
-                          program_id='good')
+    return program_to_msg(_good_program(), program_id='good')
 
 
 def _field_of(msg):
@@ -177,6 +182,51 @@ class TestVerdicts:
         monkeypatch.setattr(to_msg, 'program_from_msg', broken)
         with pytest.raises(type(bug)):
             judge_program(_good())
+
+
+class TestKnownPrograms:
+    """A message validated before is found by its values; any other value is validated."""
+
+    def test_the_same_values_are_the_same_program(self):
+        msg = _good()
+        first = program_from_msg(msg)
+        assert program_from_msg(_good()) is first
+        assert first == _good_program()
+
+    def test_a_changed_value_is_validated_again(self):
+        msg = _good()
+        first = program_from_msg(msg)
+        msg.tau_s = 2.5e-6
+        second = program_from_msg(msg)
+        assert second.tau_s == 2.5e-6 and first.tau_s == 1.5e-6
+        msg.beta_rad[1] = 0.9               # in place, in the array
+        assert program_from_msg(msg).euler_rad[1][1] == 0.9
+        msg.shots = 0                       # unset: refused, though its neighbours were known
+        assert _field_of(msg).field == 'shots'
+
+    def test_a_value_of_another_type_is_not_taken_for_a_known_one(self):
+        # depth 3.0 equals depth 3 of a program validated before: the wire rule still speaks.
+        msg = _good()
+        program_from_msg(msg)
+        duck = SimpleNamespace(**{name: getattr(msg, name)
+                                  for name in PulseProgramMsg.get_fields_and_field_types()})
+        duck.depth = float(msg.depth)
+        assert _field_of(duck).field == 'depth'
+        duck.depth, duck.alpha_rad = msg.depth, list(msg.alpha_rad)     # a list: read as before
+        assert program_from_msg(duck) == program_from_msg(msg)
+
+    def test_other_sensor_parameters_validate_again(self, monkeypatch):
+        msg = _good()
+        program_from_msg(msg)
+        validated = []
+        real = from_msg._program_from_values
+        monkeypatch.setattr(from_msg, '_program_from_values',
+                            lambda *args: validated.append(args[1]) or real(*args))
+        program_from_msg(msg)
+        assert validated == []
+        other = DEFAULT_PARAMETERS.replace(t2_star_s=3.0e-6)
+        assert program_from_msg(msg, params=other) == _good_program()
+        assert validated == [other]
 
 
 class TestHugePrograms:

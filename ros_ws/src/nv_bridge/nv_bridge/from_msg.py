@@ -168,12 +168,16 @@ def _sequence(name: str, value: Any, error: type) -> List[Any]:
 
 
 def _real(name: str, value: Any, error: type) -> float:
+    if type(value) is float:     # what rclpy hands over: no ABC check (~1 us a field)
+        return value
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise error(name, f'expected a real number, got {value!r}')
     return float(value)
 
 
 def _uint(name: str, value: Any, kind: str, error: type) -> int:
+    if type(value) is int and 0 <= value <= UINT_MAX[kind]:     # rclpy's: no ABC check
+        return value
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
         raise error(name, f'expected an integer, got {value!r}')
     if not 0 <= int(value) <= UINT_MAX[kind]:
@@ -306,6 +310,37 @@ _PROGRAMS: 'OrderedDict[Tuple[Any, ...], PulseProgram]' = OrderedDict()
 PROGRAM_CACHE_SIZE = 64
 
 
+#: Valid programs by the exact values their messages hold as rclpy makes them (see
+#: :func:`_message_key`): a batch's program found without reading its fields one by one.
+_PROGRAMS_BY_MESSAGE: 'OrderedDict[Tuple[Any, ...], PulseProgram]' = OrderedDict()
+#: The Python type of each scalar field kind in an rclpy message.
+_RCLPY_TYPES = {'string': str, 'double': float, 'uint32': int, 'uint64': int}
+
+
+def _message_key(msg: Any, params: NVParameters) -> Any:
+    # The program message's values if each has exactly the type rclpy gives its field (a
+    # float, an int, a str; the angle arrays array('d'), by their bytes), else None. Two such
+    # messages with equal keys hold equal values of the same types, so they validate alike:
+    # a key found in _PROGRAMS_BY_MESSAGE (where only valid programs go) is that program.
+    # Only a program of a valid shape has a key (none is copied for a depth of 10^6).
+    depth = getattr(msg, 'depth', None)
+    if type(depth) is not int or not 1 <= depth <= MAX_DEPTH:
+        return None
+    key: List[Any] = [params]
+    for name, kind in _PROGRAM_MSG_FIELDS:
+        value = getattr(msg, name, None)
+        if kind == 'sequence<double>':
+            if type(value) is not array.array or value.typecode != 'd' \
+                    or len(value) != depth + 1:
+                return None
+            key.append(value.tobytes())
+        elif type(value) is _RCLPY_TYPES.get(kind):
+            key.append(value)
+        else:
+            return None
+    return tuple(key)
+
+
 def _program_key(values: Dict[str, Any], params: NVParameters) -> Tuple[Any, ...]:
     # What the program is made of: the message's values (arrays as tuples) and the sensor.
     return (params,) + tuple(tuple(v) if isinstance(v, (list, tuple, array.array)) else v
@@ -328,6 +363,21 @@ def program_from_msg(msg: Any, *, params: NVParameters = DEFAULT_PARAMETERS) -> 
         the wrong type or shape or an unset field, else nv_core's own error.
 
     """
+    message_key = _message_key(msg, params)
+    known = None if message_key is None else _PROGRAMS_BY_MESSAGE.get(message_key)
+    if known is not None:            # this message's values were validated before
+        _PROGRAMS_BY_MESSAGE.move_to_end(message_key)
+        return known
+    result = _program_from_values(msg, params)
+    if message_key is not None:
+        _PROGRAMS_BY_MESSAGE[message_key] = result
+        if len(_PROGRAMS_BY_MESSAGE) > PROGRAM_CACHE_SIZE:
+            _PROGRAMS_BY_MESSAGE.popitem(last=False)
+    return result
+
+
+def _program_from_values(msg: Any, params: NVParameters) -> PulseProgram:
+    # program_from_msg's work: the wire rules, then nv_core's validation (or the cache).
     values: Dict[str, Any] = {}
     errors: List[ProgramError] = []
     for name, kind in _PROGRAM_MSG_FIELDS:

@@ -355,10 +355,14 @@ def validate_histogram(histogram) -> np.ndarray:
         raise HistogramError(f'expected a 1-D array, got shape {arr.shape}')
     if arr.size == 0:
         raise HistogramError('expected at least one bin, got an empty array')
-    if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.integer)
-                                 or np.issubdtype(arr.dtype, np.floating)):
+    kind = arr.dtype.kind            # 'i', 'u' integers, 'f' floats ('b' booleans: refused)
+    if kind not in 'iuf':
         raise HistogramError(f'expected integer counts, got dtype {arr.dtype}')
-    if np.issubdtype(arr.dtype, np.floating):
+    if kind == 'u':                  # unsigned: only a count beyond int64 can be wrong
+        if arr.itemsize >= 8 and int(arr.max()) >= 2 ** 63:
+            raise HistogramError('count too large for int64')
+        return arr.astype(np.int64)
+    if kind == 'f':
         if np.any(np.isnan(arr)):
             raise HistogramError(f'NaN at bin {int(np.flatnonzero(np.isnan(arr))[0])}')
         if not np.all(np.isfinite(arr)):

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import math
 import numbers
 import time
-from typing import Callable, Optional
+from typing import Any, Callable, Optional, Tuple
 
 import numpy as np
 from nv_core.analysis import scale_amplitude
@@ -186,6 +186,8 @@ class SimulatedSensor(Backend):
         self._rate = ProgramRateLimiter(self._limits.max_programs_per_s, clock)
         self._armed: Optional[ArmReport] = None
         self._angles = None
+        # (angles, true parameters, (T, tau, detuning, f_mw), z) of the last true_z.
+        self._z_memo: Optional[Tuple[Any, NVParameters, Tuple[float, ...], float]] = None
         self._seq = 0
         self._eta_t = self._lab_time_s
         self._log_eta = 0.0
@@ -280,10 +282,18 @@ class SimulatedSensor(Backend):
         if self._armed is None:
             raise NotArmedError('no program armed: the backend is idle')
         program = self._armed.program
-        return float(propagate(self._angles, program.tau_s, temperature_k,
-                               self.imperfections.detuning_hz,
-                               mw_frequency_hz=program.mw_frequency_hz,
-                               params=self.true_params).z)
+        key = (temperature_k, program.tau_s, self.imperfections.detuning_hz,
+               program.mw_frequency_hz)
+        memo = self._z_memo
+        if memo is not None and memo[0] is self._angles and memo[1] is self.true_params \
+                and memo[2] == key:
+            return memo[3]           # a constant truth: one propagation per program
+        z = float(propagate(self._angles, program.tau_s, temperature_k,
+                            self.imperfections.detuning_hz,
+                            mw_frequency_hz=program.mw_frequency_hz,
+                            params=self.true_params).z)
+        self._z_memo = (self._angles, self.true_params, key, z)
+        return z
 
     def efficiency(self, lab_time_s: float) -> float:
         """
