@@ -26,7 +26,7 @@ import subprocess
 import sys
 
 from ament_index_python.packages import get_package_prefix
-from nv_bridge import container
+from nv_bridge import container, node_runtime
 from nv_bridge.node_runtime import Component
 from nv_bridge.qos import RESULTS_QOS
 from nv_msgs_py.msg import TemperatureEstimate
@@ -127,3 +127,86 @@ def test_a_bad_parameter_of_any_node_is_one_line_and_exit_code_2(ros_processes, 
     fatal = [line for line in process.log().splitlines() if '[FATAL]' in line]
     assert len(fatal) == 1 and 'invalid parameter' in fatal[0] and \
         param.split(':=')[0] in fatal[0], fatal
+
+
+class _Timer:
+    """A timer that notes its cancel."""
+
+    def __init__(self, name, calls):
+        self.name, self.calls = name, calls
+
+    def cancel(self):
+        self.calls.append(('cancel', self.name))
+
+
+class _Node:
+    """A node of one timer."""
+
+    def __init__(self, name, calls):
+        self.name, self.calls = name, calls
+        self.timers = [_Timer(name, calls)]
+
+
+class _Executor:
+    """An executor that must keep its nodes."""
+
+    def remove_node(self, node):      # pragma: no cover (must not be called)
+        raise AssertionError('the events executor may crash when spun after remove_node')
+
+
+def test_the_nodes_with_a_stop_hook_stop_last(monkeypatch):
+    # A recorder in a container (its drain is its stop hook) must take what the others
+    # published, their last messages included: their timers are cancelled (no batch of the
+    # backend during the drain) and they are flushed before any hook runs.
+    calls = []
+    monkeypatch.setattr(node_runtime, 'flush_publishers',
+                        lambda node, **_: calls.append(('flush', node.name)) or True)
+    nodes = [_Node(name, calls) for name in ('recorder', 'sequencer', 'backend')]
+    hooks = [lambda node, ex: calls.append(('drain', node.name)), None, None]
+    node_runtime._stop_hooked_last(nodes, hooks, _Executor())
+    assert calls == [('cancel', 'sequencer'), ('cancel', 'backend'), ('flush', 'sequencer'),
+                     ('flush', 'backend'), ('drain', 'recorder')]
+
+
+#: run_nodes with a node whose timer raises (a bug) and a node with a stop hook.
+RAISING = r"""
+import sys
+from nv_bridge.node_runtime import run_nodes
+from rclpy.node import Node
+
+class Buggy(Node):
+    def __init__(self):
+        super().__init__('buggy')
+        self.create_timer(0.05, self.tick)
+
+    def tick(self):
+        raise RuntimeError('a bug in a callback')
+
+def drained(node, executor):
+    print('hook of', node.get_name(), 'ran', flush=True)
+
+sys.exit(run_nodes([(lambda: Node('hooked'), {}), (Buggy, {})], program='test',
+                   init_args=[], on_stop=[drained, None]))
+"""
+
+
+def test_a_bug_in_a_callback_still_runs_the_stop_hooks(ros_domain):
+    done = subprocess.run([sys.executable, '-c', RAISING], capture_output=True, text=True,
+                          timeout=60, env=ros_domain.env)
+    assert done.returncode == 1, done.stderr
+    assert 'RuntimeError: a bug in a callback' in done.stderr
+    assert 'hook of hooked ran' in done.stdout
+    assert 'releasing ROS resources' in done.stderr
+
+
+def test_a_process_of_one_hooked_node_or_of_none_is_stopped_as_before(monkeypatch):
+    calls = []
+    monkeypatch.setattr(node_runtime, 'flush_publishers',
+                        lambda node, **_: calls.append(('flush', node.name)) or True)
+    executor = _Executor()
+    node_runtime._stop_hooked_last([_Node('a', calls), _Node('b', calls)], (), executor)
+    assert calls == []                  # no hook: run_nodes flushes them all at the end
+    node_runtime._stop_hooked_last([_Node('recorder', calls)],
+                                   [lambda node, ex: calls.append(('drain', node.name))],
+                                   executor)
+    assert calls == [('drain', 'recorder')]

@@ -221,7 +221,7 @@ def assert_same_processes(nodes, commands):
     assert launched == supervised
 
 
-@pytest.mark.parametrize('compose', ['true', 'false'])
+@pytest.mark.parametrize('compose', ['true', 'false', 'loop', 'all', 'none'])
 @pytest.mark.parametrize('arguments, namespaces, record', [
     pytest.param({'output': '/data/run1'}, ['nv'], Path('/data/run1'), id='defaults'),
     pytest.param({'namespace': 'lab/nv3', 'output': 'rec'}, ['/lab/nv3'], Path('rec'),
@@ -231,14 +231,17 @@ def assert_same_processes(nodes, commands):
 def test_launch_file_starts_what_the_supervisor_starts(fake_launch, arguments, namespaces,
                                                        record, compose):
     nodes = launched_nodes(load_launch_file(LAUNCH_FILE), compose=compose, **arguments)
-    assert_same_processes(nodes, supervised(namespaces, record, compose=compose == 'true'))
+    assert_same_processes(nodes, supervised(namespaces, record, compose=compose))
     expected = [n for n in suite.SUITE if record is not None or n is not suite.RECORDER]
     assert sorted(executables(nodes)) == sorted(n.executable for n in expected)
     containers = [n for n in nodes if isinstance(n, FakeExecuteProcess)]
-    if compose == 'true':
-        # One container of the loop's three nodes; the recorder a process of its own.
+    loop = ['nv-sequencer', 'nv-sim-backend', 'nv-estimator']
+    if compose in ('true', 'loop', 'all'):
+        # One container of the loop's three nodes; the recorder a process of its own, but in
+        # mode all (then in the container, first: up when the others publish).
         (container,) = containers
-        assert executables(containers) == ['nv-sequencer', 'nv-sim-backend', 'nv-estimator']
+        recorder = ['nv-recorder'] if compose == 'all' and record is not None else []
+        assert executables(containers) == recorder + loop
         assert container.kwargs['name'] == 'nv-container'
         assert container.kwargs['output'] == 'screen'
     else:
@@ -265,7 +268,7 @@ def test_the_launch_arguments(fake_launch):
                 if isinstance(e, FakeDeclareLaunchArgument)}
     assert declared == {'namespace': 'nv', 'record': 'true', 'output': '',
                         'backend': 'sim_backend', 'discovery_range': '', 'live': 'false',
-                        'live_address': '', 'live_port': '', 'roles': '', 'compose': 'true'}
+                        'live_address': '', 'live_port': '', 'roles': '', 'compose': 'loop'}
 
 
 @pytest.mark.parametrize('arguments, roles', [
@@ -426,14 +429,20 @@ def test_a_bad_record_flag_is_refused(fake_launch):
     pytest.param("'name': node.name,", "'name': node.name + '_x',", 'true', id='wrong-name'),
     pytest.param('for ref in node.params_files]', 'for ref in node.params_files[:0]]', 'true',
                  id='no-parameter-file'),
-    pytest.param('parameters.append({', 'parameters.count({', 'true',
+    pytest.param('values[suite.OUTPUT_PARAMETER] = str(', 'str(', 'true',
                  id='recorder-output-missing'),
-    pytest.param('parameters.append(gate)', 'parameters.count(gate)', 'false',
-                 id='start-gate-missing'),
-    pytest.param('overrides=suite.recording_parameters(node, record)', 'overrides={}', 'true',
+    pytest.param('values = dict(suite.recording_parameters(node, record))', 'values = {}',
+                 'false', id='start-gate-missing'),
+    pytest.param('overrides=_overrides(node, record, output, namespace)', 'overrides={}', 'true',
                  id='composed-start-gate-missing'),
-    pytest.param('roles = suite.composed_roles([node.role for node in started]) if compose '
-                 'else []', 'roles = []', 'true', id='not-composed'),
+    pytest.param('overrides=_overrides(node, record, output, namespace)',
+                 'overrides=suite.recording_parameters(node, record)', 'all',
+                 id='composed-recorder-output-missing'),
+    pytest.param('roles = suite.composed_roles([node.role for node in started], compose)',
+                 'roles = []', 'true', id='not-composed'),
+    pytest.param('suite.composed_roles([node.role for node in started], compose)',
+                 'suite.composed_roles([node.role for node in started])', 'all',
+                 id='compose-mode-ignored'),
 ])
 def test_the_check_finds_a_launch_file_that_drifted(fake_launch, tmp_path, old, new, compose):
     text = LAUNCH_FILE.read_text()
@@ -445,4 +454,4 @@ def test_the_check_finds_a_launch_file_that_drifted(fake_launch, tmp_path, old, 
                            compose=compose)
     with pytest.raises(AssertionError):
         assert_same_processes(nodes, supervised(['nv'], Path('/data/run1'), backend=backend,
-                                                compose=compose == 'true'))
+                                                compose=compose))

@@ -70,11 +70,12 @@ def _files(bag_dir):
     return out
 
 
-def _run_split(run_suite, ros_probe, tmp_path, split_parameter):
+def _run_split(run_suite, ros_probe, tmp_path, split_parameter, *options):
     counts = ros_probe.subscribe(PhotonCounts, '/nv/counts', COUNTS_QOS)
     estimates = ros_probe.subscribe(TemperatureEstimate, '/nv/estimate', RESULTS_QOS)
     record = tmp_path / 'rec'
-    run = run_suite('--record', str(record), '--param', f'recorder:{split_parameter}')
+    run = run_suite('--record', str(record), '--param', f'recorder:{split_parameter}',
+                    *options)
     ros_probe.spin_until(lambda: len(counts) >= SPLIT_RUN_BATCHES or run.popen.poll() is not None,
                          timeout=SPLIT_RUN_TIMEOUT_S, what=f'{SPLIT_RUN_BATCHES} batches')
     assert run.stop(signal.SIGINT) == 0, run.log()
@@ -127,6 +128,17 @@ def test_a_split_by_size_holds_every_batch_in_files_of_that_size(run_suite, ros_
     # about 80 kB of zstd), then its summary.
     assert all(SPLIT_BYTES <= size < SPLIT_BYTES + 400 * 1024 for size in sizes[:-1]), sizes
     assert sizes[-1] < SPLIT_BYTES + 400 * 1024
+
+
+def test_a_recorder_in_the_process_of_the_loop_holds_every_batch(run_suite, ros_probe,
+                                                                 tmp_path):
+    # --compose all: the recorder is a node of the loop's container. At the stop the others
+    # leave the executor and flush first, then the recorder drains (nv_bridge.node_runtime):
+    # every batch from 0 to the last the probe saw, every estimate, in files of the size.
+    run, files = _run_split(run_suite, ros_probe, tmp_path, f'split_size_bytes={SPLIT_BYTES}',
+                            '--compose', 'all')
+    assert run.pid('nv/recorder+sequencer+sim_backend+estimator')
+    assert len(files) >= 3
 
 
 def _replay(*argv):

@@ -175,6 +175,41 @@ class TestComposedStack:
         assert suite.bring_up_argv('nv/sequencer+estimator') is None
         assert suite.stop_stage(CONTAINER) == 0 and suite.stop_stage('nv/recorder') == 1
 
+    def test_compose_all_puts_the_recorder_in_the_container_first(self, tmp_path):
+        commands = suite_commands(['nv'], tmp_path)
+        composed = suite_commands(['nv'], tmp_path, compose='all')
+        name = 'nv/recorder+sequencer+sim_backend+estimator'
+        assert list(composed) == [name]
+        expected = composed[name][:1]
+        for role in ('recorder', 'sequencer', 'sim_backend', 'estimator'):
+            own = commands[f'nv/{role}']
+            expected += ['--node', Path(own[0]).name] + own[1:]
+        assert composed[name] == expected
+        # A restarted container's recorder writes a new bag (-p output:=<dir>.1).
+        assert f'output:={tmp_path / "nv"}.1' in suite.respawn_argv(composed[name], 1)
+        hardware = suite_commands(['nv'], tmp_path, backend='pulse_streamer', compose='all')
+        assert list(hardware) == ['nv/recorder+sequencer+estimator', 'nv/pulse_streamer']
+        # The analysis host of several: its estimator and recorder in one process.
+        placed = suite_commands(['nv'], tmp_path, compose='all', roles=['estimator', 'recorder'])
+        assert list(placed) == ['nv/recorder+estimator']
+        assert suite_commands(['nv'], tmp_path, compose='none') == commands
+
+    @pytest.mark.parametrize('value, mode', [
+        (True, 'loop'), (False, 'none'), ('true', 'loop'), ('FALSE', 'none'), ('0', 'none'),
+        ('on', 'loop'), ('all', 'all'), (' Loop ', 'loop'), ('none', 'none')])
+    def test_compose_modes_and_flags(self, value, mode):
+        assert suite.compose_mode(value) == mode
+
+    def test_an_unknown_compose_mode_is_refused(self, tmp_path):
+        with pytest.raises(suite.SuiteError, match='compose: expected one of none, loop, all'):
+            suite.compose_mode('everything')
+        for args in (['--compose', 'everything'], ['--compose', 'all', '--no-compose']):
+            done = subprocess.run([str(nv_suite_path()), *args], capture_output=True,
+                                  text=True, timeout=60)
+            assert done.returncode == 2, (args, done.stderr)
+            last = done.stderr.strip().splitlines()[-1]
+            assert 'error' in last and 'compose' in last, done.stderr
+
 
 class TestNodeDeaths:
     """A node that dies is reported; --respawn restarts it, otherwise the suite stops."""

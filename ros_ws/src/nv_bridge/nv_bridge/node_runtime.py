@@ -260,15 +260,17 @@ FLUSH_TIMEOUT_S = 1.0
 RELEASING = 'releasing ROS resources'
 
 
-def flush_publishers(node: Node, timeout_s: float = FLUSH_TIMEOUT_S) -> bool:
+def flush_publishers(node: Node, timeout_s: float = FLUSH_TIMEOUT_S,
+                     deadline: Optional[float] = None) -> bool:
     """
     Wait until every reliable subscriber has acknowledged what ``node`` published.
 
     A stopping node (SIGINT, SIGTERM) otherwise exits with its last messages still in flight,
-    and a subscriber (a recorder) may miss them. Waits at most ``timeout_s`` in all; returns
+    and a subscriber (a recorder) may miss them. Waits at most ``timeout_s`` in all (or until
+    the ``time.monotonic()`` ``deadline``, one for several nodes of a process); returns
     whether everything was acknowledged.
     """
-    deadline = time.monotonic() + timeout_s
+    deadline = time.monotonic() + timeout_s if deadline is None else deadline
     done = True
     for publisher in list(node.publishers):
         left = max(0.0, deadline - time.monotonic())
@@ -376,6 +378,32 @@ def run_node(node_factory: Callable[[], Node], *, program: str, description: str
                      fatal_errors=fatal_errors, fast_discovery=fast_discovery)
 
 
+def _stop_hooked_last(nodes: Sequence[Node],
+                      on_stop: Sequence[Optional[Callable[[Node, Any], None]]],
+                      executor: Any) -> None:
+    # run_nodes' stop: the timers of the nodes without a hook cancelled (no batch, program or
+    # report of theirs after the stop; what they take from messages already received, an
+    # estimate, still goes to the bag) and their publishers flushed (within one
+    # FLUSH_TIMEOUT_S for all), then the hooks, in order. The nodes stay in the executor:
+    # rclpy's events executor can crash when spun after remove_node (seen: a SIGSEGV in the
+    # recorders' drain of two of four containers at one stop; rclpy issue #1644's family).
+    hooks = list(on_stop) + [None] * (len(nodes) - len(on_stop))
+    if not any(hooks):
+        return
+    if not all(hooks):
+        for node, hook in zip(nodes, hooks):
+            if hook is None:
+                for timer in list(node.timers):
+                    timer.cancel()
+        deadline = time.monotonic() + FLUSH_TIMEOUT_S
+        for node, hook in zip(nodes, hooks):
+            if hook is None:
+                flush_publishers(node, deadline=deadline)
+    for node, hook in zip(nodes, hooks):
+        if hook is not None:
+            hook(node, executor)
+
+
 def run_nodes(entries: Sequence[Tuple[Callable[..., Node], Dict[str, Any]]], *, program: str,
               init_args: List[str],
               body: Optional[Callable[[Node, Any, threading.Event], None]] = None,
@@ -389,8 +417,15 @@ def run_nodes(entries: Sequence[Tuple[Callable[..., Node], Dict[str, Any]]], *, 
     ``rclpy.init`` (global ROS arguments); the nodes are constructed in order (one that fails
     destroys those before it), spun until SIGINT or SIGTERM (``body`` as in :func:`run_node`,
     for a single node), then ``on_stop[i](node_i, executor)`` of each; then the publishers of
-    every node are flushed, then each node says :data:`RELEASING` and all are destroyed (a
-    supervisor may kill the process once it reads that: by then nothing is in flight).
+    every node are flushed (all within one :data:`FLUSH_TIMEOUT_S`), then each
+    node says :data:`RELEASING` and all are destroyed (a supervisor may kill the process once
+    it reads that: by then nothing is in flight).
+
+    Nodes with a stop hook (a recorder's drain) stop last: first the timers of the nodes
+    without one are cancelled (no batch of a backend, no program of a sequencer after the
+    stop) and their publishers are flushed, then the hooks run, so that a recorder in the same
+    process takes everything the others published, their last messages included. The hooks also run when a callback raised (a bug: the exception is raised
+    again after the stop), so that such a recorder still drains and finishes its bag.
     """
     try:
         choice = executor_choice()
@@ -418,13 +453,13 @@ def run_nodes(entries: Sequence[Tuple[Callable[..., Node], Dict[str, Any]]], *, 
         executor = make_executor(choice)
         for node in nodes:
             executor.add_node(node)
-        if body is not None:
-            body(nodes[0], executor, _STOP)
-        else:
-            _spin_until(executor, _STOP)
-        for node, hook in zip(nodes, on_stop):
-            if hook is not None:
-                hook(node, executor)
+        try:
+            if body is not None:
+                body(nodes[0], executor, _STOP)
+            else:
+                _spin_until(executor, _STOP)
+        finally:
+            _stop_hooked_last(nodes, on_stop, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except InvalidParameterError as error:
@@ -438,7 +473,10 @@ def run_nodes(entries: Sequence[Tuple[Callable[..., Node], Dict[str, Any]]], *, 
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         for node in nodes:
             node.get_logger().info('shutting down')
-        delivered = [flush_publishers(node) for node in nodes]
+        # All within one FLUSH_TIMEOUT_S (a reader stopping at the same time, another
+        # process's recorder, never acknowledges: the stop is not held up once per node).
+        deadline = time.monotonic() + FLUSH_TIMEOUT_S
+        delivered = [flush_publishers(node, deadline=deadline) for node in nodes]
         # What they published is with their subscribers (or was given the time): the rest
         # only releases resources (a supervisor that must kill the process now loses nothing).
         for node, done in zip(nodes, delivered):

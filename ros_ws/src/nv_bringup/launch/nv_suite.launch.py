@@ -34,8 +34,9 @@ app, on ``live_address``:``live_port``, default the parameter file's 127.0.0.1:8
 starts only those roles (the placement of a stack over several hosts of one DDS domain), as
 ``nv-suite --roles`` does. The sequencer, the simulated backend and the estimator run as one
 process (``nv_bridge``'s ``nv-container``, an ``ExecuteProcess`` with the supervisor's command
-line: ``nv_bringup.suite.COMPOSED_ROLES``, ``container_argv``); ``compose:=false`` starts a
-process per node, as ``nv-suite --no-compose`` does. Every node runs
+line: ``nv_bringup.suite.COMPOSED_ROLES``, ``container_argv``); ``compose:=all`` puts the
+recorder in it too, as ``nv-suite --compose all`` does, and ``compose:=false`` (or ``none``)
+starts a process per node, as ``nv-suite --no-compose`` does. Every node runs
 with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless the environment sets that variable or
 ``discovery_range:=SUBNET`` (or ``OFF``, ``SYSTEM_DEFAULT``) asks otherwise
 (``nv_bringup.suite.discovery_range``), as ``nv-suite --discovery-range`` does.
@@ -75,17 +76,17 @@ def _nodes(context: LaunchContext) -> list:
     discovery = suite.discovery_range(os.environ,
                                       LaunchConfiguration('discovery_range').perform(context))
     placed = _roles(LaunchConfiguration('roles').perform(context), backend)
-    compose = _flag(LaunchConfiguration('compose').perform(context), 'compose')
+    compose = suite.compose_mode(LaunchConfiguration('compose').perform(context))
     env = {suite.DISCOVERY_RANGE_VARIABLE: discovery}
     started = [node for node in suite.stack(backend) if (not placed or node.role in placed)
                and (record or node is not suite.RECORDER)]
-    roles = suite.composed_roles([node.role for node in started]) if compose else []
-    members = [node for node in started if node.role in roles]
+    roles = suite.composed_roles([node.role for node in started], compose)
+    members = [suite.spec(role) for role in roles]
     nodes = []
     if members:
         # One container: each node with exactly its own process's arguments (nv-suite's).
         argv = suite.container_argv([(node, suite.node_argv(
-            node, namespace, overrides=suite.recording_parameters(node, record)))
+            node, namespace, overrides=_overrides(node, record, output, namespace)))
             for node in members])
         # Named as launch_ros names a node's process (its executable): [nv-container-1] ...
         nodes.append(ExecuteProcess(cmd=argv, name=suite.CONTAINER_EXECUTABLE,
@@ -94,12 +95,9 @@ def _nodes(context: LaunchContext) -> list:
         if node in members:
             continue
         parameters = [str(suite.params_file_path(ref)) for ref in node.params_files]
-        gate = suite.recording_parameters(node, record)
-        if gate:
-            parameters.append(gate)
-        if node is suite.RECORDER:
-            parameters.append({suite.OUTPUT_PARAMETER: str(suite.bag_directory(output,
-                                                                               namespace))})
+        values = _overrides(node, record, output, namespace)
+        if values:
+            parameters.append(values)
         options = {'package': node.package, 'executable': node.executable,
                    'name': node.name, 'namespace': namespace, 'parameters': parameters,
                    'output': 'screen', 'additional_env': env}
@@ -111,6 +109,14 @@ def _nodes(context: LaunchContext) -> list:
             and (not placed or suite.LIVE.role in placed):
         nodes.append(_live_node(context, namespace, discovery))
     return nodes
+
+
+def _overrides(node, record: bool, output: str, namespace: str) -> dict:
+    """Return the parameters the launch arguments set on ``node`` (start gate, bag)."""
+    values = dict(suite.recording_parameters(node, record))
+    if node is suite.RECORDER:
+        values[suite.OUTPUT_PARAMETER] = str(suite.bag_directory(output, namespace))
+    return values
 
 
 def _roles(text: str, backend: str) -> List[str]:
@@ -178,10 +184,12 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('live_port', default_value='',
                               description='TCP port of the live view (default: that of the '
                               'parameter file, 8765).'),
-        DeclareLaunchArgument('compose', default_value='true',
-                              description='Run the sequencer, the simulated backend and the '
-                              'estimator as one process (nv-container; true or false: a '
-                              'process per node).'),
+        DeclareLaunchArgument('compose', default_value=suite.DEFAULT_COMPOSE,
+                              description='Which nodes run as one process (nv-container): '
+                              'loop, the sequencer, the simulated backend and the estimator '
+                              '(also true); all, the recorder too (the least CPU, but a crash '
+                              'of the loop ends the recording); none or false, a process per '
+                              'node.'),
         DeclareLaunchArgument('roles', default_value='',
                               description='Start only these roles of the stack, comma-separated '
                               '(e.g. sequencer,sim_backend on a set-up PC; default: all): the '

@@ -451,7 +451,7 @@ def _wait(predicate, timeout_s: float, supervisor: Supervisor) -> bool:
 
 
 def compare_setting(item: comparison.Setting, own: Dict[str, Any], params_file: Path,
-                    namespace: str, echo, pairs: int, compose: bool = True) -> Dict[str, Any]:
+                    namespace: str, echo, pairs: int, compose: Any = True) -> Dict[str, Any]:
     """Run the comparison of one setting through the suite; return measured and predicted."""
     shots = int(own['shots'])
     n_batches = int(own['segment_batches'])

@@ -167,14 +167,29 @@ def live_parameters(index: int, count: int, port: Optional[int] = None,
     return values
 
 
-#: The roles of a stack that composition (the default of ``nv-suite`` and of the launch file;
-#: ``--no-compose``, ``compose:=false``: a process per node) runs in one process: the
-#: sequencer, the simulated backend and the estimator, as nodes of one ``nv-container``
-#: (``nv_bridge.container``). The recorder and the live view stay processes of their own (a
-#: crash of the loop's nodes does not end the recording), and so does the Pulse Streamer
+#: The roles of a stack that composition (the default of ``nv-suite`` and of the launch file,
+#: mode ``loop``; ``--no-compose``, ``compose:=false``: a process per node) runs in one
+#: process: the sequencer, the simulated backend and the estimator, as nodes of one
+#: ``nv-container`` (``nv_bridge.container``). The recorder (but in mode ``all``) and the live
+#: view stay processes of their own (a crash of the loop's nodes does not end the recording),
+#: and so does the Pulse Streamer
 #: driver (it owns a device, which a crash of another node must not leave running; the launch
 #: file drives its lifecycle by events on its own ``LifecycleNode`` action).
 COMPOSED_ROLES = (SEQUENCER.role, SIM_BACKEND.role, ESTIMATOR.role)
+#: What each mode of composition (``nv-suite --compose MODE``, ``compose:=MODE``) puts in one
+#: process per stack: ``loop`` (the default) :data:`COMPOSED_ROLES`; ``all`` the recorder
+#: too (the least CPU per batch: no message leaves the process, bench (s); but a crash of a
+#: node of the loop ends the recording too: the bag is closed after a Python error, and left
+#: for ``nv-replay repair`` after a hard crash); ``none`` a process per node.
+COMPOSE_MODES: Dict[str, Tuple[str, ...]] = {
+    'none': (),
+    'loop': COMPOSED_ROLES,
+    'all': (RECORDER.role,) + COMPOSED_ROLES,
+}
+DEFAULT_COMPOSE = 'loop'
+#: The words a launch argument or option may also use: a flag (true: loop, false: none).
+_COMPOSE_FLAGS = {'true': 'loop', '1': 'loop', 'yes': 'loop', 'on': 'loop',
+                  'false': 'none', '0': 'none', 'no': 'none', 'off': 'none'}
 #: Where ``ros2 run`` finds the container.
 CONTAINER_PACKAGE, CONTAINER_EXECUTABLE = 'nv_bridge', 'nv-container'
 #: Joins the roles of a container in its process's name (``'nv0/sequencer+sim_backend+...'``).
@@ -197,14 +212,34 @@ def container_argv(members: Sequence[Tuple[NodeSpec, Sequence[str]]]) -> List[st
     return argv
 
 
-def composed_roles(roles: Sequence[str]) -> List[str]:
+def compose_mode(value: Any) -> str:
     """
-    Return those of ``roles`` (one stack's, in order) that run as one container.
+    Return the composition mode (a key of :data:`COMPOSE_MODES`) that ``value`` names.
 
-    The roles of :data:`COMPOSED_ROLES` among them, if two or more (a single one stays a
-    process of its own); else none. The launch file and the supervisor both decide by it.
+    A mode's name (any case), or a flag: ``True``, ``'true'`` (``1``, ``yes``, ``on``) mean
+    ``loop``, ``False``, ``'false'`` (``0``, ``no``, ``off``) ``none``. Raises
+    :class:`SuiteError` otherwise.
     """
-    members = [role for role in roles if role in COMPOSED_ROLES]
+    if isinstance(value, bool):
+        return DEFAULT_COMPOSE if value else 'none'
+    text = str(value).strip().lower()
+    mode = text if text in COMPOSE_MODES else _COMPOSE_FLAGS.get(text)
+    if mode is None:
+        raise SuiteError(f'compose: expected one of {", ".join(COMPOSE_MODES)} (or true, '
+                         f'false), got {value!r}')
+    return mode
+
+
+def composed_roles(roles: Sequence[str], mode: Any = DEFAULT_COMPOSE) -> List[str]:
+    """
+    Return those of ``roles`` (one stack's) that run as one container, in the container's order.
+
+    The roles of ``COMPOSE_MODES[mode]`` among them (``mode`` as :func:`compose_mode` reads
+    it), in that tuple's order (the recorder first: it is up when the others publish), if two
+    or more (a single one stays a process of its own); else none. The launch file and the
+    supervisor both decide by it.
+    """
+    members = [role for role in COMPOSE_MODES[compose_mode(mode)] if role in roles]
     return members if len(members) > 1 else []
 
 

@@ -560,7 +560,7 @@ def suite_commands(namespaces: Sequence[str], record: Optional[Path],
                    backend: str = suite.SIM_BACKEND.role, live: bool = False,
                    live_port: Optional[int] = None, live_address: str = '',
                    roles: Optional[Sequence[str]] = None,
-                   compose: bool = False) -> Dict[str, List[str]]:
+                   compose: Any = False) -> Dict[str, List[str]]:
     """
     Return the command lines of the sensor stacks in ``namespaces``, by name.
 
@@ -577,7 +577,8 @@ def suite_commands(namespaces: Sequence[str], record: Optional[Path],
     stacks the i-th on port + i). ``roles``: start only these roles of each stack (the
     placement of a stack over hosts: each host starts its roles, the stacks meet on one DDS
     domain; ``record`` still gates the backends when the recorder runs on another host).
-    ``compose``: the roles of :data:`nv_bringup.suite.COMPOSED_ROLES` of each stack (of those
+    ``compose``: a mode of :data:`nv_bringup.suite.COMPOSE_MODES` (or a flag, True: ``loop``,
+    as :func:`nv_bringup.suite.compose_mode` reads it): its roles of each stack (of those
     started) run as one container process, named ``<ns>/<role>+<role>+...``
     (:func:`nv_bringup.suite.container_argv`), where the first of them was.
     """
@@ -617,22 +618,23 @@ def suite_commands(namespaces: Sequence[str], record: Optional[Path],
                     if name.rsplit('/', 1)[1] in placed}
         if not commands:
             raise suite.SuiteError(f'--roles {sorted(placed)}: no node to start here')
-    return compose_stacks(commands) if compose else commands
+    return compose_stacks(commands, compose)
 
 
-def compose_stacks(commands: Mapping[str, List[str]]) -> Dict[str, List[str]]:
+def compose_stacks(commands: Mapping[str, List[str]],
+                   mode: Any = suite.DEFAULT_COMPOSE) -> Dict[str, List[str]]:
     """
     Return ``commands`` with the composed roles of each namespace as one container.
 
-    The roles of each namespace that :func:`nv_bringup.suite.composed_roles` composes, in
-    their order in ``commands``, become one entry ``<ns>/<role>+<role>...`` at the place of the
-    first.
+    The roles of each namespace that :func:`nv_bringup.suite.composed_roles` composes in
+    ``mode``, in its order, become one entry ``<ns>/<role>+<role>...`` at the place of the
+    first of them in ``commands``.
     """
     stacks: Dict[str, List[str]] = {}
     for name in commands:
         namespace, _, role = name.rpartition('/')
         stacks.setdefault(namespace, []).append(role)
-    members = {ns: suite.composed_roles(roles) for ns, roles in stacks.items()}
+    members = {ns: suite.composed_roles(roles, mode) for ns, roles in stacks.items()}
     out: Dict[str, List[str]] = {}
     for name, argv in commands.items():
         namespace, _, role = name.rpartition('/')
@@ -660,12 +662,18 @@ def parse_param(text: str) -> Tuple[str, str, str]:
 
 
 def add_compose_option(parser: argparse.ArgumentParser) -> None:
-    """Add ``--compose`` / ``--no-compose`` (default composed) to ``parser``."""
-    parser.add_argument('--compose', action=argparse.BooleanOptionalAction, default=True,
-                        help='run the sequencer, simulated backend and estimator of each stack '
-                        'as one process (nv-container: one DDS participant, ~25 %% less CPU '
-                        'per batch; a crash of one of them restarts all three); --no-compose: '
-                        'a process per node (default: composed)')
+    """Add ``--compose [MODE]`` / ``--no-compose`` (default ``loop``) to ``parser``."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument('--compose', nargs='?', const=suite.DEFAULT_COMPOSE,
+                       default=suite.DEFAULT_COMPOSE, choices=sorted(suite.COMPOSE_MODES),
+                       metavar='MODE',
+                       help='which nodes of each stack run as one process (nv-container: one '
+                       'DDS participant; a crash of one of them restarts them all): loop, '
+                       'the sequencer, simulated backend and estimator (the default, also '
+                       'of --compose alone); all, the recorder too (the least CPU per batch, '
+                       'but a crash of the loop ends the recording); none, a process per node')
+    group.add_argument('--no-compose', dest='compose', action='store_const', const='none',
+                       help='a process per node (--compose none)')
 
 
 def add_live_options(parser: argparse.ArgumentParser) -> None:
