@@ -212,9 +212,12 @@ def run_case(label, workdir, probe_counts=False, extra=()):
         cpu = {name: cpu_seconds(pid) - cpu0[name] for name, pid in pids.items()}
     finally:
         suite.send_signal(signal.SIGINT)
-        suite.wait(timeout=120)
+        code = suite.wait(timeout=120)
         probe.spin_for(0.5)
     probe.close()
+    if code != 0:       # e.g. a node killed at the stop: its bag may be unfinished
+        tail = '\n'.join(log_path.read_text().splitlines()[-40:])
+        raise RuntimeError(f'{label}: nv-suite exited with code {code}:\n{tail}')
     figures = {ns: window_figures(record_dir / ns, start_ns, end_ns) for ns in namespaces}
     batches = sum(f[0] for f in figures.values())
     latencies = [t for f in figures.values() for t in f[1]]
