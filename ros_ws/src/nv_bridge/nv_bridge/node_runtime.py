@@ -417,15 +417,16 @@ def run_nodes(entries: Sequence[Tuple[Callable[..., Node], Dict[str, Any]]], *, 
     ``rclpy.init`` (global ROS arguments); the nodes are constructed in order (one that fails
     destroys those before it), spun until SIGINT or SIGTERM (``body`` as in :func:`run_node`,
     for a single node), then ``on_stop[i](node_i, executor)`` of each; then the publishers of
-    every node are flushed (all within one :data:`FLUSH_TIMEOUT_S`), then each
-    node says :data:`RELEASING` and all are destroyed (a supervisor may kill the process once
-    it reads that: by then nothing is in flight).
+    every node are flushed (all within one :data:`FLUSH_TIMEOUT_S`), then each node says
+    :data:`RELEASING` and all are destroyed (a supervisor may kill the process once it reads
+    that: by then nothing is in flight).
 
     Nodes with a stop hook (a recorder's drain) stop last: first the timers of the nodes
     without one are cancelled (no batch of a backend, no program of a sequencer after the
     stop) and their publishers are flushed, then the hooks run, so that a recorder in the same
-    process takes everything the others published, their last messages included. The hooks also run when a callback raised (a bug: the exception is raised
-    again after the stop), so that such a recorder still drains and finishes its bag.
+    process takes everything the others published, their last messages included. The hooks
+    also run when a callback raised (a bug: the exception is raised again after the stop), so
+    that such a recorder still drains and finishes its bag.
     """
     try:
         choice = executor_choice()

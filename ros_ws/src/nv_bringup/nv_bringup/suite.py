@@ -221,7 +221,7 @@ def compose_mode(value: Any) -> str:
     :class:`SuiteError` otherwise.
     """
     if isinstance(value, bool):
-        return DEFAULT_COMPOSE if value else 'none'
+        return 'loop' if value else 'none'
     text = str(value).strip().lower()
     mode = text if text in COMPOSE_MODES else _COMPOSE_FLAGS.get(text)
     if mode is None:
