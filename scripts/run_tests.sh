@@ -73,7 +73,7 @@ run_pytest -m 'linter and not serial' "${args[@]}"
 rc0=$?
 run_pytest "${xdist[@]}" -m 'not serial and not linter' "${args[@]}"
 rc=$?
-echo "run_tests: the serial part (-m serial: soak, 4 sensors, faults, demo), one process"
+echo "run_tests: the serial part (-m serial: soak, faults, several hosts, demo), one process"
 python -m pytest --import-mode=importlib -p no:cacheprovider -p pytester -ra --timeout=900 --durations=10 \
   -m serial "${args[@]}"
 rc2=$?

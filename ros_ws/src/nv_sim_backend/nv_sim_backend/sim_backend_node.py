@@ -136,8 +136,10 @@ MAX_BATCHES_PER_TICK = 50
 TICK_BUDGET_S = 0.02
 #: With ``time_scale`` 0 (as fast as it goes): the period of the batch timer and its budget [s].
 #: A composed estimator runs between two ticks: its estimates come at most ~this late (at
-#: TICK_S, 20 ms of batches waited behind the first one: latency p99 33 ms; bench (s)).
-FAST_TICK_S = 0.005
+#: TICK_S, 20 ms of batches waited behind the first one: latency p99 33 ms; at 5 ms p99
+#: 16-22 ms; at 3 ms 10-15 ms at the same rate, 890-1070 batches/s; at 2 ms the container
+#: fell to 485-720 batches/s in four runs of five; bench (s), 2026-12-22).
+FAST_TICK_S = 0.003
 #: Period of the ``/diagnostics`` messages [s].
 DIAGNOSTICS_PERIOD_S = 1.0
 
