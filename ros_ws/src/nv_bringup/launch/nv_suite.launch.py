@@ -56,15 +56,12 @@ from launch_ros.events.lifecycle import ChangeState
 from lifecycle_msgs.msg import Transition
 from nv_bringup import suite
 
-_TRUE, _FALSE = ('true', '1', 'yes', 'on'), ('false', '0', 'no', 'off')
-
 
 def _flag(text: str, name: str) -> bool:
-    if text.strip().lower() in _TRUE:
-        return True
-    if text.strip().lower() in _FALSE:
-        return False
-    raise ValueError(f'launch argument {name}: expected true or false, got {text!r}')
+    value = suite.flag_value(text)
+    if value is None:
+        raise ValueError(f'launch argument {name}: expected true or false, got {text!r}')
+    return value
 
 
 def _nodes(context: LaunchContext) -> list:

@@ -187,9 +187,9 @@ COMPOSE_MODES: Dict[str, Tuple[str, ...]] = {
     'all': (RECORDER.role,) + COMPOSED_ROLES,
 }
 DEFAULT_COMPOSE = 'loop'
-#: The words a launch argument or option may also use: a flag (true: loop, false: none).
-_COMPOSE_FLAGS = {'true': 'loop', '1': 'loop', 'yes': 'loop', 'on': 'loop',
-                  'false': 'none', '0': 'none', 'no': 'none', 'off': 'none'}
+#: The words of a flag (a launch argument such as ``record:=``, ``compose:=true``), lower case.
+FLAG_WORDS = {'true': True, '1': True, 'yes': True, 'on': True,
+              'false': False, '0': False, 'no': False, 'off': False}
 #: Where ``ros2 run`` finds the container.
 CONTAINER_PACKAGE, CONTAINER_EXECUTABLE = 'nv_bridge', 'nv-container'
 #: Joins the roles of a container in its process's name (``'nv0/sequencer+sim_backend+...'``).
@@ -212,6 +212,11 @@ def container_argv(members: Sequence[Tuple[NodeSpec, Sequence[str]]]) -> List[st
     return argv
 
 
+def flag_value(text: Any) -> Optional[bool]:
+    """Return the flag that ``text`` names (:data:`FLAG_WORDS`, any case), None if none."""
+    return FLAG_WORDS.get(str(text).strip().lower())
+
+
 def compose_mode(value: Any) -> str:
     """
     Return the composition mode (a key of :data:`COMPOSE_MODES`) that ``value`` names.
@@ -223,11 +228,13 @@ def compose_mode(value: Any) -> str:
     if isinstance(value, bool):
         return 'loop' if value else 'none'
     text = str(value).strip().lower()
-    mode = text if text in COMPOSE_MODES else _COMPOSE_FLAGS.get(text)
-    if mode is None:
+    if text in COMPOSE_MODES:
+        return text
+    word = flag_value(text)
+    if word is None:
         raise SuiteError(f'compose: expected one of {", ".join(COMPOSE_MODES)} (or true, '
                          f'false), got {value!r}')
-    return mode
+    return 'loop' if word else 'none'
 
 
 def composed_roles(roles: Sequence[str], mode: Any = DEFAULT_COMPOSE) -> List[str]:
